@@ -185,3 +185,24 @@ def test_impulsive_sync_conserves_momentum_and_books_the_kinetic_loss(gear):
     heat = 0.5 * m_v * m_e / (m_v + m_e) * (12.0 - 300.0 * r / i) ** 2
     assert SH[0, 4] == pytest.approx(heat, rel=1e-9)
     assert (A[cycle_sim.A_L_CL1] + A[cycle_sim.A_L_CL2]) == pytest.approx(heat, rel=1e-9)
+
+
+@pytest.mark.parametrize("app", [10.0, 20.0])
+def test_cycle_drive_off_motor_torque_rises_at_its_gradient(app):
+    """The drive-offs inside a cycle build the motor torque up at the APP's drivability
+    gradient, like the drive-off simulator ([controller] em_torque_rate_Nm_per_s); before,
+    the launch phase stepped it to the EMS decision within 10 ms (a step at the start)."""
+    from driveoff_sim.params import default_vehicle
+
+    ctl = default_vehicle().controller
+    rate = float(np.interp(app, ctl.map_app_pct, ctl.em_torque_rate_Nm_per_s))
+    r = cycle_sim.simulate(cycles.urban(), options=cycle_sim.CycleOptions(driveoff_app_pct=app))
+    tr = r.trace
+    t = tr.time_s.to_numpy()
+    tem = tr.em_torque_Nm.to_numpy()
+    launch = tr.phase.to_numpy() == 1
+    into = launch[1:]  # every step into or within a drive-off (the motor starts at 0 N m)
+    assert tem[:-1][into & ~launch[:-1]].max() == 0.0
+    slope = np.diff(tem)[into] / np.diff(t)[into]
+    assert slope.max() <= rate * 1.001
+    assert tem[launch].max() > 0.3 * default_vehicle().em.max_torque_Nm

@@ -16,7 +16,9 @@ Phases and step sizes (multi-rate)
   ramp over the clutch output speed, desired ICE torque from APP and engine speed —
   maps of :mod:`driveoff_sim.maps`; clutch torque by the P-law of Eq. 4.36 with the
   500 N·m/s rate limiter and the hydraulic PT1); with the EM enabled the EMS chooses
-  the EM share each 10 ms (C1 + C4 cost, Eqs. 4.42, 4.51). It ends at clutch lock-up.
+  the EM share each 10 ms (C1 + C4 cost, Eqs. 4.42, 4.51), and a rising motor torque
+  follows it at the APP's drivability gradient (``[controller] em_torque_rate_Nm_per_s``,
+  as in the drive-off simulator). It ends at clutch lock-up.
   Inside a cycle the pedal follows the backward model: the APP is the one whose desired
   ICE torque equals the ICE-equivalent of the wheel-torque request (a fixed APP can be
   given instead, as in the drive-off studies).
@@ -77,6 +79,7 @@ from driveoff_sim.maps import (
     M_DRAG,
     M_EM_LOSS,
     M_EM_TMAX,
+    M_EMRATE,
     M_FUEL,
     M_FULL_LOAD,
     M_OCV,
@@ -935,6 +938,7 @@ def _launch(
     t_cl = 0.0
     t_cl_cmd = 0.0
     t_em = 0.0
+    t_em_tgt = 0.0
     t_ice_cmd = 0.0
     w_e_prev = w_e
     a_prev = 0.0
@@ -1002,8 +1006,17 @@ def _launch(
                     )
                     if cost < best:
                         best = cost
-                        t_em = t_em_c
+                        t_em_tgt = t_em_c
                         t_ice_cmd = t_ice_c
+                # motor torque build-up as in the drive-off simulator: a rising motoring
+                # torque follows the EMS decision at most at the APP's drivability gradient
+                # (held over the 10 ms block, so that the block's loss and current fit it);
+                # a falling torque follows at once
+                if t_em_tgt > t_em and t_em_tgt > 0.0:
+                    em_rate = interp1(maps, moff[M_EMRATE], app)
+                    t_em = min(t_em_tgt, max(t_em, 0.0) + em_rate * n_ecms * dt)
+                else:
+                    t_em = t_em_tgt
             else:
                 t_em = 0.0
                 t_ice_cmd = t_req
