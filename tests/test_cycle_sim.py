@@ -206,3 +206,18 @@ def test_cycle_drive_off_motor_torque_rises_at_its_gradient(app):
     slope = np.diff(tem)[into] / np.diff(t)[into]
     assert slope.max() <= rate * 1.001
     assert tem[launch].max() > 0.3 * default_vehicle().em.max_torque_Nm
+
+
+def test_cycle_drive_off_at_20_pct_app_is_electric_like_the_drive_off_simulator():
+    """At a fixed 20 % APP the drive-off simulator drives off on the motor alone (Table 5.1:
+    no clutch torque with EM); the cycle's drive-off EMS must reach the same decision. Its
+    engine-jerk cost C4 compared each candidate with the best one so far instead of the
+    previous engine command, which kept the engine on the clutch (113 J of heat)."""
+    from driveoff_sim.experiments import simulate_driveoff
+
+    k = simulate_driveoff(20.0, True, t_end=20.0, t_after_sync=0.0)
+    assert k.metrics["heat_J"] < 1.0
+    r = cycle_sim.simulate(cycles.urban(), options=cycle_sim.CycleOptions(driveoff_app_pct=20.0))
+    d = r.driveoffs.iloc[0]
+    assert d.heat_J < 20.0
+    assert d.electric_energy_J > 0.8 * k.metrics["electric_energy_J"]

@@ -991,6 +991,9 @@ def _launch(
                 r_b = interp2(maps, moff[M_RBATT], S[S_SOC], p[P_BATT_TEMP_K])
                 best = 1e300
                 k_eq = i_em / i1
+                # C4 penalises the change against the previous block's engine command
+                # (not against the best candidate so far)
+                t_ice_prev_blk = t_ice_cmd
                 for c in range(n_cand):
                     t_em_c = t_hi * c / (n_cand - 1) if n_cand > 1 else 0.0
                     t_ice_c = max(t_req - t_em_c * k_eq, 0.0)
@@ -1002,7 +1005,7 @@ def _launch(
                     cost = (
                         fuel_c * p[P_LHV]
                         + p_soc * lam * pdc / p[P_ETA_BATT]
-                        + p[P_P4] * abs(t_ice_c - t_ice_cmd) * w_e
+                        + p[P_P4] * abs(t_ice_c - t_ice_prev_blk) * w_e
                     )
                     if cost < best:
                         best = cost
