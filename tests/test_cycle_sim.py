@@ -221,3 +221,56 @@ def test_cycle_drive_off_at_20_pct_app_is_electric_like_the_drive_off_simulator(
     d = r.driveoffs.iloc[0]
     assert d.heat_J < 20.0
     assert d.electric_energy_J > 0.8 * k.metrics["electric_energy_J"]
+
+
+def _graded_wltc(grade_pct: float):
+    w = cycles.wltc3b()
+    return cycles.cycle_from_arrays(
+        "graded", w.time_s, w.speed_mps, np.full_like(w.speed_mps, grade_pct)
+    )
+
+
+def test_long_descent_keeps_lambda_positive_and_the_soc_window():
+    """WLTC 3b on a -30 % slope: the recuperation offset and the PI integrator used to drive
+    the A-ECMS equivalence factor to -1.0, so discharging was profitable and the motor drove
+    against the friction brake; the SOC left the 30-70 % window (25.6 %)."""
+    from driveoff_sim.params import default_vehicle
+
+    r = cycle_sim.simulate(_graded_wltc(-30.0), options=cycle_sim.CycleOptions(mode="hybrid"))
+    tr = r.trace
+    assert tr.equivalence_factor.min() >= cycle_sim.LAMBDA_MIN_FRACTION * 2.6 - 1e-9
+    assert not ((tr.em_torque_Nm > 0.0) & (tr.brake_torque_Nm < 0.0)).any()
+    b = default_vehicle().battery
+    assert b.min_soc_pct - 0.05 <= tr.soc_pct.min() and tr.soc_pct.max() <= b.max_soc_pct + 0.05
+    assert abs(r.summary["energy_balance_residual_pct"]) < 1e-3
+
+
+@pytest.mark.parametrize("grade", [5.0, 8.0])
+def test_uphill_wltc_is_followed(grade):
+    """The shift map is built on the flat; it is entered at the grade-equivalent acceleration,
+    and the PI integral is limited (anti-windup). Before, WLTC 3b at +8 % was followed with
+    dv_ACA 2.85 m/s (the car stayed in 5th gear at 1200 rpm, the request wound up to 126 kN m)."""
+    r = cycle_sim.simulate(_graded_wltc(grade), options=cycle_sim.CycleOptions(mode="conventional"))
+    assert r.summary["dv_aca_mps"] < 0.1
+    assert r.trace.wheel_torque_request_Nm.max() < 5000.0
+
+
+def test_steep_hill_start_does_not_hunt_or_drain_the_battery():
+    """A 25 % hill, 1 m/s^2 to 15 m/s: 23 shifts (4-5, 2-3 hunting) and an SOC down to 22.7 %
+    before the grade-equivalent shift map and the SOC window."""
+    t = np.arange(0.0, 61.0)
+    v = np.minimum(np.maximum(t - 5.0, 0.0), 15.0)
+    r = cycle_sim.simulate(cycles.cycle_from_arrays("hill", t, v, np.full_like(t, 25.0)))
+    assert r.summary["shifts"] <= 6
+    assert r.trace.soc_pct.min() >= 30.0 - 0.05
+    assert r.summary["dv_aca_mps"] < 0.2
+
+
+def test_electric_driving_does_not_brake_a_positive_request():
+    """The EMS has an exact candidate that meets the request with the engine decoupled (or
+    fuel-cut); on the 41-point grid alone the friction brake took the overshoot of electric
+    driving (about 400 steps of WLTC 3b braked under a positive request)."""
+    r = cycle_sim.simulate(cycles.wltc3b(), options=cycle_sim.CycleOptions(mode="hybrid"))
+    tr = r.trace
+    bad = (tr.brake_torque_Nm < -1e-6) & (tr.wheel_torque_request_Nm > 1.0)
+    assert int(bad.sum()) == 0

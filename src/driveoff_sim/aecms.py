@@ -8,7 +8,8 @@ candidate (Eq. 4.46) and the cheapest combination of
 
 wins: C1 fuel power + penalised equivalent electric power (4.42, 4.43), C2 traction
 power error when the ICE saturates (4.48), C3 hard constraints on speeds, torques and
-battery current (4.49–4.50), C4 engine-torque jerk (4.51). In the adaptive variant
+battery current (4.49–4.50) and the SOC window (no discharging at SOC_min, no charging at
+SOC_max; a motoring candidate while the friction brake holds is dominated and skipped), C4 engine-torque jerk (4.51). In the adaptive variant
 (A-ECMS) the equivalence factor follows a PI law on the SOC deviation (4.44–4.45);
 plain ECMS keeps it constant.
 
@@ -247,9 +248,19 @@ def select_split(
     best_em = 0.0
     best_brake = 0.0
     n = n_cand if (em_ok and n_cand > 1) else 1
-    for k in range(n + 1):
+    # grid candidates, "EM idle", and (EM available) the exact candidate that meets the
+    # request with the engine decoupled or fuel-cut at its drag torque (a grid step is
+    # ~34 N m at the wheel; without it the brake took the overshoot of electric driving)
+    n_extra = 1 if n > 1 else 0
+    for k in range(n + 1 + n_extra):
         if k == n or n == 1:
             t_em = 0.0
+        elif k == n + 1:
+            rest_em = t_wh_req
+            if ice_connected:
+                rest_em = t_wh_req - wheel_from_shaft(t_ice_lo, i_gear, eta_tr)
+            t_em = shaft_from_wheel(rest_em, i_em_path, eta_tr)
+            t_em = min(max(t_em, -t_em_hi), t_em_hi)
         else:
             t_em = -t_em_hi + 2.0 * t_em_hi * k / (n - 1)
         t_wh_em = wheel_from_shaft(t_em, i_em_path, eta_tr)
@@ -278,6 +289,10 @@ def select_split(
             i_b = battery_current(p_dc, ocv, r_b, eta_b)
             if i_b > p[P_I_DIS_MAX] or i_b < -p[P_I_CHG_MAX]:
                 continue  # C3: hard constraint (Eq. 4.50)
+            if (soc <= p[P_SOC_MIN] and p_dc > 0.0) or (soc >= p[P_SOC_MAX] and p_dc < 0.0):
+                continue  # C3: SOC window (min/max SOC), as in the drive-off controller
+            if t_em > 0.0 and brake < 0.0:
+                continue  # motoring against the friction brake is dominated
         e_el = p_dc / eta_b if p_dc >= 0.0 else p_dc * eta_b
         c1 = fuel * p[P_LHV] + p_soc * lam * e_el
         c2 = shortfall * v_des / r_dyn if shortfall > 0.0 else 0.0

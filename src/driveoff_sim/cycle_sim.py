@@ -41,6 +41,10 @@ except that for an upshift *into an even gear* the even shaft is re-synchronised
 the EM's gear to the target gear in the preparation phase (EM unloaded), after which
 the EM drives through the (longer) target gear; rotor and shaft inertias are neglected
 against the vehicle mass (< 1 %); the tyre is rigid; in EM-drive mode the engine idles.
+Safeguards of ours: the adaptive λ is floored at :data:`LAMBDA_MIN_FRACTION` × λ0 with
+anti-windup of ΣΔSOC; every EMS keeps the SOC window; the shift map (built on the flat) is
+entered at the grade-equivalent acceleration ``a + g sin δ``; the integral part of Eq. 4.39
+is limited to the time-of-arrival bound (anti-windup when the car cannot keep up).
 
 Energy bookkeeping
 ------------------
@@ -334,6 +338,9 @@ TRACE_COLUMNS = (
 N_TR = len(TRACE_COLUMNS)
 PH_COARSE, PH_LAUNCH, PH_SHIFT, PH_DECOUPLED = 0.0, 1.0, 2.0, 3.0
 
+#: Floor of the adaptive equivalence factor as a fraction of λ0 [-] (our addition).
+LAMBDA_MIN_FRACTION = 0.1
+
 # event codes of the coarse phase
 EV_END, EV_LAUNCH, EV_UPSHIFT = 0, 1, 2
 
@@ -533,11 +540,27 @@ def _soc_ref(S: np.ndarray, cp: np.ndarray, p: np.ndarray) -> float:
 
 @nb.njit(cache=True)
 def _lambda(S: np.ndarray, cp: np.ndarray, p: np.ndarray) -> float:
+    """Equivalence factor of the step: constant (ECMS) or the PI law of Eq. 4.44, floored at
+    :data:`LAMBDA_MIN_FRACTION` × λ0 (a non-positive λ makes discharging free or profitable,
+    so the motor would drive against the friction brake)."""
     if cp[C_ADAPT] > 0.5:
-        return equivalence_factor(
+        lam = equivalence_factor(
             cp[C_LAM0], cp[C_KP_LAM], cp[C_KI_LAM], _soc_ref(S, cp, p) - S[S_SOC], S[S_ISOC]
         )
+        return max(lam, LAMBDA_MIN_FRACTION * cp[C_LAM0])
     return cp[C_LAM0]
+
+
+@nb.njit(cache=True)
+def _integrate_soc_error(S: np.ndarray, cp: np.ndarray, p: np.ndarray, soc_ref: float, h: float):
+    """Σ ΔSOC·Δt of Eq. 4.45, with anti-windup: it does not integrate further down while λ
+    sits on its floor."""
+    e = soc_ref - S[S_SOC]
+    if cp[C_ADAPT] > 0.5 and e < 0.0:
+        raw = equivalence_factor(cp[C_LAM0], cp[C_KP_LAM], cp[C_KI_LAM], e, S[S_ISOC])
+        if raw <= LAMBDA_MIN_FRACTION * cp[C_LAM0]:
+            return
+    S[S_ISOC] += e * h
 
 
 @nb.njit(cache=True)
@@ -551,6 +574,13 @@ def _backward(
     a_des = (v_des_next - v_des) / dt
     dv = v_des - S[S_V]
     S[S_DVIR] += dv * dt
+    # anti-windup: the integral part k_I ∫Δv of Eq. 4.39 is limited to the time-of-arrival
+    # bound (a car that cannot keep up, e.g. on a steep hill, would otherwise wind it up)
+    d_max = cp[C_ATOA] / max(cp[C_KI_BW], 1e-9)
+    if S[S_DVIR] > d_max:
+        S[S_DVIR] = d_max
+    elif S[S_DVIR] < -d_max:
+        S[S_DVIR] = -d_max
     a_ctrl, filt = control_accel(
         a_des,
         dv,
@@ -719,7 +749,9 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
                 m_eq = m_v
             else:
                 if t_req > 0.0:
-                    a_est = (v_des_next - v_des) / h
+                    # the shift map is built on the flat: enter it at the acceleration that
+                    # asks the same wheel torque, i.e. plus the grade's g sin(delta)
+                    a_est = (v_des_next - v_des) / h + G * math.sin(grade)
                     desired = map_gear(gmap, vg, ag, v, a_est)
                 else:
                     desired = braking_gear(v, p[P_I_1 : P_I_1 + 7], r, cp[C_W_BRAKE_MIN])
@@ -838,7 +870,7 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
         # ---- bookkeeping
         v_des_end, _ = _cycle_at(ct, cv, cg, S[S_T] + h)
         A[A_DVABS] += 0.5 * (abs(v_des - v) + abs(v_des_end - v_new)) * h
-        S[S_ISOC] += (_soc_ref(S, cp, p) - S[S_SOC]) * h
+        _integrate_soc_error(S, cp, p, _soc_ref(S, cp, p), h)
         S[S_T] += h
         S[S_TGEAR] += h
         S[S_TMODE] += h
@@ -1000,8 +1032,8 @@ def _launch(
                     fuel_c = interp2(maps, moff[M_FUEL], w_e, t_ice_c)
                     pdc = em_dc_power(t_em_c, w_em, maps, moff[M_EM_LOSS]) if t_em_c > 0.0 else 0.0
                     i_b = battery_current(pdc, ocv, r_b, p[P_ETA_BATT])
-                    if i_b > p[P_I_DIS_MAX]:
-                        continue
+                    if i_b > p[P_I_DIS_MAX] or (pdc > 0.0 and S[S_SOC] <= p[P_SOC_MIN]):
+                        continue  # C3: current limit and SOC window
                     cost = (
                         fuel_c * p[P_LHV]
                         + p_soc * lam * pdc / p[P_ETA_BATT]
@@ -1094,7 +1126,7 @@ def _launch(
         )
         v_des_end = v_des + a_des_blk * dt
         A[A_DVABS] += 0.5 * (abs(v_des - v) + abs(v_des_end - v_new)) * dt
-        S[S_ISOC] += (soc_ref - S[S_SOC]) * dt
+        _integrate_soc_error(S, cp, p, soc_ref, dt)
         S[S_T] += dt
         w_e = w_e_new
         S[S_WE] = w_e
@@ -1185,6 +1217,10 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
     resync = g_to % 2 == 0 and emg != g_to
     i_em_to = _ratio(p, g_to) * p[P_I_EM] if g_to % 2 == 0 else i_em_from
     t_em_hold = S[S_TEM] if em_on else 0.0
+    if (S[S_SOC] <= p[P_SOC_MIN] and t_em_hold > 0.0) or (
+        S[S_SOC] >= p[P_SOC_MAX] and t_em_hold < 0.0
+    ):
+        t_em_hold = 0.0  # SOC window (C3)
     t_em = t_em_hold
     i_em = i_em_from
     lam = S[S_LAM]
@@ -1315,7 +1351,7 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
         _em_batt_book(t_em, w_em_mid, w_em_blk, p_dc, i_b, ocv, h, S, A, p, em_on, False)
         v_des_end = v_des_now + a_des_blk * h
         A[A_DVABS] += 0.5 * (abs(v_des_now - v) + abs(v_des_end - v_new)) * h
-        S[S_ISOC] += (soc_ref - S[S_SOC]) * h
+        _integrate_soc_error(S, cp, p, soc_ref, h)
         S[S_T] += h
         w_e = w_e_new
         S[S_WE] = w_e
@@ -1408,7 +1444,7 @@ class CycleOptions:
         recuperate (:func:`expected_recuperation_J`) — our extension, so that the SOC comes
         back to its target when the car stops. 0 = the plain Eq. 4.45.
     recuperation_cap_pct : float
-        Upper limit of that offset [percentage points]. The defaults w = 0.9 and 9.2 pp were
+        Upper limit of that offset [percentage points]. The defaults w = 0.9 and 10.2 pp were
         calibrated once on WLTC 3b (end SOC without shooting, SOC excursion).
     regen_decel_mps2, regen_efficiency : float
         Deceleration [m/s^2] and wheel-to-battery efficiency [-] of that expectation.
@@ -1447,7 +1483,7 @@ class CycleOptions:
     em_candidates: int = 41
     p2_traction: float = 20.0
     recuperation_anticipation: float = 0.9
-    recuperation_cap_pct: float = 9.2
+    recuperation_cap_pct: float = 10.2
     soc_target_pct: float | None = None
     regen_decel_mps2: float = 1.0
     regen_efficiency: float = 0.8
