@@ -274,3 +274,21 @@ def test_electric_driving_does_not_brake_a_positive_request():
     tr = r.trace
     bad = (tr.brake_torque_Nm < -1e-6) & (tr.wheel_torque_request_Nm > 1.0)
     assert int(bad.sum()) == 0
+
+
+def test_traction_after_rolling_down_a_hill_couples_into_a_gear():
+    """A car that rolled down a -10 % slope to 15 m/s without traction used to start a
+    drive-off in first gear at 15 m/s (impulsive lock at 6870 rpm, 28 kJ of clutch heat,
+    speed 15 -> 12.4 m/s) with the motor at up to 30 000 rpm in 2nd. It is now coupled into
+    the shift-map gear, and the motor rides in an even gear within its speed limit."""
+    from driveoff_sim.params import default_vehicle
+
+    t = np.arange(0.0, 81.0)
+    v = np.minimum(t * 0.5, 15.0)
+    c = cycles.cycle_from_arrays("roll", t, v, np.where(t < 40.0, -10.0, 0.0))
+    r = cycle_sim.simulate(c, options=cycle_sim.CycleOptions(mode="hybrid"))
+    assert len(r.driveoffs) == 0
+    assert r.summary["clutch_heat_J"] < 2000.0
+    assert r.trace.engine_speed_rpm.max() < 3000.0
+    assert r.trace.em_speed_rpm.max() <= default_vehicle().em.max_speed_rpm
+    assert r.summary["dv_aca_mps"] < 0.05

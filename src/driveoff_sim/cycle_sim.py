@@ -423,6 +423,17 @@ def _em_gear(gear: int, v: float, p: np.ndarray) -> int:
 
 
 @nb.njit(cache=True)
+def _em_gear_open(v: float, p: np.ndarray) -> int:
+    """Even gear of the EM with both clutches open: 2nd, or the lowest even gear that keeps
+    the motor below 95 % of its maximum speed (rolling fast without traction)."""
+    w_wh = v / p[P_R_DYN]
+    for g in (2, 4, 6):
+        if w_wh * _ratio(p, g) * p[P_I_EM] <= 0.95 * p[P_W_EM_MAX]:
+            return g
+    return 6
+
+
+@nb.njit(cache=True)
 def _battery_step(
     p_dc: float,
     dt: float,
@@ -735,9 +746,27 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
         if mode == MODE_OPEN:
             # a drive-off starts when the cycle asks for traction and is not decelerating
             if t_req > 0.0 and v_des_next > 0.0 and v_des_next >= v_des:
-                S[S_DVIR] = dvir0
-                S[S_AFILT] = afilt0
-                return EV_LAUNCH, ntr, nsh
+                if v * _ratio(p, 1) / r < 1.02 * w_idle:
+                    S[S_DVIR] = dvir0
+                    S[S_AFILT] = afilt0
+                    return EV_LAUNCH, ntr, nsh
+                # rolling faster than first gear at idle (e.g. after rolling down a hill
+                # without traction): no drive-off from first gear, the engine is coupled
+                # into the shift-map gear (impulsive synchronisation from idle)
+                a_est = (v_des_next - v_des) / h + G * math.sin(grade)
+                g_new = map_gear(gmap, vg, ag, v, a_est)
+                while g_new > 1 and v * _ratio(p, g_new) / r < w_idle * 1.02:
+                    g_new -= 1
+                while g_new < 7 and v * _ratio(p, g_new) / r > p[P_W_ICE_MAX] * 0.95:
+                    g_new += 1
+                S[S_MODE] = MODE_LOCKED
+                mode = MODE_LOCKED
+                S[S_GEAR] = 0.0  # logged as an engagement from neutral
+                nsh = _impulsive_sync(S, A, p, g_new, SH, nsh)
+                S[S_TGEAR] = 0.0
+                gear = g_new
+                i_g = _ratio(p, gear)
+                m_eq = m_v + p[P_J_E] * i_g * i_g / (r * r)
         else:
             w_e1 = v * _ratio(p, 1) / r
             if gear == 1 and w_e1 < 1.02 * w_idle:
@@ -781,7 +810,7 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
         # ---- torque split
         v = S[S_V]
         w_wh = v / r
-        emg = 2 if mode == MODE_OPEN else _em_gear(gear, v, p)
+        emg = _em_gear_open(v, p) if mode == MODE_OPEN else _em_gear(gear, v, p)
         i_em = _ratio(p, emg) * p[P_I_EM]
         w_em = w_wh * i_em
         lam = _lambda(S, cp, p)
