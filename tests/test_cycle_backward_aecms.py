@@ -134,12 +134,16 @@ def test_split_soc_and_lambda_move_em_torque(veh):
     assert cheap > dear
 
 
-def test_split_picks_the_minimum_of_an_independent_cost_scan(veh):
-    """Brute-force the cost of Eq. 4.47 on a fine EM grid in Python: the kernel's choice is no worse."""
+@pytest.mark.parametrize("lam", [2.5, 8.0])
+def test_split_picks_the_minimum_of_an_independent_cost_scan(veh, lam):
+    """Brute-force the cost of Eq. 4.47 on a fine EM grid in Python: the kernel's choice is no
+    worse. The spinning motor's no-load loss belongs to every candidate, "EM idle" included
+    (it is booked at zero torque too); the kernel left it out of the idle candidate, which
+    biased the EMS against small motor torques."""
     from driveoff_sim.maps import M_DRAG, M_EM_LOSS, M_EM_TMAX, M_FUEL, M_OCV, interp1, interp2
 
     p, maps, moff = veh
-    t_req, soc, lam, w_ice, w_em = 250.0, 0.5, 2.5, 200.0, 600.0
+    t_req, soc, w_ice, w_em = 250.0, 0.5, 200.0, 600.0
     t_ice_k, t_em_k, _, cost_k = _split(veh, t_req, soc=soc, lam=lam)
     pen = aecms.penalty(soc, 0.5, 0.3, 0.7, 3.0)
 
@@ -153,7 +157,7 @@ def test_split_picks_the_minimum_of_an_independent_cost_scan(veh):
             t_ice = t_drag  # overrun: fuel cut, the brake takes the rest
         else:
             fuel = interp2(maps, moff[M_FUEL], w_ice, t_ice)
-        pdc = t_em * w_em + interp2(maps, moff[M_EM_LOSS], w_em, abs(t_em)) if t_em != 0 else 0.0
+        pdc = t_em * w_em + interp2(maps, moff[M_EM_LOSS], w_em, abs(t_em))
         e = pdc / 0.98 if pdc >= 0 else pdc * 0.98
         return fuel * 43000.0 + pen * lam * e + 0.5 * abs(t_ice) * w_ice
 
@@ -162,6 +166,13 @@ def test_split_picks_the_minimum_of_an_independent_cost_scan(veh):
     scan = min(cost(t) for t in np.linspace(-t_hi, t_hi, 41))
     assert interp1(maps, moff[M_OCV], 0.5) > 40.0
     assert cost_k == pytest.approx(min(scan, cost(0.0)), rel=1e-9)
+    # "EM idle" alone (one candidate): its cost carries the motor's no-load loss
+    only_idle = aecms.select_split(
+        t_req, 10.0, I3, I_EM2, w_ice, w_em, soc, lam, 0.0, True, True, p, maps, moff, 1
+    )
+    assert only_idle[1] == 0.0
+    assert interp2(maps, moff[M_EM_LOSS], w_em, 0.0) > 100.0
+    assert only_idle[3] == pytest.approx(cost(0.0), rel=1e-9)
 
 
 @settings(max_examples=80, deadline=None)

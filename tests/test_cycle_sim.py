@@ -238,7 +238,8 @@ def test_long_descent_keeps_lambda_positive_and_the_soc_window():
 
     r = cycle_sim.simulate(_graded_wltc(-30.0), options=cycle_sim.CycleOptions(mode="hybrid"))
     tr = r.trace
-    assert tr.equivalence_factor.min() >= cycle_sim.LAMBDA_MIN_FRACTION * 2.6 - 1e-9
+    lam0 = cycle_sim.CycleOptions().lambda0
+    assert tr.equivalence_factor.min() >= cycle_sim.LAMBDA_MIN_FRACTION * lam0 - 1e-9
     assert not ((tr.em_torque_Nm > 0.0) & (tr.brake_torque_Nm < 0.0)).any()
     b = default_vehicle().battery
     assert b.min_soc_pct - 0.05 <= tr.soc_pct.min() and tr.soc_pct.max() <= b.max_soc_pct + 0.05

@@ -284,8 +284,11 @@ def select_split(
                 brake = rest
         shortfall = t_wh_req - (t_wh_ice + t_wh_em + brake)
         p_dc = 0.0
-        if t_em != 0.0:
+        if em_ok:
+            # the spinning motor's no-load loss (standby, iron, windage) is booked at zero
+            # torque too, so it is part of every candidate's cost, as in the drive-off EMS
             p_dc = t_em * w_em + interp2_at(maps, moff[M_EM_LOSS], i_m, w_m, abs(t_em))
+        if t_em != 0.0:
             i_b = battery_current(p_dc, ocv, r_b, eta_b)
             if i_b > p[P_I_DIS_MAX] or i_b < -p[P_I_CHG_MAX]:
                 continue  # C3: hard constraint (Eq. 4.50)

@@ -1473,7 +1473,7 @@ class CycleOptions:
         recuperate (:func:`expected_recuperation_J`) — our extension, so that the SOC comes
         back to its target when the car stops. 0 = the plain Eq. 4.45.
     recuperation_cap_pct : float
-        Upper limit of that offset [percentage points]. The defaults w = 0.9 and 10.2 pp were
+        Upper limit of that offset [percentage points]. The defaults w = 0.9 and 10.1 pp were
         calibrated once on WLTC 3b (end SOC without shooting, SOC excursion).
     regen_decel_mps2, regen_efficiency : float
         Deceleration [m/s^2] and wheel-to-battery efficiency [-] of that expectation.
@@ -1489,7 +1489,7 @@ class CycleOptions:
     strategy: str = "a-ecms"
     dt_coarse_s: float = 0.5
     dt_fine_s: float = 0.001
-    lambda0: float = 2.6
+    lambda0: float = 2.2
     kp_lambda: float = 40.0
     ki_lambda: float = 0.05
     kp_bw: float = 0.6
@@ -1512,7 +1512,7 @@ class CycleOptions:
     em_candidates: int = 41
     p2_traction: float = 20.0
     recuperation_anticipation: float = 0.9
-    recuperation_cap_pct: float = 10.2
+    recuperation_cap_pct: float = 10.1
     soc_target_pct: float | None = None
     regen_decel_mps2: float = 1.0
     regen_efficiency: float = 0.8
