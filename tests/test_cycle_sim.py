@@ -293,3 +293,55 @@ def test_traction_after_rolling_down_a_hill_couples_into_a_gear():
     assert r.trace.engine_speed_rpm.max() < 3000.0
     assert r.trace.em_speed_rpm.max() <= default_vehicle().em.max_speed_rpm
     assert r.summary["dv_aca_mps"] < 0.05
+
+
+def test_upshift_late_in_a_long_cycle_finishes():
+    """The upshift's phase clock was S[S_T] - t0: past t = 2^15 s its 1e-12 s phase
+    boundaries fell below the clock's resolution and the preparation step stopped advancing
+    (an endless loop that Ctrl-C could not stop)."""
+    t = np.arange(0.0, 32861.0)
+    v = np.clip(t - 32800.0, 0.0, 16.7)
+    r = cycle_sim.simulate(
+        cycles.cycle_from_arrays("late", t, v), options=cycle_sim.CycleOptions(mode="conventional")
+    )
+    assert (r.shifts.phased == 1).sum() >= 3
+    assert r.summary["dv_aca_mps"] < 0.05
+
+
+def test_long_cycles_keep_every_shift_drive_off_and_trace_row():
+    """The kernels wrote into fixed buffers (2000 shifts, 500 drive-offs, a trace sized for
+    mostly coarse steps) and silently dropped the rest; the tables now hold every event and
+    add up to the summary."""
+    w = cycles.wltc3b()
+    n = 14  # about 2300 shifts
+    t = np.concatenate([w.time_s + k * (w.time_s[-1] + 1.0) for k in range(n)])
+    v = np.tile(w.speed_mps, n)
+    r = cycle_sim.simulate(
+        cycles.cycle_from_arrays("wltc x14", t, v),
+        options=cycle_sim.CycleOptions(mode="conventional"),
+    )
+    assert r.summary["shifts"] > 2000
+    assert len(r.shifts) == r.summary["shifts"]
+    assert r.trace.time_s.iloc[-1] == pytest.approx(t[-1], abs=1.0)
+    heat = r.shifts.heat_J.sum() + r.driveoffs.heat_J.sum()
+    assert heat == pytest.approx(r.summary["clutch_heat_J"], rel=1e-9)
+    # 600 stop-and-go drive-offs, mostly fine (1 ms, logged every 20 ms) phases
+    t2 = np.arange(0.0, 3600.0, 0.5)
+    v2 = np.clip(2.0 * np.sin(2.0 * np.pi * t2 / 6.0), 0.0, None)
+    r2 = cycle_sim.simulate(cycles.cycle_from_arrays("stop-go", t2, v2))
+    assert len(r2.driveoffs) == r2.summary["drive_offs"] > 500
+    assert r2.trace.time_s.iloc[-1] == pytest.approx(t2[-1], abs=1.0)
+    assert r2.trace.soc_pct.iloc[-1] == pytest.approx(r2.summary["soc_end_pct"], abs=0.01)
+
+
+def test_trace_dt_adds_up_to_the_cycle_and_integrates_the_fuel():
+    """dt_s of the first coarse row after a fine (slip) phase covered only the coarse step, so
+    sum(dt_s) fell short of the cycle (1799.19 s of WLTC 3b) and the fuel rate integrated to
+    1036.6 g instead of the summary's 1044.8 g."""
+    w = cycles.wltc3b()
+    r = cycle_sim.simulate(w, options=cycle_sim.CycleOptions(mode="conventional"))
+    tr = r.trace
+    assert tr.dt_s.sum() == pytest.approx(w.time_s[-1] - w.time_s[0], abs=0.6)
+    # (in hybrid mode the engine's spin-up fuel at re-coupling after electric driving is
+    # booked as a lump, outside the trace's fuel rate: 0.7 % of WLTC 3b)
+    assert (tr.fuel_rate_gps * tr.dt_s).sum() == pytest.approx(r.summary["fuel_g"], rel=0.002)

@@ -528,9 +528,13 @@ def _em_batt_book(
 
 @nb.njit(cache=True)
 def _log(TR: np.ndarray, ntr: int, row: np.ndarray) -> int:
+    """Append a trace row; its ``dt_s`` is the time since the previous row (the fine
+    phases log every n-th step, so their last steps belong to the next row)."""
     if ntr < TR.shape[0]:
         for j in range(N_TR):
             TR[ntr, j] = row[j]
+        if ntr > 0:
+            TR[ntr, 1] = row[0] - TR[ntr - 1, 0]
         return ntr + 1
     return ntr
 
@@ -1283,8 +1287,10 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
     t_on = 0.0
     fuel = 0.0
     w_em_mid = 0.0
+    # phase clock of its own: S[S_T] - t0 loses the 1e-12 s resolution the phase
+    # boundaries need once t > 2^15 s (the preparation step then stopped advancing)
+    tau = 0.0
     while not done:
-        tau = S[S_T] - t0
         v = S[S_V]
         if tau < t_prep - 1e-12:
             phase = 0
@@ -1382,6 +1388,7 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
         A[A_DVABS] += 0.5 * (abs(v_des_now - v) + abs(v_des_end - v_new)) * h
         _integrate_soc_error(S, cp, p, soc_ref, h)
         S[S_T] += h
+        tau += h
         w_e = w_e_new
         S[S_WE] = w_e
         k += 1
@@ -1406,7 +1413,7 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
             ntr = _log(TR, ntr, row)
         if phase == 2 and w_e <= v_new * i_t / r:
             done = True
-        if S[S_T] - t0 > t_prep + t_tt + 3.0 * t_sa:
+        if tau > t_prep + t_tt + 3.0 * t_sa:
             done = True
     # lock the on-coming clutch (any residual slip: momentum exchange, heat to the same shift)
     before = A[A_L_CL1] + A[A_L_CL2]
@@ -1745,10 +1752,17 @@ def simulate(
     x0 = S[S_X]
     ke0 = 0.5 * float(_m_vehicle(p)) * S[S_V] ** 2 + 0.5 * p[P_J_E] * S[S_WE] ** 2
     guard = 0
+    rows_per_s_fine = 1.0 / (opt.log_every_fine * 1e-3)
     while S[S_T] < t_end - 1e-9:
         guard += 1
-        if guard > 100_000:
+        if guard > 1_000_000:
             raise PsychodriveError("cycle simulation did not advance (internal event loop)")
+        # the kernels write into fixed buffers: make room for the longest next phase (a
+        # coarse phase to the end, or a 20 s drive-off / an upshift logged at the fine rate)
+        left = max(t_end - S[S_T], 0.0)
+        TR = _room(TR, ntr, int(left / opt.dt_coarse_s) + int(25.0 * rows_per_s_fine) + 16)
+        SH = _room(SH, nsh, int(left / 1.0) + 16)
+        DO = _room(DO, ndo, 4)
         ev, ntr, nsh = _coarse(
             S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gm, vg, ag
         )
@@ -1791,6 +1805,15 @@ def simulate(
     return _collect(
         cycle, opt, p, S, A, TR[:ntr], SH[:nsh], DO[:ndo], p_soc0, ke0, compute_s, t_start, x0
     )
+
+
+def _room(buf: np.ndarray, used: int, need: int) -> np.ndarray:
+    """``buf`` with at least ``need`` free rows after ``used`` (grown geometrically)."""
+    if buf.shape[0] - used >= need:
+        return buf
+    grown = np.zeros((max(2 * buf.shape[0], used + need), buf.shape[1]))
+    grown[:used] = buf[:used]
+    return grown
 
 
 def _collect(cycle, opt, p, S, A, TR, SH, DO, soc0, ke0, compute_s, t_start, x0) -> CycleResult:
