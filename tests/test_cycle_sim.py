@@ -113,9 +113,10 @@ def test_cli_cycle_soc_neutral(tmp_path):
 @pytest.mark.parametrize(
     ("args", "pattern"),
     [
-        (["--clutch-health", "3"], "clutch health"),
+        (["--clutch-health", "3"], "--clutch-health: expected 0..1.2"),
         (["--mode", "ev"], "--mode"),
-        (["--dt-coarse", "5"], "dt_coarse"),
+        (["--dt-coarse", "5"], "--dt-coarse: expected"),
+        (["--dt-fine", "1"], "--dt-fine: expected"),
     ],
 )
 def test_cli_cycle_bad_options(tmp_path, capsys, args, pattern):
@@ -345,3 +346,63 @@ def test_trace_dt_adds_up_to_the_cycle_and_integrates_the_fuel():
     # (in hybrid mode the engine's spin-up fuel at re-coupling after electric driving is
     # booked as a lump, outside the trace's fuel rate: 0.7 % of WLTC 3b)
     assert (tr.fuel_rate_gps * tr.dt_s).sum() == pytest.approx(r.summary["fuel_g"], rel=0.002)
+
+
+def test_cli_cycle_soc_neutral_survives_a_failing_comparison(tmp_path, capsys):
+    """On the urban slice the plain ECMS comparison cannot be made SOC-neutral; that used to
+    fail the whole command (exit 2, nothing written) though the requested A-ECMS run
+    converges. Now the requested run is written and the comparison is flagged."""
+    import json
+
+    from driveoff_sim.cli import main
+
+    main(["cycle", "urban", "--soc-neutral", "--out", str(tmp_path)])
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert abs(s["soc_end_pct"] - s["soc_start_pct"]) <= 0.05
+    assert any("ecms" in n for n in s["comparison_notes"])
+    assert "warning: comparison 'ecms'" in capsys.readouterr().err
+    # the reported compute time covers every shooting run, not only the last
+    assert s["compute_time_s"] > 2.0 * s["comparison"]["conventional"]["compute_time_s"] / max(
+        s["comparison"]["conventional"]["shooting_iterations"], 1
+    )
+
+
+def test_cli_cycle_writes_all_or_nothing_and_drops_stale_outputs(tmp_path):
+    import hashlib
+
+    from driveoff_sim.cli import main
+
+    out = tmp_path / "o"
+    main(["cycle", "urban", "--out", str(out)])
+    assert (out / "soc_ecms_vs_a_ecms.png").is_file()
+    # a second run without comparison: the first run's comparison figures must not linger
+    main(["cycle", "urban", "--mode", "conventional", "--no-compare", "--out", str(out)])
+    assert not (out / "ice_operating_points_hybrid.png").exists()
+    assert (out / "soc_ecms_vs_a_ecms.png").is_file()  # the conventional run's own SOC plot
+
+    def digest():
+        return {
+            p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in out.iterdir() if p.is_file()
+        }
+
+    before = digest()
+    (out / "em_operating_points.png").mkdir()  # a target the next run cannot replace
+    with pytest.raises(SystemExit) as exc:
+        main(["cycle", "wltc3b", "--out", str(out)])
+    assert exc.value.code == 2
+    after = digest()
+    after.pop("em_operating_points.png", None)
+    assert after == before  # trace, summary, ... are still the urban run's
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".o.stage-")]
+
+
+def test_cli_cycle_out_under_a_file_fails_before_simulating(tmp_path, capsys):
+    from driveoff_sim.cli import main
+
+    f = tmp_path / "f"
+    f.write_text("x")
+    with pytest.raises(SystemExit) as exc:
+        main(["cycle", "wltc3b", "--out", str(f / "sub")])
+    assert exc.value.code == 2
+    assert "is a file, not a folder" in capsys.readouterr().err
+    assert f.read_text() == "x"

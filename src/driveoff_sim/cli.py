@@ -283,6 +283,81 @@ def clutch_life_cmd(
         console.print(f"wrote {out_dir / 'clutch_life.json'}")
 
 
+#: Every file ``driveoff-sim cycle`` may write (a run removes the ones it did not produce,
+#: so that a folder never mixes two runs).
+CYCLE_OUTPUTS = (
+    "summary.json",
+    "trace.csv",
+    "shifts.csv",
+    "driveoffs.csv",
+    "ice_operating_points_conventional.png",
+    "ice_operating_points_hybrid.png",
+    "ice_distribution_hybrid_vs_conventional.png",
+    "em_operating_points.png",
+    "soc_ecms_vs_a_ecms.png",
+)
+
+
+def _check_out_dir(out_dir) -> None:
+    """Fail before any work if ``--out`` cannot be a folder."""
+    from pathlib import Path
+
+    p = Path(out_dir)
+    for q in (p, *p.parents):
+        if q.exists():
+            if not q.is_dir():
+                raise PsychodriveError(f"--out {p}: {q} is a file, not a folder")
+            break
+
+
+class _staged:
+    """Write a command's outputs into a staging folder beside ``out_dir``, then move them in.
+
+    Nothing in ``out_dir`` changes if writing fails; a target that is a folder is reported
+    before anything is moved; files of ``owned`` that this run did not produce are removed.
+    """
+
+    def __init__(self, out_dir, owned: tuple[str, ...]):
+        from pathlib import Path
+
+        self.out_dir = Path(out_dir)
+        self.owned = owned
+
+    def __enter__(self):
+        import tempfile
+        from pathlib import Path
+
+        _check_out_dir(self.out_dir)
+        self.out_dir.parent.mkdir(parents=True, exist_ok=True)
+        self.stage = Path(
+            tempfile.mkdtemp(prefix=f".{self.out_dir.name}.stage-", dir=self.out_dir.parent)
+        )
+        return self.stage
+
+    def __exit__(self, exc_type, exc, tb):
+        import os
+        import shutil
+
+        try:
+            if exc_type is not None:
+                return False
+            names = sorted(q.name for q in self.stage.iterdir())
+            for n in names:
+                if (self.out_dir / n).is_dir():
+                    raise PsychodriveError(
+                        f"cannot write {self.out_dir / n}: it is a folder (nothing was changed)"
+                    )
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+            for n in names:
+                os.replace(self.stage / n, self.out_dir / n)
+            for n in self.owned:
+                if n not in names and (self.out_dir / n).is_file():
+                    (self.out_dir / n).unlink()
+            return False
+        finally:
+            shutil.rmtree(self.stage, ignore_errors=True)
+
+
 def _cycle_vehicle(vehicle: str | None):
     from driveoff_sim.params import load_vehicle
 
@@ -335,6 +410,8 @@ def cycle_cmd(
     from driveoff_sim.fuel import soc_neutral as shoot
     from psychodrive._io import atomic_write_csv, atomic_write_json
 
+    out_dir = Path(out)
+    _check_out_dir(out_dir)
     cyc = get_cycle(cycle)
     veh = _cycle_vehicle(vehicle)
     opt = cycle_sim.CycleOptions(
@@ -344,21 +421,39 @@ def cycle_cmd(
         dt_fine_s=dt_fine,
         clutch_health=clutch_health,
     )
-    opt.validate()
+    opt.validate(
+        names={
+            "dt_coarse_s": "--dt-coarse",
+            "dt_fine_s": "--dt-fine",
+            "clutch_health": "--clutch-health",
+        }
+    )
 
     def run(o):
         return shoot(cyc, veh, o) if soc_neutral else cycle_sim.simulate(cyc, veh, o)
+
+    notes: list[str] = []
+
+    def run_comparison(label: str, o):
+        # a comparison the user did not ask for must not sink the requested run: if its
+        # shooting fails, the plain run is shown and the summary says so
+        try:
+            return run(o)
+        except PsychodriveError as exc:
+            if not soc_neutral:
+                raise
+            notes.append(f"comparison '{label}' is not SOC-neutral: {exc}")
+            return cycle_sim.simulate(cyc, veh, o)
 
     with console.status(f"simulating {cyc.name} ({mode}, {strategy})"):
         main_res = run(opt)
         runs = {mode: main_res, strategy: main_res} if mode == "hybrid" else {mode: main_res}
         if compare:
             other_mode = "conventional" if mode == "hybrid" else "hybrid"
-            runs[other_mode] = run(replace(opt, mode=other_mode))
+            runs[other_mode] = run_comparison(other_mode, replace(opt, mode=other_mode))
             if mode == "hybrid":
                 other = "ecms" if strategy == "a-ecms" else "a-ecms"
-                runs[other] = run(replace(opt, strategy=other))
-    out_dir = Path(out)
+                runs[other] = run_comparison(other, replace(opt, strategy=other))
     summary = dict(main_res.summary)
     summary["energy"] = main_res.energy
     if compare:
@@ -367,11 +462,22 @@ def cycle_cmd(
             for k, r in runs.items()
             if r is not main_res
         }
-    atomic_write_csv(out_dir / "trace.csv", main_res.trace)
-    atomic_write_csv(out_dir / "shifts.csv", main_res.shifts)
-    atomic_write_csv(out_dir / "driveoffs.csv", main_res.driveoffs)
-    cycle_sim.plot_cycle_figures(runs, out_dir, veh)
-    atomic_write_json(out_dir / "summary.json", summary)
+    if notes:
+        summary["comparison_notes"] = notes
+    with _staged(out_dir, CYCLE_OUTPUTS) as stage:
+        atomic_write_csv(stage / "trace.csv", main_res.trace)
+        atomic_write_csv(stage / "shifts.csv", main_res.shifts)
+        atomic_write_csv(stage / "driveoffs.csv", main_res.driveoffs)
+        cycle_sim.plot_cycle_figures(runs, stage, veh)
+        atomic_write_json(stage / "summary.json", summary)
+    for n in notes:
+        err_console.print(f"warning: {n}", highlight=False)
+    if main_res.summary["dv_aca_mps"] > 0.5:
+        err_console.print(
+            f"warning: the car could not follow the cycle (Δv_ACA "
+            f"{main_res.summary['dv_aca_mps']:.2f} m/s; see trace.csv v_des_mps vs v_mps)",
+            highlight=False,
+        )
     s = main_res.summary
     console.print(
         f"{cyc.name}: {s['distance_m'] / 1e3:.3f} km, Δv_ACA {s['dv_aca_mps']:.3f} m/s, "

@@ -1525,8 +1525,20 @@ class CycleOptions:
     regen_efficiency: float = 0.8
     em_drive: bool = True
 
-    def validate(self) -> None:
-        """Raise :class:`PsychodriveError` for an invalid option."""
+    def validate(self, names: dict[str, str] | None = None) -> None:
+        """Raise :class:`PsychodriveError` for an invalid option.
+
+        Parameters
+        ----------
+        names : dict, optional
+            How to name a field in the message (e.g. ``{"dt_fine_s": "--dt-fine"}`` for a
+            command-line option); default: the field name.
+        """
+        nm = dict(names or {})
+
+        def name(key: str) -> str:
+            return nm.get(key, key)
+
         if self.mode not in ("hybrid", "conventional"):
             raise PsychodriveError(
                 f"--mode: expected 'hybrid' or 'conventional', got {self.mode!r}"
@@ -1536,17 +1548,25 @@ class CycleOptions:
                 f"--strategy: expected 'a-ecms' or 'ecms', got {self.strategy!r}"
             )
         if not (0.01 <= self.dt_coarse_s <= 1.0):
-            raise PsychodriveError(f"dt_coarse: expected 0.01..1 s, got {self.dt_coarse_s}")
+            raise PsychodriveError(
+                f"{name('dt_coarse_s')}: expected 0.01..1 s, got {self.dt_coarse_s}"
+            )
         if not (1e-4 <= self.dt_fine_s <= 0.01):
-            raise PsychodriveError(f"dt_fine: expected 0.1..10 ms, got {self.dt_fine_s * 1e3} ms")
+            raise PsychodriveError(
+                f"{name('dt_fine_s')}: expected 0.0001..0.01 s (0.1..10 ms), got {self.dt_fine_s} s"
+            )
         if self.driveoff_app_pct is not None and not (0.0 < self.driveoff_app_pct <= 100.0):
-            raise PsychodriveError(f"APP: expected 0 < APP <= 100 %, got {self.driveoff_app_pct}")
+            raise PsychodriveError(
+                f"{name('driveoff_app_pct')}: expected 0 < APP <= 100 %, got {self.driveoff_app_pct}"
+            )
         if self.clutch_health is not None and not (0.0 <= self.clutch_health <= 1.2):
             raise PsychodriveError(
-                f"clutch health: expected 0..1.2 (E/E_life), got {self.clutch_health}"
+                f"{name('clutch_health')}: expected 0..1.2 (E/E_life), got {self.clutch_health}"
             )
         if self.soc_start_pct is not None and not (30.0 <= self.soc_start_pct <= 70.0):
-            raise PsychodriveError(f"start SOC: expected 30..70 %, got {self.soc_start_pct}")
+            raise PsychodriveError(
+                f"{name('soc_start_pct')}: expected 30..70 %, got {self.soc_start_pct}"
+            )
 
 
 SUMMARY_KEYS = (
@@ -2030,6 +2050,8 @@ def plot_cycle_figures(results: dict, out_dir, vehicle: Vehicle | None = None) -
         ax.set_title("EM operating points, hybrid mode (Fig. 4.23)")
         save(fig, "em_operating_points.png")
     soc_runs = [(k, results[k]) for k in ("a-ecms", "ecms") if k in results]
+    if not soc_runs:  # conventional only: the (flat) SOC of that run
+        soc_runs = list(results.items())[:1]
     if soc_runs:
         fig, ax = plt.subplots(figsize=(9, 4))
         for k, res in soc_runs:

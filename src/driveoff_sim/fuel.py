@@ -145,9 +145,12 @@ def soc_neutral(
     fs: list[float] = []
 
     fuels: list[float] = []
+    times: list[float] = []
 
     def done(it: int, x: float, r: CycleResult) -> CycleResult:
         r.summary["shooting_iterations"] = it
+        # the whole shooting, not only its last run
+        r.summary["compute_time_s"] = float(sum(times))
         r.summary["shooting_parameter"] = name
         r.summary["shooting_value"] = x
         r.extra["shooting_runs"] = pd.DataFrame({name: xs, "soc_error_pp": fs, "fuel_g": fuels})
@@ -162,6 +165,7 @@ def soc_neutral(
         xs.append(x)
         fs.append(f)
         fuels.append(r.summary["fuel_g"])
+        times.append(r.summary["compute_time_s"])
         return f, r
 
     # phase A: secant steps until the root is bracketed
