@@ -102,6 +102,13 @@ def test_csv_round_trip_kmh_and_grade(tmp_path):
         ("speed_kmh\n0\n", "missing column time_s"),
         ("time_s,speed_kmh,speed_kmh\n0,0,0\n1,1,1\n", "row 1: duplicate column"),
         ("time_s,speed_mps\n0,0\n1,abc\n", "row 3, column speed_mps: expected a number, got 'abc'"),
+        # blank lines are skipped but rows keep their file line numbers
+        (
+            "time_s,speed_kmh\n0,0\n\n\n1,5\n2,-3\n",
+            "row 6, column speed_kmh: expected a non-negative speed, got -3$",
+        ),
+        ("time_s,speed_kmh\n0,0\n\n1,x\n", "row 4, column speed_kmh: expected a number, got 'x'"),
+        ("time_s,speed_kmh\n0,0\n\n0,1\n", "row 4, column time_s: time must increase"),
     ],
 )
 def test_csv_errors_name_row_and_column(tmp_path, text, pattern):

@@ -95,12 +95,14 @@ def cycle_from_arrays(
     first_row: int = 1,
     speed_column: str = "speed",
     speed_unit_factor: float = 1.0,
+    row_numbers: np.ndarray | None = None,
 ) -> Cycle:
     """Validate arrays and build a :class:`Cycle` (time shifted to start at 0).
 
     ``first_row`` is the row number reported for sample 0 (a CSV reader passes 2: the
-    header is row 1); ``speed_column`` and ``speed_unit_factor`` name the speed column
-    and convert m/s back to its unit in messages (3.6 for ``speed_kmh``).
+    header is row 1), or ``row_numbers`` gives every sample's row (a file's line numbers
+    when it has blank lines); ``speed_column`` and ``speed_unit_factor`` name the speed
+    column and convert m/s back to its unit in messages (3.6 for ``speed_kmh``).
 
     Raises
     ------
@@ -113,6 +115,11 @@ def cycle_from_arrays(
     v = np.asarray(speed_mps, dtype=float)
     g = np.zeros_like(t) if grade_pct is None else np.asarray(grade_pct, dtype=float)
     where = source
+    rows = None if row_numbers is None else np.asarray(row_numbers)
+
+    def row(i: int) -> int:
+        return int(rows[i]) if rows is not None and i < rows.size else int(i + first_row)
+
     if t.ndim != 1 or t.shape != v.shape or t.shape != g.shape:
         raise InputError(f"{where}: time, speed and grade must be 1-D arrays of equal length")
     if t.size < 2:
@@ -120,40 +127,38 @@ def cycle_from_arrays(
     for arr, col in ((t, "time_s"), (v, speed_column), (g, "grade_pct")):
         bad = np.nonzero(~np.isfinite(arr))[0]
         if bad.size:
-            raise InputError(
-                f"{where}: row {bad[0] + first_row}, column {col}: expected a finite number"
-            )
+            raise InputError(f"{where}: row {row(bad[0])}, column {col}: expected a finite number")
     dt = np.diff(t)
     bad = np.nonzero(dt <= 0.0)[0]
     if bad.size:
         i = bad[0] + 1
         raise InputError(
-            f"{where}: row {i + first_row}, column time_s: time must increase strictly "
+            f"{where}: row {row(i)}, column time_s: time must increase strictly "
             f"(got {t[i]:g} s after {t[i - 1]:g} s)"
         )
     bad = np.nonzero(dt > MAX_GAP_S)[0]
     if bad.size:
         i = bad[0] + 1
         raise InputError(
-            f"{where}: row {i + first_row}, column time_s: gap of {dt[i - 1]:g} s after t = {t[i - 1]:g} s "
+            f"{where}: row {row(i)}, column time_s: gap of {dt[i - 1]:g} s after t = {t[i - 1]:g} s "
             f"(expected steps of at most {MAX_GAP_S:g} s)"
         )
     bad = np.nonzero(v < 0.0)[0]
     if bad.size:
         raise InputError(
-            f"{where}: row {bad[0] + first_row}, column {speed_column}: expected a non-negative "
+            f"{where}: row {row(bad[0])}, column {speed_column}: expected a non-negative "
             f"speed, got {v[bad[0]] * speed_unit_factor:g}"
         )
     bad = np.nonzero(v > MAX_SPEED_MPS)[0]
     if bad.size:
         raise InputError(
-            f"{where}: row {bad[0] + first_row}, column {speed_column}: {v[bad[0]] * 3.6:g} km/h exceeds "
+            f"{where}: row {row(bad[0])}, column {speed_column}: {v[bad[0]] * 3.6:g} km/h exceeds "
             f"{MAX_SPEED_MPS * 3.6:g} km/h"
         )
     bad = np.nonzero(np.abs(g) > MAX_GRADE_PCT)[0]
     if bad.size:
         raise InputError(
-            f"{where}: row {bad[0] + first_row}, column grade_pct: {g[bad[0]]:g} % outside ±{MAX_GRADE_PCT:g} %"
+            f"{where}: row {row(bad[0])}, column grade_pct: {g[bad[0]]:g} % outside ±{MAX_GRADE_PCT:g} %"
         )
     return Cycle(name=name, time_s=t - t[0], speed_mps=v.copy(), grade_pct=g.copy(), source=source)
 
@@ -243,11 +248,18 @@ def load_cycle_csv(path: str | Path) -> Cycle:
         # read once: pandas parses the text, the csv module sees the header unmangled
         # (pandas renames a repeated column to "name.1")
         text = path.read_text(encoding="utf-8")
-        df = pd.read_csv(io.StringIO(text), dtype=str, keep_default_na=False)
+        df = pd.read_csv(
+            io.StringIO(text), dtype=str, keep_default_na=False, skip_blank_lines=False
+        )
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: not a readable CSV file ({exc})") from None
+        msg = " ".join(str(exc).split())
+        raise InputError(f"{path}: not a readable CSV file ({msg})") from None
     cols = [c.strip() for c in df.columns]
     df.columns = cols
+    # blank lines are skipped, but rows keep their line numbers (header = row 1)
+    keep = ~(df.apply(lambda c: c.str.strip()).eq("").all(axis=1)).to_numpy()
+    lines = np.arange(2, 2 + len(df))[keep]
+    df = df[keep].reset_index(drop=True)
     header = [h.strip() for h in next(csv.reader(io.StringIO(text)), [])]
     dupes = sorted({h for h in header if header.count(h) > 1})
     if dupes:
@@ -273,7 +285,9 @@ def load_cycle_csv(path: str | Path) -> Cycle:
             r = int(bad[0])
             shown = raw.iloc[r]
             what = "an empty cell" if shown == "" else f"{shown!r}"
-            raise InputError(f"{path}: row {r + 2}, column {col}: expected a number, got {what}")
+            raise InputError(
+                f"{path}: row {int(lines[r])}, column {col}: expected a number, got {what}"
+            )
         values[col] = num.to_numpy(float)
     speed = values[speed_col] / (3.6 if has_kmh else 1.0)
     return cycle_from_arrays(
@@ -283,6 +297,7 @@ def load_cycle_csv(path: str | Path) -> Cycle:
         values.get("grade_pct"),
         source=str(path),
         first_row=2,
+        row_numbers=lines,
         speed_column=speed_col,
         speed_unit_factor=3.6 if has_kmh else 1.0,
     )
