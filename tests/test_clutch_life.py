@@ -141,3 +141,46 @@ def test_cli_clutch_life_bad_input_exits_2(tmp_path):
         main(["clutch-life", "--drive-offs-per-km", "5", "--out", str(tmp_path)])
     assert exc.value.code == 2
     assert not (tmp_path / "clutch_life.json").exists()
+
+
+def test_rul_on_the_run_in_branch_uses_the_design_mileage():
+    """Above the run-in peak the health is E / E_life,nominal; E_life must follow the
+    user's design mileage (it stayed at 250 000 km)."""
+    est = cl.remaining_useful_life(1.0, 1e8, lifetime_km=100_000.0)
+    e_life = 100_000.0 * cl.HEAT_PER_KM_J
+    assert est.phase == "run-in"
+    assert est.lifetime_energy_J == pytest.approx(e_life)
+    assert est.health == pytest.approx(1e8 / e_life)
+    assert est.remaining_km == pytest.approx((e_life - 1e8) / cl.HEAT_PER_KM_J)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--heat-per-driveoff-kj", "-10"], "--heat-per-driveoff-kj: expected > 0, got -10"),
+        (["--slope", "1e-3", "--energy-kj", "-5000"], "--energy-kj: expected > 0, got -5000"),
+        (["--km-per-year", "0"], "--km-per-year: expected > 0, got 0"),
+        (["--em-heat-reduction", "120"], "--em-heat-reduction: expected >= 0 and <= 100"),
+        (["--drive-offs-per-day", "-1"], "--drive-offs-per-day: expected >= 0, got -1"),
+    ],
+)
+def test_cli_clutch_life_errors_name_the_option_in_its_unit(tmp_path, capsys, args, message):
+    from driveoff_sim.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["clutch-life", *args, "--out", str(tmp_path / "o")])
+    assert exc.value.code == 2
+    out = capsys.readouterr()
+    assert message in out.err
+    assert "lifetime" not in out.out  # nothing printed as a result before the error
+    assert not (tmp_path / "o").exists()
+
+
+def test_cli_clutch_life_out_under_a_file_fails_before_any_result(tmp_path, capsys):
+    from driveoff_sim.cli import main
+
+    f = tmp_path / "f"
+    f.write_text("x")
+    with pytest.raises(SystemExit):
+        main(["clutch-life", "--out", str(f / "sub")])
+    assert "lifetime" not in capsys.readouterr().out

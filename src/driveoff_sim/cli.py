@@ -238,8 +238,35 @@ def clutch_life_cmd(
     ] = None,
 ) -> None:
     """Clutch ageing: lifetime share of drive-off heat (5.2.1) and remaining useful life (4.3.2)."""
+    import math
+
     from driveoff_sim import clutch_life as cl
     from psychodrive._io import atomic_write_json
+
+    # options are checked here, in the units the user typed
+    for opt_name, val, lo, hi, strict in (
+        ("--km-per-year", km_per_year, 0.0, math.inf, True),
+        ("--heat-per-driveoff-kj", heat_per_driveoff_kj, 0.0, math.inf, True),
+        ("--heat-per-km-kj", heat_per_km_kj, 0.0, math.inf, True),
+        ("--lifetime-km", lifetime_km, 0.0, math.inf, True),
+        ("--em-heat-reduction", em_heat_reduction, 0.0, 100.0, False),
+        ("--drive-offs-per-day", drive_offs_per_day, 0.0, math.inf, False),
+        ("--drive-offs-per-km", drive_offs_per_km, 0.0, math.inf, False),
+        ("--energy-kj", energy_kj, 0.0, math.inf, True),
+        ("--slope", slope, -math.inf, math.inf, False),
+    ):
+        if val is None:
+            continue
+        ok = math.isfinite(val) and (val > lo if strict else val >= lo) and val <= hi
+        if not ok:
+            rng = f"{'>' if strict else '>='} {lo:g}" + (
+                "" if hi == math.inf else f" and <= {hi:g}"
+            )
+            if lo == -math.inf:
+                rng = "a finite number"
+            raise PsychodriveError(f"{opt_name}: expected {rng}, got {val:g}")
+    if out is not None:
+        _check_out_dir(out)
 
     share = cl.lifetime_share(
         km_per_year=km_per_year,
@@ -258,7 +285,7 @@ def clutch_life_cmd(
         raise PsychodriveError("--slope and --energy-kj go together (both or neither)")
     if slope is not None and energy_kj is not None:
         result["remaining_useful_life"] = cl.remaining_useful_life(
-            slope, energy_kj * 1e3, heat_per_km_J=heat_per_km_kj * 1e3
+            slope, energy_kj * 1e3, heat_per_km_J=heat_per_km_kj * 1e3, lifetime_km=lifetime_km
         ).as_dict()
     console.print(f"drive-offs per km        {share.drive_offs_per_km:.4f}")
     console.print(f"drive-off share of heat  {share.driveoff_share_pct:.2f} %")

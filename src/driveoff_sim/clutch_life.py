@@ -319,7 +319,10 @@ class RulEstimate:
 
 
 def remaining_useful_life(
-    slope_per_rad_s: float, energy_J: float, heat_per_km_J: float = HEAT_PER_KM_J
+    slope_per_rad_s: float,
+    energy_J: float,
+    heat_per_km_J: float = HEAT_PER_KM_J,
+    lifetime_km: float = LIFETIME_KM,
 ) -> RulEstimate:
     """Extrapolate the remaining useful life from a measured CoF slope and energy (4.3.2).
 
@@ -338,6 +341,9 @@ def remaining_useful_life(
         Cumulative dissipated energy so far [J], > 0.
     heat_per_km_J : float
         Expected future heat per km [J/km], to express the remainder in km.
+    lifetime_km : float
+        Design mileage [km]: with ``heat_per_km_J`` the nominal lifetime energy used on the
+        (ambiguous) run-in branch.
     """
     from scipy.optimize import brentq
 
@@ -349,7 +355,7 @@ def remaining_useful_life(
     s = cof_slope(xs)
     k = int(np.argmax(s))
     if slope_per_rad_s >= s[k]:
-        e_life = lifetime_energy_J(heat_per_km_J=heat_per_km_J)
+        e_life = lifetime_energy_J(lifetime_km=lifetime_km, heat_per_km_J=heat_per_km_J)
         x = energy_J / e_life
         phase = "run-in"
     elif slope_per_rad_s <= s[-1]:
