@@ -160,3 +160,24 @@ def test_load_point_upshifting_at_least_threefold(upshift_case):
     charging = tab.em_torque_with_em_Nm < -1.0
     ratio = tab.heat_with_em_J / tab.heat_without_em_J
     assert ratio[charging].max() >= 3.0
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--lpu-acc", "-1"], "--lpu-acc: expected an acceleration in (0, 5] m/s^2, got -1"),
+        (["--acc", "0"], "--acc: expected an acceleration"),
+        (["--soc-start", "90"], "--soc-start: expected a SOC of 30..70 %, got 90"),
+        (["--lpu-soc-start", "20"], "--lpu-soc-start: expected a SOC of 30..70 %, got 20"),
+    ],
+)
+def test_cli_upshift_errors_name_the_option_before_simulating(tmp_path, capsys, args, message):
+    """--lpu-acc was reported as --acc, and the SOC options as 'start SOC' after the first
+    2 s run."""
+    from driveoff_sim.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["upshift", *args, "--out", str(tmp_path / "o")])
+    assert exc.value.code == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()

@@ -600,19 +600,39 @@ def upshift_cmd(
 ) -> None:
     """Clutch heat of sequential upshifts with and without EM (Table 5.6) and the
     load-point-upshifting case: OUT/upshifts.csv, OUT/load_point_upshift.csv."""
+    import math
     from pathlib import Path
 
     from driveoff_sim.shifting import upshift_study
     from psychodrive._io import atomic_write_csv
 
+    out_dir = Path(out)
+    _check_out_dir(out_dir)
+    for opt_name, val in (("--acc", acc), ("--lpu-acc", lpu_acc)):
+        if not (math.isfinite(val) and 0.0 < val <= 5.0):
+            raise PsychodriveError(
+                f"{opt_name}: expected an acceleration in (0, 5] m/s^2, got {val:g}"
+            )
+    for opt_name, val in (("--soc-start", soc_start), ("--lpu-soc-start", lpu_soc_start)):
+        if not (math.isfinite(val) and 30.0 <= val <= 70.0):
+            raise PsychodriveError(f"{opt_name}: expected a SOC of 30..70 %, got {val:g}")
     veh = _cycle_vehicle(vehicle)
     with console.status("simulating upshift runs"):
-        tab, _ = upshift_study(acc, vehicle=veh, soc_start_pct=soc_start)
+        tab, res = upshift_study(acc, vehicle=veh, soc_start_pct=soc_start)
         lpu, _ = upshift_study(lpu_acc, vehicle=veh, soc_start_pct=lpu_soc_start)
-    out_dir = Path(out)
-    atomic_write_csv(out_dir / "upshifts.csv", tab)
-    atomic_write_csv(out_dir / "load_point_upshift.csv", lpu)
+    with _staged(out_dir, ("upshifts.csv", "load_point_upshift.csv")) as stage:
+        atomic_write_csv(stage / "upshifts.csv", tab)
+        atomic_write_csv(stage / "load_point_upshift.csv", lpu)
     for _, r in tab.iterrows():
+        if math.isnan(r.heat_without_em_J) or math.isnan(r.heat_with_em_J):
+            top = int(max(res[False].trace.gear.max(), res[True].trace.gear.max()))
+            console.print(
+                f"into gear {int(r.gear)} ({r.clutch}): no power-on upshift into this gear in "
+                f"the run (highest gear reached {top}; Δv_ACA without EM "
+                f"{res[False].summary['dv_aca_mps']:.2f} m/s) -- NaN in the table",
+                highlight=False,
+            )
+            continue
         console.print(
             f"into gear {int(r.gear)} ({r.clutch}): {r.heat_without_em_J:7.1f} J without EM, "
             f"{r.heat_with_em_J:7.1f} J with EM",
