@@ -406,3 +406,23 @@ def test_cli_cycle_out_under_a_file_fails_before_simulating(tmp_path, capsys):
     assert exc.value.code == 2
     assert "is a file, not a folder" in capsys.readouterr().err
     assert f.read_text() == "x"
+
+
+def test_vehicle_file_road_grade_applies_to_the_cycle(tmp_path):
+    """[vehicle] road_grade_pct (a drive-off scenario key) was ignored by the cycle model;
+    it now adds to the cycle's grade: the same result as the grade in the cycle file."""
+    from driveoff_sim.params import load_vehicle
+
+    f = tmp_path / "hill.toml"
+    f.write_text("[vehicle]\nroad_grade_pct = 5.0\n")
+    u = cycles.urban()
+    opt = cycle_sim.CycleOptions(mode="conventional")
+    a = cycle_sim.simulate(u, load_vehicle(f), opt)
+    graded = cycles.cycle_from_arrays("u5", u.time_s, u.speed_mps, np.full_like(u.speed_mps, 5.0))
+    b = cycle_sim.simulate(graded, None, opt)
+    assert a.energy["grade_work_J"] > 1e5
+    assert a.summary["fuel_g"] == pytest.approx(b.summary["fuel_g"], rel=1e-9)
+    f.write_text("[vehicle]\nroad_grade_pct = 25.0\n")
+    steep = cycles.cycle_from_arrays("u10", u.time_s, u.speed_mps, np.full_like(u.speed_mps, 10.0))
+    with pytest.raises(PsychodriveError, match="road_grade_pct = 25 % plus the cycle's grade"):
+        cycle_sim.simulate(steep, load_vehicle(f), opt)

@@ -1732,7 +1732,13 @@ def simulate(
     gm, vg, ag = _shift_map(veh, p, maps, moff, opt)
     ct = np.ascontiguousarray(cycle.time_s, dtype=float)
     cv = np.ascontiguousarray(cycle.speed_mps, dtype=float)
-    cg = np.ascontiguousarray(cycle.grade_pct, dtype=float)
+    # the vehicle file's road grade (a drive-off scenario key) adds to the cycle's grade
+    cg = np.ascontiguousarray(cycle.grade_pct + veh.vehicle.road_grade_pct, dtype=float)
+    if veh.vehicle.road_grade_pct != 0.0 and np.abs(cg).max() > 30.0:
+        raise PsychodriveError(
+            f"road grade: the vehicle file's road_grade_pct = {veh.vehicle.road_grade_pct:g} % plus the "
+            f"cycle's grade reaches {np.abs(cg).max():g} % (expected within ±30 %)"
+        )
     t_end = float(ct[-1])
     S = np.zeros(N_S)
     A = np.zeros(N_A)
