@@ -148,3 +148,13 @@ def test_a_negative_speed_anywhere_is_rejected_with_its_row(speeds, pos, neg):
     v[k] = neg
     with pytest.raises(InputError, match=f"row {k + 1}, column speed"):
         cycles.cycle_from_arrays("x", np.arange(v.size, dtype=float), v)
+
+
+def test_cycle_argument_errors_for_folders_and_empty_names(tmp_path):
+    (tmp_path / "trace.csv").mkdir()
+    with pytest.raises(InputError, match="is a folder; expected a cycle CSV file"):
+        cycles.get_cycle(str(tmp_path / "trace.csv"))
+    with pytest.raises(InputError, match="is a folder"):
+        cycles.get_cycle(str(tmp_path))
+    with pytest.raises(InputError, match="cycle '': expected 'wltc3b', 'urban'"):
+        cycles.get_cycle("")

@@ -569,7 +569,7 @@ def fuel_improvement_cmd(
     )
     for _, r in table.iterrows():
         line = (
-            f"APP {r.app_pct:4.0f} %: drive-off saving {r.driveoff_fuel_saving_g:6.2f} g, electric "
+            f"APP {r.app_pct:4g} %: drive-off saving {r.driveoff_fuel_saving_g:6.2f} g, electric "
             f"{r.electric_energy_J / 1e3:6.2f} kJ, recharge {r.recharge_fuel_g:6.2f} g → effective "
             f"{r.effective_fuel_saving_g:+6.2f} g ({r.conversion_g_per_kJ:.3f} g/kJ)"
         )

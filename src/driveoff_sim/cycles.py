@@ -242,6 +242,8 @@ def load_cycle_csv(path: str | Path) -> Cycle:
         row 1, as in ``psychodrive ingest``) and column, with values in the file's units.
     """
     path = Path(path)
+    if path.is_dir():
+        raise InputError(f"{path}: is a folder; expected a cycle CSV file")
     if not path.is_file():
         raise InputError(f"{path}: cycle file not found")
     try:
@@ -306,6 +308,8 @@ def load_cycle_csv(path: str | Path) -> Cycle:
 def get_cycle(spec: str) -> Cycle:
     """Resolve a CLI cycle argument: ``wltc3b``, ``urban``, or a CSV path."""
     key = spec.strip().lower()
+    if not key:
+        raise InputError("cycle '': expected 'wltc3b', 'urban' or the path of a CSV file")
     if key in ("wltc3b", "wltc", "wltc_class3b"):
         return wltc3b()
     if key == "urban":
