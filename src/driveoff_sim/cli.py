@@ -549,6 +549,8 @@ def fuel_improvement_cmd(
     for a in apps:
         if not (0.0 < a <= 100.0):
             raise PsychodriveError(f"--app {a:g}: expected a pedal position in (0, 100] %")
+    out_dir = Path(out)
+    _check_out_dir(out_dir)
     veh = _cycle_vehicle(vehicle)
     t0 = time.perf_counter()
     with Progress(console=console, transient=True) as prog:
@@ -556,17 +558,24 @@ def fuel_improvement_cmd(
         res = fuel.fuel_improvement(
             tuple(apps), veh, start_stop=start_stop, progress=lambda _m: prog.advance(task)
         )
-    out_dir = Path(out)
     table = res.table
     # with --start-stop the credited figures join the columns (and the printout)
     ss_cols = ["start_stop_credit_g", "effective_fuel_saving_start_stop_g"] if start_stop else []
-    atomic_write_csv(out_dir / "fuel_improvement.csv", table[[*fuel.FUEL_COLUMNS, *ss_cols]])
-    atomic_write_csv(out_dir / "fuel_improvement_details.csv", table)
-    fuel.plot_fuel_improvement(table, res.details, out_dir)
-    atomic_write_json(
-        out_dir / "fuel_improvement.json",
-        {"compute_time_s": time.perf_counter() - t0, **res.details},
+    owned = (
+        "fuel_improvement.csv",
+        "fuel_improvement_details.csv",
+        "fuel_improvement.json",
+        "fuel_improvement.png",
+        "driveoff_energy_flows.png",
     )
+    with _staged(out_dir, owned) as stage:
+        atomic_write_csv(stage / "fuel_improvement.csv", table[[*fuel.FUEL_COLUMNS, *ss_cols]])
+        atomic_write_csv(stage / "fuel_improvement_details.csv", table)
+        fuel.plot_fuel_improvement(table, res.details, stage)
+        atomic_write_json(
+            stage / "fuel_improvement.json",
+            {"compute_time_s": time.perf_counter() - t0, **res.details},
+        )
     for _, r in table.iterrows():
         line = (
             f"APP {r.app_pct:4g} %: drive-off saving {r.driveoff_fuel_saving_g:6.2f} g, electric "
