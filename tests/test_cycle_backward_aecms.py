@@ -165,7 +165,15 @@ def test_split_picks_the_minimum_of_an_independent_cost_scan(veh, lam):
     assert t_hi == pytest.approx(25.0, abs=0.01)
     scan = min(cost(t) for t in np.linspace(-t_hi, t_hi, 41))
     assert interp1(maps, moff[M_OCV], 0.5) > 40.0
-    assert cost_k == pytest.approx(min(scan, cost(0.0)), rel=1e-9)
+    # the exact candidate: the motor meets the request with the engine fuel-cut at drag
+    rest_em = t_req - _wheel(t_drag, I3)
+    t_exact = rest_em / (0.95 * I_EM2) if rest_em >= 0 else rest_em * 0.95 / I_EM2
+    exact = np.inf
+    if abs(t_exact) < t_hi:
+        e_ex = t_exact * w_em + interp2(maps, moff[M_EM_LOSS], w_em, abs(t_exact))
+        e_ex = e_ex / 0.98 if e_ex >= 0 else e_ex * 0.98
+        exact = pen * lam * e_ex + 0.5 * abs(t_drag) * w_ice
+    assert cost_k == pytest.approx(min(scan, cost(0.0), exact), rel=1e-9)
     # "EM idle" alone (one candidate): its cost carries the motor's no-load loss
     only_idle = aecms.select_split(
         t_req, 10.0, I3, I_EM2, w_ice, w_em, soc, lam, 0.0, True, True, p, maps, moff, 1
@@ -183,3 +191,30 @@ def test_time_of_arrival_is_bounded_and_signed_like_the_distance(dv, d_vir, a_ma
     if abs(d_vir) >= 0.05 and dv != 0.0:
         assert a == 0.0 or np.sign(a) == np.sign(d_vir)
         assert a == pytest.approx(float(np.clip(dv * dv / d_vir, -a_max, a_max)))
+
+
+def test_exact_candidate_is_not_lost_to_rounding(veh):
+    """The exact candidate puts the engine at its drag torque; rounding around t_ice_lo used
+    to drop it (brake ~ -1e-13 counted as motoring against the brake) or fuel it at drag, so
+    the chosen motor torque jumped by > 1 N m for request changes of 1e-9 N m (94 of 5000
+    random operating points)."""
+    from driveoff_sim.maps import M_DRAG, interp1
+
+    p, maps, moff = veh
+    rng = np.random.default_rng(1)
+    jumps = 0
+    for _ in range(600):
+        w_ice = rng.uniform(90.0, 400.0)
+        w_em = w_ice * I_EM2 / I3
+        t_req = rng.uniform(0.0, 300.0)
+        soc = rng.uniform(0.45, 0.65)
+        t_lo = interp1(maps, moff[M_DRAG], w_ice)
+        tem = [
+            aecms.select_split(
+                t_req + k * 1e-9, 10.0, I3, I_EM2, w_ice, w_em, soc, 2.2, t_lo, True, True,
+                p, maps, moff, 41,
+            )[1]
+            for k in range(6)
+        ]  # fmt: skip
+        jumps += max(tem) - min(tem) > 1.0
+    assert jumps == 0

@@ -393,7 +393,7 @@ def test_cli_cycle_writes_all_or_nothing_and_drops_stale_outputs(tmp_path):
     after = digest()
     after.pop("em_operating_points.png", None)
     assert after == before  # trace, summary, ... are still the urban run's
-    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".o.stage-")]
+    assert not [p for p in out.iterdir() if p.name.startswith(".stage-")]
 
 
 def test_cli_cycle_out_under_a_file_fails_before_simulating(tmp_path, capsys):
@@ -426,3 +426,53 @@ def test_vehicle_file_road_grade_applies_to_the_cycle(tmp_path):
     steep = cycles.cycle_from_arrays("u10", u.time_s, u.speed_mps, np.full_like(u.speed_mps, 10.0))
     with pytest.raises(PsychodriveError, match="road_grade_pct = 25 % plus the cycle's grade"):
         cycle_sim.simulate(steep, load_vehicle(f), opt)
+
+
+def test_cli_cycle_out_on_another_file_system(tmp_path):
+    """The staging folder lives inside --out: moving into a folder on another file system
+    (a symlink to /dev/shm, a bind mount) failed with EXDEV after the whole simulation."""
+    import os
+    from pathlib import Path
+
+    from driveoff_sim.cli import main
+
+    shm = Path("/dev/shm")
+    if not shm.is_dir() or os.stat(shm).st_dev == os.stat(tmp_path).st_dev:
+        pytest.skip("no second file system to write to")
+    target = Path(os.path.realpath(shm)) / f"psychodrive-test-{os.getpid()}"
+    target.mkdir()
+    try:
+        link = tmp_path / "link"
+        link.symlink_to(target)
+        main(["cycle", "urban", "--no-compare", "--out", str(link)])
+        assert (target / "summary.json").is_file()
+        assert not [p for p in target.iterdir() if p.name.startswith(".stage-")]
+    finally:
+        import shutil
+
+        shutil.rmtree(target, ignore_errors=True)
+
+
+def test_cli_cycle_failed_write_leaves_no_new_folders(tmp_path, monkeypatch):
+    from driveoff_sim import cycle_sim as cs
+    from driveoff_sim.cli import main
+
+    def broken(*a, **k):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(cs, "plot_cycle_figures", broken)
+    with pytest.raises(SystemExit) as exc:
+        main(["cycle", "urban", "--no-compare", "--out", str(tmp_path / "a" / "b" / "c")])
+    assert exc.value.code == 2
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_cli_out_through_a_broken_symlink_fails_first(tmp_path, capsys):
+    from driveoff_sim.cli import main
+
+    (tmp_path / "dang").symlink_to(tmp_path / "nowhere" / "zzz")
+    with pytest.raises(SystemExit) as exc:
+        main(["clutch-life", "--out", str(tmp_path / "dang" / "x")])
+    assert exc.value.code == 2
+    out = capsys.readouterr()
+    assert "broken symbolic link" in out.err and "lifetime" not in out.out

@@ -158,3 +158,12 @@ def test_cycle_argument_errors_for_folders_and_empty_names(tmp_path):
         cycles.get_cycle(str(tmp_path))
     with pytest.raises(InputError, match="cycle '': expected 'wltc3b', 'urban'"):
         cycles.get_cycle("")
+
+
+def test_blank_lines_above_the_header_are_skipped_and_counted(tmp_path):
+    p = _write(tmp_path, "\n\ntime_s,speed_kmh\n0,0\n1,2\n2,3\n")
+    c = cycles.load_cycle_csv(p)
+    assert np.allclose(c.speed_mps * 3.6, [0, 2, 3])
+    p = _write(tmp_path, "\n \ntime_s,speed_kmh\n0,0\n1,-2\n")
+    with pytest.raises(InputError, match="row 5, column speed_kmh"):
+        cycles.load_cycle_csv(p)

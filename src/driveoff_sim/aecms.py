@@ -269,9 +269,15 @@ def select_split(
         fuel = 0.0
         if ice_connected:
             t_ice = shaft_from_wheel(rest, i_gear, eta_tr)
-            if t_ice < t_ice_lo:
+            if k == n + 1 and abs(t_em) < t_em_hi:
+                # the exact candidate puts the engine at its drag torque by construction:
+                # fuel cut, no brake (not left to rounding around t_ice_lo)
                 t_ice = t_ice_lo
-                brake = rest - wheel_from_shaft(t_ice, i_gear, eta_tr)
+            if t_ice <= t_ice_lo + 1e-9:
+                t_ice = t_ice_lo
+                brake = min(rest - wheel_from_shaft(t_ice, i_gear, eta_tr), 0.0)
+                if brake > -1e-9:
+                    brake = 0.0
             else:
                 if t_ice > t_ice_hi:
                     t_ice = t_ice_hi
@@ -280,7 +286,7 @@ def select_split(
         else:
             t_ice = 0.0
             t_wh_ice = 0.0
-            if rest < 0.0:
+            if rest < -1e-9:
                 brake = rest
         shortfall = t_wh_req - (t_wh_ice + t_wh_em + brake)
         p_dc = 0.0

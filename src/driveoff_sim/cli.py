@@ -325,23 +325,32 @@ CYCLE_OUTPUTS = (
 )
 
 
-def _check_out_dir(out_dir) -> None:
-    """Fail before any work if ``--out`` cannot be a folder."""
+def _check_out_dir(out_dir, owned: tuple[str, ...] = ()) -> None:
+    """Fail before any work if ``--out`` cannot be a folder or a file it will hold is a folder."""
     from pathlib import Path
 
     p = Path(out_dir)
     for q in (p, *p.parents):
+        if q.is_symlink() and not q.exists():
+            raise PsychodriveError(f"--out {p}: {q} is a broken symbolic link")
         if q.exists():
             if not q.is_dir():
                 raise PsychodriveError(f"--out {p}: {q} is a file, not a folder")
             break
+    for n in owned:
+        if (p / n).is_dir():
+            raise PsychodriveError(f"cannot write {p / n}: it is a folder")
 
 
 class _staged:
-    """Write a command's outputs into a staging folder beside ``out_dir``, then move them in.
+    """Write a command's outputs into a staging folder inside ``out_dir``, then move them in.
 
-    Nothing in ``out_dir`` changes if writing fails; a target that is a folder is reported
-    before anything is moved; files of ``owned`` that this run did not produce are removed.
+    The staging folder lives in ``out_dir`` itself, so the moves never cross file systems
+    and need no write access to its parent. Nothing in ``out_dir`` changes if writing fails
+    (folders this run created are removed again); a target that is a folder is reported
+    before anything is moved; ``summary.json`` is moved last, so an interrupted move leaves
+    no summary of a mixed folder; files of ``owned`` that this run did not produce are
+    removed.
     """
 
     def __init__(self, out_dir, owned: tuple[str, ...]):
@@ -352,19 +361,27 @@ class _staged:
 
     def __enter__(self):
         import tempfile
+
+        _check_out_dir(self.out_dir, self.owned)
+        missing = []
+        q = self.out_dir
+        while not q.exists():
+            missing.append(q)
+            if q.parent == q:
+                break
+            q = q.parent
+        self.created = missing  # deepest first
+        self.out_dir.mkdir(parents=True, exist_ok=True)
         from pathlib import Path
 
-        _check_out_dir(self.out_dir)
-        self.out_dir.parent.mkdir(parents=True, exist_ok=True)
-        self.stage = Path(
-            tempfile.mkdtemp(prefix=f".{self.out_dir.name}.stage-", dir=self.out_dir.parent)
-        )
+        self.stage = Path(tempfile.mkdtemp(prefix=".stage-", dir=self.out_dir))
         return self.stage
 
     def __exit__(self, exc_type, exc, tb):
         import os
         import shutil
 
+        ok = False
         try:
             if exc_type is not None:
                 return False
@@ -374,15 +391,22 @@ class _staged:
                     raise PsychodriveError(
                         f"cannot write {self.out_dir / n}: it is a folder (nothing was changed)"
                     )
-            self.out_dir.mkdir(parents=True, exist_ok=True)
-            for n in names:
+            last = [n for n in names if n == "summary.json"]
+            for n in [n for n in names if n != "summary.json"] + last:
                 os.replace(self.stage / n, self.out_dir / n)
             for n in self.owned:
                 if n not in names and (self.out_dir / n).is_file():
                     (self.out_dir / n).unlink()
+            ok = True
             return False
         finally:
             shutil.rmtree(self.stage, ignore_errors=True)
+            if not ok:
+                for d in self.created:  # deepest first; only if still empty
+                    try:
+                        d.rmdir()
+                    except OSError:
+                        break
 
 
 def _cycle_vehicle(vehicle: str | None):
@@ -438,7 +462,7 @@ def cycle_cmd(
     from psychodrive._io import atomic_write_csv, atomic_write_json
 
     out_dir = Path(out)
-    _check_out_dir(out_dir)
+    _check_out_dir(out_dir, CYCLE_OUTPUTS)
     cyc = get_cycle(cycle)
     veh = _cycle_vehicle(vehicle)
     opt = cycle_sim.CycleOptions(
@@ -498,12 +522,13 @@ def cycle_cmd(
         cycle_sim.plot_cycle_figures(runs, stage, veh)
         atomic_write_json(stage / "summary.json", summary)
     for n in notes:
-        err_console.print(f"warning: {n}", highlight=False)
+        err_console.print(f"warning: {n}", highlight=False, soft_wrap=True)
     if main_res.summary["dv_aca_mps"] > 0.5:
         err_console.print(
             f"warning: the car could not follow the cycle (Δv_ACA "
             f"{main_res.summary['dv_aca_mps']:.2f} m/s; see trace.csv v_des_mps vs v_mps)",
             highlight=False,
+            soft_wrap=True,
         )
     s = main_res.summary
     console.print(

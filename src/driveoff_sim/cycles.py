@@ -250,6 +250,16 @@ def load_cycle_csv(path: str | Path) -> Cycle:
         # read once: pandas parses the text, the csv module sees the header unmangled
         # (pandas renames a repeated column to "name.1")
         text = path.read_text(encoding="utf-8")
+        # blank lines above the header: skipped, but counted for the line numbers
+        lead = 0
+        body = text.lstrip("\ufeff")
+        while True:
+            nl = body.find("\n")
+            if nl < 0 or body[:nl].strip():
+                break
+            body = body[nl + 1 :]
+            lead += 1
+        text = body
         df = pd.read_csv(
             io.StringIO(text), dtype=str, keep_default_na=False, skip_blank_lines=False
         )
@@ -260,12 +270,12 @@ def load_cycle_csv(path: str | Path) -> Cycle:
     df.columns = cols
     # blank lines are skipped, but rows keep their line numbers (header = row 1)
     keep = ~(df.apply(lambda c: c.str.strip()).eq("").all(axis=1)).to_numpy()
-    lines = np.arange(2, 2 + len(df))[keep]
+    lines = np.arange(2 + lead, 2 + lead + len(df))[keep]
     df = df[keep].reset_index(drop=True)
     header = [h.strip() for h in next(csv.reader(io.StringIO(text)), [])]
     dupes = sorted({h for h in header if header.count(h) > 1})
     if dupes:
-        raise InputError(f"{path}: row 1: duplicate column(s) {', '.join(dupes)}")
+        raise InputError(f"{path}: row {1 + lead}: duplicate column(s) {', '.join(dupes)}")
     if "time_s" not in cols:
         raise InputError(
             f"{path}: missing column time_s (columns found: {', '.join(cols) or 'none'})"
