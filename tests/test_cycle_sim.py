@@ -476,3 +476,19 @@ def test_cli_out_through_a_broken_symlink_fails_first(tmp_path, capsys):
     assert exc.value.code == 2
     out = capsys.readouterr()
     assert "broken symbolic link" in out.err and "lifetime" not in out.out
+
+
+@pytest.mark.parametrize("grade", [0.0, 25.0])
+def test_energy_balance_closes_to_round_off_when_the_car_stops(grade):
+    """When the resistances alone stop the car within a step, their work is booked up to the
+    stop only; booking it over the whole step leaked energy (-194 J on a 25 % hill start,
+    the whole -5e-6 % residual of flat WLTC 3b)."""
+    if grade == 0.0:
+        c = cycles.wltc3b()
+    else:
+        t = np.arange(0.0, 61.0)
+        c = cycles.cycle_from_arrays(
+            "hill", t, np.minimum(np.maximum(t - 5.0, 0.0), 15.0), np.full_like(t, grade)
+        )
+    r = cycle_sim.simulate(c, options=cycle_sim.CycleOptions(mode="conventional"))
+    assert abs(r.energy["residual_J"]) < 1e-3

@@ -657,8 +657,18 @@ def _integrate_vehicle(
         v_new = 0.0
         f_brake = m_eq * (v_new - v) / dt - f_drive + f_roll + f_aero + f_grade
         if f_brake > 0.0:
-            # driving force cannot hold against the grade: roll back is not modelled; hold with brake 0
-            f_brake = 0.0
+            # the resistances alone stop the car before the end of the step (roll back is
+            # not modelled: it is then held): their work is booked up to the stop only, and
+            # the returned mid-step speed makes the callers' drive work cover that distance
+            f_res = f_roll + f_aero + f_grade - f_drive
+            t_stop = m_eq * v / f_res if f_res > 0.0 else dt
+            v_mid = 0.5 * v * t_stop / dt
+            A[A_L_ROLL] += f_roll * v_mid * dt
+            A[A_L_AERO] += f_aero * v_mid * dt
+            A[A_E_GRADE] += f_grade * v_mid * dt
+            S[S_V] = 0.0
+            S[S_X] += v_mid * dt
+            return v_mid, 0.0, 0.0
     if v <= 1e-6 and f_drive <= f_roll + f_grade and v_new <= 1e-6:
         # at standstill: static friction and brake hold the vehicle
         v_new = 0.0
