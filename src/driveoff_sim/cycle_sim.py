@@ -423,6 +423,24 @@ def _em_gear(gear: int, v: float, p: np.ndarray) -> int:
 
 
 @nb.njit(cache=True)
+def _map_accel(a_des: float, grade: float) -> float:
+    """Acceleration at which to enter the shift map (built on the flat): the one that asks
+    the same wheel torque, i.e. plus the grade's g sin(delta) [m/s^2]."""
+    return a_des + G * math.sin(grade)
+
+
+@nb.njit(cache=True)
+def _within_speed_limits(gear: int, v: float, p: np.ndarray) -> int:
+    """``gear`` moved down or up until the engine neither lugs below idle nor over-revs."""
+    r = p[P_R_DYN]
+    while gear > 1 and v * _ratio(p, gear) / r < p[P_W_IDLE] * 1.02:
+        gear -= 1
+    while gear < 7 and v * _ratio(p, gear) / r > p[P_W_ICE_MAX] * 0.95:
+        gear += 1
+    return gear
+
+
+@nb.njit(cache=True)
 def _em_gear_open(v: float, p: np.ndarray) -> int:
     """Even gear of the EM with both clutches open: 2nd, or the lowest even gear that keeps
     the motor below 95 % of its maximum speed (rolling fast without traction)."""
@@ -767,12 +785,10 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
                 # rolling faster than first gear at idle (e.g. after rolling down a hill
                 # without traction): no drive-off from first gear, the engine is coupled
                 # into the shift-map gear (impulsive synchronisation from idle)
-                a_est = (v_des_next - v_des) / h + G * math.sin(grade)
-                g_new = map_gear(gmap, vg, ag, v, a_est)
-                while g_new > 1 and v * _ratio(p, g_new) / r < w_idle * 1.02:
-                    g_new -= 1
-                while g_new < 7 and v * _ratio(p, g_new) / r > p[P_W_ICE_MAX] * 0.95:
-                    g_new += 1
+                a_est = (v_des_next - v_des) / h
+                g_new = _within_speed_limits(
+                    map_gear(gmap, vg, ag, v, _map_accel(a_est, grade)), v, p
+                )
                 S[S_MODE] = MODE_LOCKED
                 mode = MODE_LOCKED
                 S[S_GEAR] = 0.0  # logged as an engagement from neutral
@@ -792,17 +808,11 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
                 m_eq = m_v
             else:
                 if t_req > 0.0:
-                    # the shift map is built on the flat: enter it at the acceleration that
-                    # asks the same wheel torque, i.e. plus the grade's g sin(delta)
-                    a_est = (v_des_next - v_des) / h + G * math.sin(grade)
-                    desired = map_gear(gmap, vg, ag, v, a_est)
+                    a_est = (v_des_next - v_des) / h
+                    desired = map_gear(gmap, vg, ag, v, _map_accel(a_est, grade))
                 else:
                     desired = braking_gear(v, p[P_I_1 : P_I_1 + 7], r, cp[C_W_BRAKE_MIN])
-                # never lug below idle / over-rev
-                while desired > 1 and v * _ratio(p, desired) / r < w_idle * 1.02:
-                    desired -= 1
-                while desired < 7 and v * _ratio(p, desired) / r > p[P_W_ICE_MAX] * 0.95:
-                    desired += 1
+                desired = _within_speed_limits(desired, v, p)
                 forced = v * i_g / r < w_idle * 1.02 or v * i_g / r > p[P_W_ICE_MAX] * 0.95
                 wd = 0.0 if forced else cp[C_WATCHDOG]
                 new_gear = shift_command(gear, desired, S[S_TGEAR], wd, 1)
