@@ -126,3 +126,31 @@ def test_metrics_command_notes_a_trace_without_lockup(tmp_path, capsys):
     captured = capsys.readouterr()
     assert "no lock-up" in captured.err
     assert "duration_s                   nan" in captured.out
+
+
+def test_driveoff_writes_all_or_nothing_including_traces(tmp_path):
+    """driveoff writes driveoffs.csv, energy.csv, traces/*.csv and figures through a staging
+    folder: when one target cannot be replaced (here a trace path that is a folder), none of
+    the earlier results change and no staging folder is left behind."""
+    import hashlib
+
+    from driveoff_sim.cli import main
+
+    out = tmp_path / "d"
+    main(["driveoff", "--app", "10", "--out", str(out)])
+    assert (out / "traces" / "app10_with_em.csv").is_file()
+
+    def digest():
+        return {
+            str(p.relative_to(out)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in out.rglob("*")
+            if p.is_file()
+        }
+
+    before = digest()
+    (out / "traces" / "app20_without_em.csv").mkdir()  # in the way of the next run's trace
+    with pytest.raises(SystemExit) as exc:
+        main(["driveoff", "--app", "20", "--out", str(out)])
+    assert exc.value.code == 2
+    assert digest() == before
+    assert not [p for p in out.iterdir() if p.name.startswith(".stage-")]

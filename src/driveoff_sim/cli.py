@@ -96,6 +96,7 @@ def driveoff_cmd(
     from psychodrive._io import atomic_write_bytes, atomic_write_csv
 
     apps = _numbers(app_pct, ctx.args, "--app", (10.0, 20.0, 30.0, 40.0, 50.0))
+    _check_out_dir(out)
     veh = load_vehicle(vehicle)
     table, results = sweep(apps, _em_modes(em), veh, dt, progress=True, keep_traces=True)
     files: dict[str, object] = {"driveoffs.csv": table, "energy.csv": energy_table(results)}
@@ -109,11 +110,12 @@ def driveoff_cmd(
     if high:
         figs["fig_5_3_driveoffs"] = driveoff_figure(high, "Drive-offs at higher APP (cf. Fig. 5.3)")
     root = Path(out)
-    for name, df in files.items():
-        atomic_write_csv(root / name, df)
-    for stem, blobs in figs.items():
-        for fmt, data in blobs.items():
-            atomic_write_bytes(root / f"{stem}.{fmt}", data)
+    with _staged(root, ()) as stage:
+        for name, df in files.items():
+            atomic_write_csv(stage / name, df)
+        for stem, blobs in figs.items():
+            for fmt, data in blobs.items():
+                atomic_write_bytes(stage / f"{stem}.{fmt}", data)
     cols = [
         "app_pct",
         "em",
@@ -186,13 +188,15 @@ def cooling_cmd(
     from psychodrive._io import atomic_write_bytes, atomic_write_csv
 
     flows = _numbers(flow, ctx.args, "--flow", (0.5, 1.0, 3.0, 5.0))
+    _check_out_dir(out)
     summary, curves = cooling_study(app_pct, flows, load_vehicle(vehicle), dt, t_end=t_end)
     fig = cooling_figure(curves, app_pct)
     root = Path(out)
-    atomic_write_csv(root / "cooling.csv", summary)
-    atomic_write_csv(root / "cooling_curves.csv", curves)
-    for fmt, data in fig.items():
-        atomic_write_bytes(root / f"fig_5_5_cooling.{fmt}", data)
+    with _staged(root, ()) as stage:
+        atomic_write_csv(stage / "cooling.csv", summary)
+        atomic_write_csv(stage / "cooling_curves.csv", curves)
+        for fmt, data in fig.items():
+            atomic_write_bytes(stage / f"fig_5_5_cooling.{fmt}", data)
     console.print(summary.round(3).to_string(index=False))
     console.print(f"wrote {root / 'cooling.csv'} and fig_5_5_cooling.png/.svg")
 
@@ -305,8 +309,9 @@ def clutch_life_cmd(
         from pathlib import Path
 
         out_dir = Path(out)
-        atomic_write_json(out_dir / "clutch_life.json", result)
-        cl.plot_degradation(out_dir / "clutch_cof_degradation.png")
+        with _staged(out_dir, ()) as stage:
+            atomic_write_json(stage / "clutch_life.json", result)
+            cl.plot_degradation(stage / "clutch_cof_degradation.png")
         console.print(f"wrote {out_dir / 'clutch_life.json'}")
 
 
@@ -380,19 +385,29 @@ class _staged:
     def __exit__(self, exc_type, exc, tb):
         import os
         import shutil
+        from pathlib import Path
 
         ok = False
         try:
             if exc_type is not None:
                 return False
-            names = sorted(q.name for q in self.stage.iterdir())
+            # relative paths of every staged file (sub-folders such as traces/ included)
+            names = sorted(
+                str(q.relative_to(self.stage)) for q in self.stage.rglob("*") if q.is_file()
+            )
             for n in names:
-                if (self.out_dir / n).is_dir():
+                target = self.out_dir / n
+                # the file itself must not be a folder, nor a folder on its way a file
+                sub = [
+                    self.out_dir.joinpath(*Path(n).parts[:k]) for k in range(1, len(Path(n).parts))
+                ]
+                if target.is_dir() or any(d.exists() and not d.is_dir() for d in sub):
                     raise PsychodriveError(
-                        f"cannot write {self.out_dir / n}: it is a folder (nothing was changed)"
+                        f"cannot write {target}: something is in the way (nothing was changed)"
                     )
             last = [n for n in names if n == "summary.json"]
             for n in [n for n in names if n != "summary.json"] + last:
+                (self.out_dir / n).parent.mkdir(parents=True, exist_ok=True)
                 os.replace(self.stage / n, self.out_dir / n)
             for n in self.owned:
                 if n not in names and (self.out_dir / n).is_file():
