@@ -9,9 +9,9 @@ candidate (Eq. 4.46) and the cheapest combination of
 wins: C1 fuel power + penalised equivalent electric power (4.42, 4.43), C2 traction
 power error when the ICE saturates (4.48), C3 hard constraints on speeds, torques and
 battery current (4.49–4.50) and the SOC window (no discharging at SOC_min, no charging at
-SOC_max; a motoring candidate while the friction brake holds is dominated and skipped), C4 engine-torque jerk (4.51). In the adaptive variant
-(A-ECMS) the equivalence factor follows a PI law on the SOC deviation (4.44–4.45);
-plain ECMS keeps it constant.
+SOC_max; a motoring candidate while the friction brake holds is dominated and skipped),
+C4 engine-torque jerk (4.51). In the adaptive variant (A-ECMS) the equivalence factor
+follows a PI law on the SOC deviation (4.44–4.45); plain ECMS keeps it constant.
 
 Maps and parameters are the flat arrays of :mod:`driveoff_sim.maps` and
 :func:`driveoff_sim.params.pack_params`.

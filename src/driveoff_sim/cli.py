@@ -366,6 +366,7 @@ class _staged:
 
     def __enter__(self):
         import tempfile
+        from pathlib import Path
 
         _check_out_dir(self.out_dir, self.owned)
         missing = []
@@ -377,8 +378,6 @@ class _staged:
             q = q.parent
         self.created = missing  # deepest first
         self.out_dir.mkdir(parents=True, exist_ok=True)
-        from pathlib import Path
-
         self.stage = Path(tempfile.mkdtemp(prefix=".stage-", dir=self.out_dir))
         return self.stage
 

@@ -99,9 +99,9 @@ def cycle_from_arrays(
 ) -> Cycle:
     """Validate arrays and build a :class:`Cycle` (time shifted to start at 0).
 
-    ``first_row`` is the row number reported for sample 0 (a CSV reader passes 2: the
-    header is row 1), or ``row_numbers`` gives every sample's row (a file's line numbers
-    when it has blank lines); ``speed_column`` and ``speed_unit_factor`` name the speed
+    ``first_row`` is the row number reported for sample 0, or ``row_numbers`` gives every
+    sample's row (the CSV reader passes the file's line numbers: header = row 1, blank
+    lines skipped but counted); ``speed_column`` and ``speed_unit_factor`` name the speed
     column and convert m/s back to its unit in messages (3.6 for ``speed_kmh``).
 
     Raises
@@ -308,7 +308,6 @@ def load_cycle_csv(path: str | Path) -> Cycle:
         speed,
         values.get("grade_pct"),
         source=str(path),
-        first_row=2,
         row_numbers=lines,
         speed_column=speed_col,
         speed_unit_factor=3.6 if has_kmh else 1.0,
