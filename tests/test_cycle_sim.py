@@ -492,3 +492,90 @@ def test_energy_balance_closes_to_round_off_when_the_car_stops(grade):
         )
     r = cycle_sim.simulate(c, options=cycle_sim.CycleOptions(mode="conventional"))
     assert abs(r.energy["residual_J"]) < 1e-3
+
+
+def _w_idle_rad_s():
+    from driveoff_sim.params import default_vehicle
+
+    return default_vehicle().ice.idle_speed_rpm * np.pi / 30.0
+
+
+def _lock_speed_mps():
+    """Vehicle speed at which first gear runs the engine at 1.02 x idle."""
+    from driveoff_sim.params import default_vehicle
+
+    veh = default_vehicle()
+    i1 = veh.transmission.ratios_incl_final_drive[0]
+    return 1.02 * _w_idle_rad_s() * veh.vehicle.dynamic_radius_m / i1
+
+
+@pytest.mark.parametrize("mode", ["hybrid", "conventional"])
+@pytest.mark.parametrize("grade", [0.0, 25.0])
+def test_a_strong_launch_is_one_drive_off_locked_above_idle(mode, grade):
+    """A 5 km/h/s launch on the flat, and a 25 % hill start: the clutch controller pulled the
+    engine to 470 rpm (rate-limited release) and locked first gear there; the coarse phase
+    opened it again and counted a new drive-off (2 on the flat, 3 on the hill)."""
+    t = np.arange(0.0, 31.0)
+    v = np.minimum(np.maximum(t - 1.0, 0.0) * 5.0 / 3.6, 30.0 / 3.6)
+    c = cycles.cycle_from_arrays("launch", t, v, np.full_like(t, grade))
+    r = cycle_sim.simulate(c, options=cycle_sim.CycleOptions(mode=mode))
+    assert len(r.driveoffs) == 1
+    d = r.driveoffs.iloc[0]
+    assert d.locked_up == 1
+    assert d.velocity_after_mps >= _lock_speed_mps() - 1e-6
+    launch = r.trace[r.trace.phase == cycle_sim.PH_LAUNCH]
+    floor = 0.9 if grade == 0.0 else 0.75
+    assert launch.engine_speed_rpm.min() >= floor * _w_idle_rad_s() * 30.0 / np.pi
+    assert abs(r.energy["energy_balance_residual_pct"]) < 1e-6
+
+
+@pytest.mark.parametrize("mode", ["hybrid", "conventional"])
+def test_creeping_below_idle_speed_is_one_slipping_drive_off(mode):
+    """Creeping at 1 m/s (below first-gear idle speed) for 47 s: the launch was forced to
+    lock after 20 s below idle and restarted, 4 drive-offs, with the engine sagging to
+    550 rpm on its drag. Now the clutch slips throughout under idle-speed control, and the
+    drive-off ends unlocked when the cycle brakes."""
+    t = np.arange(0.0, 61.0)
+    v = np.where((t > 2.0) & (t < 50.0), 1.0, 0.0)
+    r = cycle_sim.simulate(
+        cycles.cycle_from_arrays("creep", t, v), options=cycle_sim.CycleOptions(mode=mode)
+    )
+    assert len(r.driveoffs) == 1
+    d = r.driveoffs.iloc[0]
+    assert d.locked_up == 0
+    assert 40.0 < d.duration_s < 50.0
+    launch = r.trace[r.trace.phase == cycle_sim.PH_LAUNCH]
+    assert launch.engine_speed_rpm.min() >= 0.9 * _w_idle_rad_s() * 30.0 / np.pi
+    assert r.summary["dv_aca_mps"] < 0.2
+    assert r.trace.v_mps.iloc[-1] == pytest.approx(0.0, abs=1e-9)  # braked to a stop
+
+
+@pytest.mark.parametrize("mode", ["hybrid", "conventional"])
+def test_stop_before_lock_up_brakes_with_the_clutch_open(mode):
+    """Crawl to 3 km/h and stop again before first gear can lock: the launch used to go on
+    without a brake until its 20 s limit (the car rolled on while the cycle stood)."""
+    t = np.arange(0.0, 16.0)
+    v = np.array([0, 0, 0, 1.5, 3, 3, 3, 1.5, 0, 0, 0, 0, 0, 0, 0, 0]) / 3.6
+    r = cycle_sim.simulate(
+        cycles.cycle_from_arrays("stop-go", t, v), options=cycle_sim.CycleOptions(mode=mode)
+    )
+    assert len(r.driveoffs) == 1
+    assert r.driveoffs.locked_up.iloc[0] == 0
+    assert r.driveoffs.duration_s.iloc[0] < 6.0
+    late = r.trace[r.trace.time_s >= 9.0]
+    assert (late.v_mps.abs() < 1e-9).all()
+    assert r.summary["dv_aca_mps"] < 0.05
+
+
+def test_cycle_ending_in_a_drive_off_keeps_the_clutch_slipping():
+    """A cycle that ends while the clutch still slips: the launch was locked at the last
+    instant, a momentum exchange that changed the final speed after the last trace row."""
+    t = np.arange(0.0, 6.0)
+    v = np.maximum(t - 3.0, 0.0) * 2.0 / 3.6
+    r = cycle_sim.simulate(
+        cycles.cycle_from_arrays("cut", t, v), options=cycle_sim.CycleOptions(mode="conventional")
+    )
+    d = r.driveoffs.iloc[0]
+    assert d.locked_up == 0
+    assert d.velocity_after_mps == pytest.approx(r.trace.v_mps.iloc[-1], abs=1e-3)
+    assert abs(r.energy["energy_balance_residual_pct"]) < 1e-6

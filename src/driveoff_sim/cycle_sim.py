@@ -18,7 +18,11 @@ Phases and step sizes (multi-rate)
   500 N·m/s rate limiter and the hydraulic PT1); with the EM enabled the EMS chooses
   the EM share each 10 ms (C1 + C4 cost, Eqs. 4.42, 4.51), and a rising motor torque
   follows it at the APP's drivability gradient (``[controller] em_torque_rate_Nm_per_s``,
-  as in the drive-off simulator). It ends at clutch lock-up.
+  as in the drive-off simulator). It ends at clutch lock-up, which needs first gear at
+  or above the speed the engine can idle in (below it the clutch keeps slipping, as when
+  creeping; the stall protection releases the clutch at once instead of at the comfort
+  rate). Without lock-up it ends with the clutch opening when the cycle brakes, at the
+  end of the cycle, or after :data:`LAUNCH_MAX_S`; ``driveoffs.locked_up`` tells which.
   Inside a cycle the pedal follows the backward model: the APP is the one whose desired
   ICE torque equals the ICE-equivalent of the wheel-torque request (a fixed APP can be
   given instead, as in the drive-off studies).
@@ -365,8 +369,15 @@ DO_COLUMNS = (
     "loss_em_J",
     "loss_battery_J",
     "loss_roll_aero_J",
+    "locked_up",
 )
 N_DO = len(DO_COLUMNS)
+
+#: Longest drive-off (clutch slipping in first gear) of a cycle before it is cut [s];
+#: creeping below first-gear idle speed keeps the clutch slipping until then (ours).
+LAUNCH_MAX_S = 300.0
+#: Longest drive-off at a fixed pedal (drive-off studies) before lock-up is forced [s].
+LAUNCH_MAX_FIXED_APP_S = 20.0
 
 
 # ---------------------------------------------------------------- small physics helpers
@@ -1121,6 +1132,7 @@ def _launch(
         w_des = plateau + ramp * w_co
         # ---- clutch (Eq. 4.36) or, purely electric, engine speed governor with the clutch open
         dw_dt = (w_e - w_e_prev) / dt
+        stall = False
         err = w_des - w_e
         if err > p[P_DW_LIM]:
             err = p[P_DW_LIM]
@@ -1134,15 +1146,28 @@ def _launch(
         else:
             ever_clutch = True
             t_cl_des = t_e - j_e * dw_dt - p[P_KP_CL] * err
-            # stall protection: never pull the engine below 90 % of idle
-            t_cl_des = min(t_cl_des, t_e + j_e * (w_e - 0.9 * w_idle) / 0.05)
+            # stall protection: never pull the engine below 90 % of idle. The horizon
+            # covers the hydraulic lag, and the clutch is then released at once rather
+            # than at the comfort rate of Eq. 4.36 (ours: with the rate-limited release
+            # a strong launch pulled the engine to 470 rpm and locked it there)
+            t_cap = t_e + j_e * (w_e - 0.9 * w_idle) / max(0.05, 2.0 * p[P_TAU_HYD])
+            if t_cl_des >= t_cap:
+                t_cl_des = t_cap
+                stall = True
             t_cmd = t_ice_cmd
+            # idle speed control under a low request (creeping, a request that fell to
+            # zero): the engine is held at idle and carries the clutch load (ours; the
+            # engine used to sag to 550 rpm on its drag with the clutch slipping)
+            if w_e < w_idle:
+                t_gov = p[P_KP_GOV] * (w_idle - w_e) + p[P_D_CS] * w_e + t_cl
+                if t_gov > t_cmd:
+                    t_cmd = t_gov
         if t_cl_des < 0.0:
             t_cl_des = 0.0
         dcl = t_cl_des - t_cl_cmd
         if dcl > rate:
             dcl = rate
-        elif dcl < -rate:
+        elif dcl < -rate and not stall:
             dcl = -rate
         t_cl_cmd = min(t_cl_cmd + dcl, p[P_T_CL_MAX])
         t_cl += a_h * (t_cl_cmd - t_cl)
@@ -1202,24 +1227,45 @@ def _launch(
             row[14] = wheel_from_shaft(t_ice_cmd, i1, eta) + wheel_from_shaft(t_em, i_em, eta)
             row[15] = t_fric
             ntr = _log(TR, ntr, row)
-        # ---- lock-up (Karnopp: the slip changes sign)
+        # ---- lock-up (Karnopp: the slip changes sign), only where first gear can run
+        # the engine (at or above the speed below which the coarse phase opens the
+        # clutch again; a lock below idle used to stall and restart as a new drive-off)
         w_co_new = v_new * i1 / r
-        if w_e <= w_co_new and (t_fric > 0.0 or electric or v_new > 0.5):
+        if (
+            w_e <= w_co_new
+            and w_co_new >= 1.02 * w_idle
+            and (t_fric > 0.0 or electric or v_new > 0.5)
+        ):
             locked = True
-        if S[S_T] - t0 > 20.0 or S[S_T] >= t_end:
+        elapsed = S[S_T] - t0
+        if app_fixed > 0.0 and elapsed > LAUNCH_MAX_FIXED_APP_S:
             locked = True
-    # close the clutch: momentum exchange for any residual speed difference
-    A_cl_before = A[A_L_CL1]
-    nsh_dummy = np.zeros((1, N_SH))
-    S[S_GEAR] = 1.0
-    _impulsive_sync(S, A, p, 1, nsh_dummy, 1)  # not logged as a shift
-    A[A_N_SHIFT] -= 1.0
-    lock_heat = A[A_L_CL1] - A_cl_before
-    A[A_HEAT_SHIFT] -= lock_heat
-    S[S_TICE] = t_e
+        elif S[S_T] >= t_end - 1e-9 or elapsed > LAUNCH_MAX_S:
+            break  # the cycle ends (or the creep lasts too long) with the clutch slipping
+        elif app_fixed <= 0.0 and t_wh_bw < 0.0 and a_des_blk < 0.0:
+            break  # the cycle brakes before lock-up: the driver lifts off, the clutch opens
+    if locked:
+        # close the clutch: momentum exchange for any residual speed difference
+        A_cl_before = A[A_L_CL1]
+        nsh_dummy = np.zeros((1, N_SH))
+        S[S_GEAR] = 1.0
+        _impulsive_sync(S, A, p, 1, nsh_dummy, 1)  # not logged as a shift
+        A[A_N_SHIFT] -= 1.0
+        lock_heat = A[A_L_CL1] - A_cl_before
+        A[A_HEAT_SHIFT] -= lock_heat
+        S[S_MODE] = MODE_LOCKED
+        S[S_TICE] = t_e
+    else:
+        # clutch open in first gear; the engine returns to idle (its kinetic energy
+        # difference is lost in the engine, as when the coarse phase opens the clutch)
+        S[S_GEAR] = 1.0
+        S[S_MODE] = MODE_OPEN
+        if S[S_T] < t_end - 1e-9:
+            A[A_L_ICE] += 0.5 * j_e * (S[S_WE] ** 2 - w_idle * w_idle)
+            S[S_WE] = w_idle
+        S[S_TICE] = 0.0
     S[S_TEM] = t_em
     S[S_TGEAR] = 0.0
-    S[S_MODE] = MODE_LOCKED
     A[A_N_DRIVEOFF] += 1.0
     heat = A[A_L_CL1] - a0[A_L_CL1]
     A[A_HEAT_DRIVEOFF] += heat
@@ -1245,6 +1291,7 @@ def _launch(
         DO[ndo, 14] = A[A_L_EM] - a0[A_L_EM]
         DO[ndo, 15] = A[A_L_BATT] - a0[A_L_BATT]
         DO[ndo, 16] = (A[A_L_ROLL] - a0[A_L_ROLL]) + (A[A_L_AERO] - a0[A_L_AERO])
+        DO[ndo, 17] = 1.0 if locked else 0.0
         ndo += 1
     return ntr, ndo
 
@@ -1804,9 +1851,16 @@ def simulate(
         if guard > 1_000_000:
             raise PsychodriveError("cycle simulation did not advance (internal event loop)")
         # the kernels write into fixed buffers: make room for the longest next phase (a
-        # coarse phase to the end, or a 20 s drive-off / an upshift logged at the fine rate)
+        # coarse phase to the end, or a drive-off of up to LAUNCH_MAX_S / an upshift logged
+        # at the fine rate)
         left = max(t_end - S[S_T], 0.0)
-        TR = _room(TR, ntr, int(left / opt.dt_coarse_s) + int(25.0 * rows_per_s_fine) + 16)
+        TR = _room(
+            TR,
+            ntr,
+            int(left / opt.dt_coarse_s)
+            + int((min(left, LAUNCH_MAX_S) + 5.0) * rows_per_s_fine)
+            + 16,
+        )
         SH = _room(SH, nsh, int(left / 1.0) + 16)
         DO = _room(DO, ndo, 4)
         ev, ntr, nsh = _coarse(
