@@ -335,16 +335,17 @@ def test_long_cycles_keep_every_shift_drive_off_and_trace_row():
     assert r2.trace.soc_pct.iloc[-1] == pytest.approx(r2.summary["soc_end_pct"], abs=0.01)
 
 
-def test_trace_dt_adds_up_to_the_cycle_and_integrates_the_fuel():
+@pytest.mark.parametrize("mode", ["conventional", "hybrid"])
+def test_trace_dt_adds_up_to_the_cycle_and_integrates_the_fuel(mode):
     """dt_s of the first coarse row after a fine (slip) phase covered only the coarse step, so
     sum(dt_s) fell short of the cycle (1799.19 s of WLTC 3b) and the fuel rate integrated to
-    1036.6 g instead of the summary's 1044.8 g."""
+    1036.6 g instead of the summary's 1044.8 g. In hybrid mode the engine's spin-up fuel at
+    re-coupling after electric driving was booked outside the trace (0.6 % of WLTC 3b); it is
+    now part of that step's logged rate."""
     w = cycles.wltc3b()
-    r = cycle_sim.simulate(w, options=cycle_sim.CycleOptions(mode="conventional"))
+    r = cycle_sim.simulate(w, options=cycle_sim.CycleOptions(mode=mode))
     tr = r.trace
     assert tr.dt_s.sum() == pytest.approx(w.time_s[-1] - w.time_s[0], abs=0.6)
-    # (in hybrid mode the engine's spin-up fuel at re-coupling after electric driving is
-    # booked as a lump, outside the trace's fuel rate: 0.7 % of WLTC 3b)
     assert (tr.fuel_rate_gps * tr.dt_s).sum() == pytest.approx(r.summary["fuel_g"], rel=0.002)
 
 
@@ -579,3 +580,22 @@ def test_cycle_ending_in_a_drive_off_keeps_the_clutch_slipping():
     assert d.locked_up == 0
     assert d.velocity_after_mps == pytest.approx(r.trace.v_mps.iloc[-1], abs=1e-3)
     assert abs(r.energy["energy_balance_residual_pct"]) < 1e-6
+
+
+def test_equivalence_factor_follows_the_soc_through_a_drive_off():
+    """The drive-off EMS froze λ at the drive-off's start, so λ jumped by 0.06-0.11 when the
+    coarse phase took over after lock-up (WLTC 3b, A-ECMS). It now follows the SOC every
+    10 ms block: the step from the last drive-off row to the next row is small against the
+    drift within the drive-off."""
+    r = cycle_sim.simulate(cycles.wltc3b())
+    ph = r.trace.phase.to_numpy()
+    lam = r.trace.equivalence_factor.to_numpy()
+    starts = np.flatnonzero((ph[1:] == cycle_sim.PH_LAUNCH) & (ph[:-1] != cycle_sim.PH_LAUNCH)) + 1
+    assert len(starts) == len(r.driveoffs) == 8
+    for s in starts:
+        e = s
+        while ph[e] == cycle_sim.PH_LAUNCH:
+            e += 1
+        drift = lam[s:e].max() - lam[s:e].min()
+        assert drift > 0.02
+        assert abs(lam[e] - lam[e - 1]) < 0.2 * drift

@@ -845,6 +845,7 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
         # ---- torque split
         v = S[S_V]
         w_wh = v / r
+        fuel_lump = 0.0  # spin-up fuel of a re-coupling [g], logged with this step's rate
         emg = _em_gear_open(v, p) if mode == MODE_OPEN else _em_gear(gear, v, p)
         i_em = _ratio(p, emg) * p[P_I_EM]
         w_em = w_wh * i_em
@@ -884,6 +885,7 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
                 dke = 0.5 * p[P_J_E] * (w_g * w_g - S[S_WE] ** 2)
                 if dke > 0.0:
                     f_g = dke / (0.30 * p[P_LHV])
+                    fuel_lump = f_g
                     A[A_FUEL_G] += f_g
                     A[A_E_FUEL] += f_g * p[P_LHV]
                     A[A_L_ICE] += f_g * p[P_LHV] - dke
@@ -956,7 +958,7 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
         row[9] = t_em
         row[10] = brake_used
         row[11] = 100.0 * S[S_SOC]
-        row[12] = fuel
+        row[12] = fuel + fuel_lump / h
         row[13] = lam
         row[14] = t_req
         row[15] = 0.0
@@ -1071,6 +1073,10 @@ def _launch(
             a_des_blk = (v_des_nx - v_des_blk) / blk
             t_blk = S[S_T]
             soc_ref = _soc_ref(S, cp, p)
+            # the equivalence factor and the SOC penalty follow the SOC every block (they
+            # were frozen at the drive-off's start)
+            lam = _lambda(S, cp, p)
+            p_soc = penalty(S[S_SOC], soc_ref, p[P_SOC_MIN], p[P_SOC_MAX], p[P_ECMS_AP])
         v_des = v_des_blk + a_des_blk * (S[S_T] - t_blk)
         # ---- EMS every 10 ms: EM share of the drive torque (C1 + C4)
         if k % n_ecms == 0:
@@ -1557,6 +1563,10 @@ class CycleOptions:
     p2_traction : float
         Weight of the traction-power error C2 in the cycle [-] (the drive-off file value
         is for the drive-off; in the cycle a shortfall must cost more than its fuel).
+    em_candidates : int
+        Size of the EM-torque candidate grid of the coarse-phase EMS [-]. The drive-off
+        EMS keeps the vehicle file's ``[controller] em_candidates`` (17), as the drive-off
+        simulator does, so that a cycle's drive-offs are those of ``driveoff``.
     """
 
     mode: str = "hybrid"
