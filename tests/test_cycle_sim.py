@@ -599,3 +599,67 @@ def test_equivalence_factor_follows_the_soc_through_a_drive_off():
         drift = lam[s:e].max() - lam[s:e].min()
         assert drift > 0.02
         assert abs(lam[e] - lam[e - 1]) < 0.2 * drift
+
+
+def _run(t, v, grade=0.0, mode="conventional"):
+    c = cycles.cycle_from_arrays("c", t, v, np.full_like(t, grade, dtype=float))
+    return cycle_sim.simulate(c, options=cycle_sim.CycleOptions(mode=mode))
+
+
+def test_a_dip_during_a_drive_off_does_not_restart_it_every_step():
+    """The exit on a braking request looked 10 ms ahead, the coarse phase's start 0.5 s: in a
+    V-shaped dip a drive-off ended and restarted every millisecond (277 drive-offs instead
+    of 2, most of 1 ms). Review finding."""
+    t = np.arange(15.0)
+    v = np.array([0, 0, 0, 1.0, 1.5, 1.5, 0.9, 0.3, 2.0, 2.0, 2.0, 1.0, 0, 0, 0])
+    r = _run(t, v)
+    assert len(r.driveoffs) <= 3
+    assert (r.driveoffs.duration_s >= cycle_sim.LAUNCH_MIN_S - 1e-9).all()
+    assert r.trace.dt_s.max() <= 0.5 + 0.02 + 1e-9  # no trace gap (coarse step + 20 ms log)
+
+
+@pytest.mark.parametrize(
+    ("grade", "mode"), [(4.0, "hybrid"), (8.0, "hybrid"), (8.0, "conventional")]
+)
+def test_a_crawl_above_lock_speed_locks_after_the_force_lock_time(grade, mode):
+    """Crawling at 1.9 m/s (above first-gear idle speed) uphill: with the EM driving, the
+    engine sat at its plateau speed above the clutch speed, so the slip never closed; the
+    clutch slipped for 208 s and the battery ran down to 29.9 % (was 46.9 % with the old
+    20 s lock). Review finding."""
+    t = np.arange(221.0)
+    v = np.interp(t, [0, 2, 6, 210, 214, 220], [0, 0, 1.9, 1.9, 0, 0])
+    r = _run(t, v, grade, mode)
+    assert len(r.driveoffs) == 1
+    d = r.driveoffs.iloc[0]
+    assert d.locked_up == 1
+    assert d.duration_s <= cycle_sim.LAUNCH_FORCE_LOCK_S + 0.01
+    assert r.summary["soc_end_pct"] > 40.0
+    assert r.summary["clutch_heat_J"] < 20000.0
+
+
+def test_cruising_at_the_lock_speed_does_not_cycle_the_clutch():
+    """Lock-up and re-opening used the same 1.02 x idle, without hysteresis: cruising at
+    1.8 m/s on a 3 % grade locked, dropped below the threshold in one coarse step and
+    relaunched every ~4.8 s (14 drive-offs, 31.9 kJ, Δv_ACA 0.151). Review finding."""
+    t = np.arange(81.0)
+    v = np.interp(t, [0, 2, 5, 70, 73, 80], [0, 0, 1.8, 1.8, 0, 0])
+    r = _run(t, v, 3.0)
+    assert len(r.driveoffs) == 1
+    assert r.summary["dv_aca_mps"] < 0.05
+    assert cycle_sim.OPEN_FRACTION < cycle_sim.LOCK_MIN_FRACTION
+
+
+@pytest.mark.parametrize("mode", ["hybrid", "conventional"])
+def test_a_stop_without_braking_ends_the_drive_off(mode):
+    """Crawl, stop on a 10 % uphill (no braking request: the grade stops the car), crawl
+    again: the drive-off went on through the stop as one 118 s drive-off at 1 ms. It now
+    ends at standstill, and the second crawl is a drive-off of its own. Review finding."""
+    t = np.arange(121.0)
+    v = np.interp(t, [0, 2, 4, 20, 22, 60, 62, 80, 84, 120], [0, 0, 1, 1, 0, 0, 1, 1, 0, 0])
+    r = _run(t, v, 10.0, mode)
+    assert len(r.driveoffs) == 2
+    assert (r.driveoffs.locked_up == 0).all()
+    assert r.driveoffs.duration_s.max() < 30.0
+    stand = r.trace[(r.trace.time_s > 30.0) & (r.trace.time_s < 58.0)]
+    assert (stand.phase != cycle_sim.PH_LAUNCH).all()
+    assert (stand.v_mps.abs() < 1e-6).all()

@@ -19,10 +19,13 @@ Phases and step sizes (multi-rate)
   the EM share each 10 ms (C1 + C4 cost, Eqs. 4.42, 4.51), and a rising motor torque
   follows it at the APP's drivability gradient (``[controller] em_torque_rate_Nm_per_s``,
   as in the drive-off simulator). It ends at clutch lock-up, which needs first gear at
-  or above the speed the engine can idle in (below it the clutch keeps slipping, as when
-  creeping; the stall protection releases the clutch at once instead of at the comfort
-  rate). Without lock-up it ends with the clutch opening when the cycle brakes, at the
-  end of the cycle, or after :data:`LAUNCH_MAX_S`; ``driveoffs.locked_up`` tells which.
+  or above :data:`LOCK_MIN_FRACTION` × idle speed (below it the clutch keeps slipping,
+  as when creeping; the stall protection releases the clutch at once instead of at the
+  comfort rate); after :data:`LAUNCH_FORCE_LOCK_S` first gear is locked as soon as it
+  can be. Without lock-up (and not before :data:`LAUNCH_MIN_S`) it ends with the clutch
+  opening when the cycle brakes over the next coarse step or car and cycle stand still,
+  at the end of the cycle, or after :data:`LAUNCH_MAX_S`; ``driveoffs.locked_up`` tells
+  which. The coarse phase opens first gear again below :data:`OPEN_FRACTION` × idle.
   Inside a cycle the pedal follows the backward model: the APP is the one whose desired
   ICE torque equals the ICE-equivalent of the wheel-torque request (a fixed APP can be
   given instead, as in the drive-off studies).
@@ -376,8 +379,17 @@ N_DO = len(DO_COLUMNS)
 #: Longest drive-off (clutch slipping in first gear) of a cycle before it is cut [s];
 #: creeping below first-gear idle speed keeps the clutch slipping until then (ours).
 LAUNCH_MAX_S = 300.0
-#: Longest drive-off at a fixed pedal (drive-off studies) before lock-up is forced [s].
-LAUNCH_MAX_FIXED_APP_S = 20.0
+#: Drive-off time after which first gear is locked as soon as it can run the engine at
+#: idle, even if the slip has not closed (an electric crawl with the engine held at its
+#: plateau speed, a crawl at a fixed APP) [s].
+LAUNCH_FORCE_LOCK_S = 20.0
+#: Shortest drive-off before it may end unlocked on a stop or a braking request [s]
+#: (the coarse phase starts one over its own step, ``dt_coarse``).
+LAUNCH_MIN_S = 0.5
+#: First gear is locked from ``LOCK_MIN_FRACTION`` x idle speed and opened again by the
+#: coarse phase below ``OPEN_FRACTION`` x idle (hysteresis; ours).
+LOCK_MIN_FRACTION = 1.02
+OPEN_FRACTION = 0.95
 
 
 # ---------------------------------------------------------------- small physics helpers
@@ -789,7 +801,7 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
         if mode == MODE_OPEN:
             # a drive-off starts when the cycle asks for traction and is not decelerating
             if t_req > 0.0 and v_des_next > 0.0 and v_des_next >= v_des:
-                if v * _ratio(p, 1) / r < 1.02 * w_idle:
+                if v * _ratio(p, 1) / r < LOCK_MIN_FRACTION * w_idle:
                     S[S_DVIR] = dvir0
                     S[S_AFILT] = afilt0
                     return EV_LAUNCH, ntr, nsh
@@ -810,7 +822,7 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
                 m_eq = m_v + p[P_J_E] * i_g * i_g / (r * r)
         else:
             w_e1 = v * _ratio(p, 1) / r
-            if gear == 1 and w_e1 < 1.02 * w_idle:
+            if gear == 1 and w_e1 < OPEN_FRACTION * w_idle:
                 # too slow for first gear: open the clutch (engine to idle, its kinetic energy lost in the engine)
                 A[A_L_ICE] += 0.5 * p[P_J_E] * (S[S_WE] ** 2 - w_idle * w_idle)
                 S[S_WE] = w_idle
@@ -1061,6 +1073,7 @@ def _launch(
     fuel_elec = 0.0
     n_cand = int(p[P_N_EM_CAND])
     locked = False
+    v_des_ahead = 0.0
     while not locked:
         v = S[S_V]
         w_co = v * i1 / r
@@ -1072,6 +1085,8 @@ def _launch(
             v_des_nx, _ = _cycle_at(ct, cv, cg, S[S_T] + blk)
             a_des_blk = (v_des_nx - v_des_blk) / blk
             t_blk = S[S_T]
+            # the cycle one coarse step ahead: the look-ahead of the coarse phase's start
+            v_des_ahead, _ = _cycle_at(ct, cv, cg, S[S_T] + cp[C_DT])
             soc_ref = _soc_ref(S, cp, p)
             # the equivalence factor and the SOC penalty follow the SOC every block (they
             # were frozen at the drive-off's start)
@@ -1237,19 +1252,19 @@ def _launch(
         # the engine (at or above the speed below which the coarse phase opens the
         # clutch again; a lock below idle used to stall and restart as a new drive-off)
         w_co_new = v_new * i1 / r
-        if (
-            w_e <= w_co_new
-            and w_co_new >= 1.02 * w_idle
-            and (t_fric > 0.0 or electric or v_new > 0.5)
-        ):
+        can_lock = w_co_new >= LOCK_MIN_FRACTION * w_idle
+        if w_e <= w_co_new and can_lock and (t_fric > 0.0 or electric or v_new > 0.5):
             locked = True
         elapsed = S[S_T] - t0
-        if app_fixed > 0.0 and elapsed > LAUNCH_MAX_FIXED_APP_S:
+        if elapsed > LAUNCH_FORCE_LOCK_S and (can_lock or app_fixed > 0.0):
             locked = True
         elif S[S_T] >= t_end - 1e-9 or elapsed > LAUNCH_MAX_S:
             break  # the cycle ends (or the creep lasts too long) with the clutch slipping
-        elif app_fixed <= 0.0 and t_wh_bw < 0.0 and a_des_blk < 0.0:
-            break  # the cycle brakes before lock-up: the driver lifts off, the clutch opens
+        elif app_fixed <= 0.0 and elapsed >= LAUNCH_MIN_S:
+            if t_wh_bw < 0.0 and v_des_ahead < v_des_blk:
+                break  # the cycle brakes before lock-up: the driver lifts off, clutch opens
+            if v_new <= 1e-9 and v_des_blk <= 0.0 and v_des_ahead <= 0.0:
+                break  # car and cycle at standstill (a stop without braking, uphill)
     if locked:
         # close the clutch: momentum exchange for any residual speed difference
         A_cl_before = A[A_L_CL1]
