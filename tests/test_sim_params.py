@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from _paths import PUBLISHED
@@ -164,6 +164,8 @@ _KEYS = [(sec, key) for sec, tab in default_vehicle().to_dict().items() for key 
         st.lists(st.lists(st.floats(0, 1e3), max_size=3), max_size=3),
     ),
 )
+# found by hypothesis: B*slip underflowed the denominator of E (ZeroDivisionError)
+@example(("tire", "slip_stiffness_origin"), 6.802558874100401e-245)
 def test_any_single_key_override_is_accepted_or_named(sec_key, value):
     """Whatever one key of the vehicle file is set to, the vehicle loads or an InputError
     names that key; never another exception."""

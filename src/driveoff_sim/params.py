@@ -274,7 +274,11 @@ def magic_formula_factors(
     d = mu_max
     c = 1.0 + abs(1.0 - 2.0 / math.pi * math.asin(mu_slip / d))
     b = stiffness / (c * d)
-    e = (b * slip_m - math.tan(math.pi / (2.0 * c))) / (b * slip_m - math.atan(b * slip_m))
+    den = b * slip_m - math.atan(b * slip_m)
+    num = b * slip_m - math.tan(math.pi / (2.0 * c))
+    # a vanishing B*slip (a stiffness of 1e-245 underflows the cubic b s - atan(b s)) has
+    # no finite curvature: E -> -inf, which the vehicle-file check reports by key
+    e = num / den if den != 0.0 else math.copysign(math.inf, num) * math.copysign(1.0, den)
     return b, c, d, e
 
 
