@@ -430,6 +430,16 @@ def test_cli_errors_exit_2_and_write_nothing(tmp_path, capsys, argv, message, mo
     assert not (tmp_path / "reports").exists()
 
 
+def test_cli_out_under_a_file_fails_before_simulating(tmp_path, capsys):
+    """`score --out` under a file simulated for ~5 s, then failed on figures/ without naming
+    --out (README walkthrough finding)."""
+    (tmp_path / "afile").write_text("x")
+    assert _run(["score", "--app", "20", "--out", str(tmp_path / "afile" / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "--out" in err and "is a file, not a folder" in err
+    assert (tmp_path / "afile").read_text() == "x"
+
+
 def test_cli_writes_scores_and_page_consistent_with_the_table(tmp_path, capsys, simulated):
     out = tmp_path / "scores"
     assert _run(["score", "--app", "20", "50", "--out", str(out)]) == 0

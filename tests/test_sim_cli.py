@@ -43,6 +43,22 @@ def test_driveoff_writes_table_traces_and_figures(tmp_path):
         assert (out / f"{stem}.svg").exists()
 
 
+def test_driveoff_rerun_leaves_no_files_of_the_earlier_run(tmp_path):
+    """A second run into the same folder kept the first run's traces and figures beside a
+    driveoffs.csv that no longer listed them (README walkthrough finding)."""
+    out = tmp_path / "o"
+    (out / "traces").mkdir(parents=True)
+    (out / "notes.txt").write_text("mine")  # not the command's: kept
+    assert run(["driveoff", "--app", "10", "20", "--em", "both", "--out", str(out)]) == 0
+    assert len(list((out / "traces").iterdir())) == 4
+    assert run(["driveoff", "--app", "30", "--em", "off", "--out", str(out)]) == 0
+    assert sorted(p.name for p in (out / "traces").iterdir()) == ["app30_without_em.csv"]
+    assert not (out / "fig_5_2_driveoffs.png").exists()  # no APP <= 20 % in this run
+    assert (out / "fig_5_3_driveoffs.png").exists()
+    assert (out / "notes.txt").read_text() == "mine"
+    assert list(pd.read_csv(out / "driveoffs.csv").app_pct) == [30]
+
+
 def test_metrics_command_on_a_written_trace(tmp_path, capsys):
     out = tmp_path / "o"
     assert run(["driveoff", "--app", "30", "--em", "off", "--out", str(out)]) == 0
@@ -62,6 +78,7 @@ def test_metrics_command_on_a_written_trace(tmp_path, capsys):
         (["cooling", "--flow", "1", "5", "1"], "--flow 1: each value once"),
         (["driveoff", "--em", "maybe"], "--em: expected on, off or both"),
         (["cooling", "--flow", "0"], "oil flow 0"),
+        (["cooling", "--flow", "1", "0.01"], "oil flow 0.01 l/min: outside what the clutch"),
         (["driveoff", "--app", "10", "--bogus"], "no such option '--bogus'"),
         (["driveoff", "--em", "off", "30"], "unexpected argument(s) 30"),
         (["cooling", "--app", "50", "30"], "unexpected argument(s) 30; values go after --flow"),

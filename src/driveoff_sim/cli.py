@@ -78,7 +78,7 @@ def driveoff_cmd(
     ctx: typer.Context,
     app_pct: Annotated[
         list[str] | None,
-        typer.Option("--app", help="Pedal positions in %, e.g. --app 10 20 30 40 50."),
+        typer.Option("--app", help="Pedal positions in % (default: --app 10 20 30 40 50)."),
     ] = None,
     em: Annotated[str, typer.Option(help="Electric support: on, off or both.")] = "both",
     vehicle: Annotated[
@@ -110,7 +110,16 @@ def driveoff_cmd(
     if high:
         figs["fig_5_3_driveoffs"] = driveoff_figure(high, "Drive-offs at higher APP (cf. Fig. 5.3)")
     root = Path(out)
-    with _staged(root, ()) as stage:
+    owned = (
+        "driveoffs.csv",
+        "energy.csv",
+        *(
+            f"{stem}.{fmt}"
+            for stem in ("fig_5_2_driveoffs", "fig_5_3_driveoffs")
+            for fmt in ("png", "svg")
+        ),
+    )
+    with _staged(root, owned, owned_dirs=("traces",)) as stage:
         for name, df in files.items():
             atomic_write_csv(stage / name, df)
         for stem, blobs in figs.items():
@@ -172,7 +181,7 @@ def cooling_cmd(
     ctx: typer.Context,
     app_pct: Annotated[float, typer.Option("--app", help="Pedal position in %.")] = 50.0,
     flow: Annotated[
-        list[str] | None, typer.Option(help="Oil flow rates in l/min, e.g. --flow 0.5 1 3 5.")
+        list[str] | None, typer.Option(help="Oil flow rates in l/min (default: --flow 0.5 1 3 5).")
     ] = None,
     vehicle: Annotated[str | None, typer.Option(help="Vehicle TOML file.")] = None,
     dt: Annotated[float, typer.Option(help="Step size in s (0 < dt <= 0.002).")] = 1e-3,
@@ -192,7 +201,8 @@ def cooling_cmd(
     summary, curves = cooling_study(app_pct, flows, load_vehicle(vehicle), dt, t_end=t_end)
     fig = cooling_figure(curves, app_pct)
     root = Path(out)
-    with _staged(root, ()) as stage:
+    owned = ("cooling.csv", "cooling_curves.csv", "fig_5_5_cooling.png", "fig_5_5_cooling.svg")
+    with _staged(root, owned) as stage:
         atomic_write_csv(stage / "cooling.csv", summary)
         atomic_write_csv(stage / "cooling_curves.csv", curves)
         for fmt, data in fig.items():
@@ -309,7 +319,7 @@ def clutch_life_cmd(
         from pathlib import Path
 
         out_dir = Path(out)
-        with _staged(out_dir, ()) as stage:
+        with _staged(out_dir, ("clutch_life.json", "clutch_cof_degradation.png")) as stage:
             atomic_write_json(stage / "clutch_life.json", result)
             cl.plot_degradation(stage / "clutch_cof_degradation.png")
         console.print(f"wrote {out_dir / 'clutch_life.json'}")
@@ -358,11 +368,12 @@ class _staged:
     removed.
     """
 
-    def __init__(self, out_dir, owned: tuple[str, ...]):
+    def __init__(self, out_dir, owned: tuple[str, ...], owned_dirs: tuple[str, ...] = ()):
         from pathlib import Path
 
         self.out_dir = Path(out_dir)
         self.owned = owned
+        self.owned_dirs = owned_dirs  # sub-folders wholly written by the command (traces/)
 
     def __enter__(self):
         import tempfile
@@ -411,6 +422,14 @@ class _staged:
             for n in self.owned:
                 if n not in names and (self.out_dir / n).is_file():
                     (self.out_dir / n).unlink()
+            produced = set(names)
+            for d in self.owned_dirs:
+                sub = self.out_dir / d
+                if sub.is_dir() and not sub.is_symlink():
+                    for q in sorted(sub.rglob("*")):
+                        rel = str(q.relative_to(self.out_dir))
+                        if (q.is_file() or q.is_symlink()) and rel not in produced:
+                            q.unlink()
             ok = True
             return False
         finally:
@@ -748,6 +767,7 @@ def score_cmd(
     apps = _score_apps(app_pct, list(ctx.args))
     m = load_model(model)
     out_dir = Path(out) if out is not None else Path("reports") / "scoring" / m.name
+    _check_out_dir(out_dir, ("scores.csv", "index.html"))  # before the simulations
     scores = score_driveoffs(
         m,
         out_dir,

@@ -325,11 +325,19 @@ def cooling_study(
     """
     v0 = vehicle or default_vehicle()
     rows, curves = [], []
+    # every flow is checked before the first simulation
+    variants = []
     for flow in flows_l_per_min:
         f = float(flow)
         if not (math.isfinite(f) and f > 0.0):
             raise PsychodriveError(f"oil flow {flow!r} l/min: expected a positive flow rate")
-        v = with_overrides(v0, clutch={"oil_flow_l_per_min": f})
+        try:
+            variants.append((f, with_overrides(v0, clutch={"oil_flow_l_per_min": f})))
+        except InputError as exc:
+            raise PsychodriveError(
+                f"oil flow {f:g} l/min: outside what the clutch cooling model covers ({exc})"
+            ) from exc
+    for f, v in variants:
         for em in (False, True):
             r = simulate_driveoff(
                 app_pct, em, v, dt, t_end=t_end, t_after_sync=t_end, app_after_pct=app_after_pct
