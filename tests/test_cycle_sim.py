@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from driveoff_sim import cycle_sim, cycles
 from psychodrive.errors import PsychodriveError
@@ -663,3 +665,24 @@ def test_a_stop_without_braking_ends_the_drive_off(mode):
     stand = r.trace[(r.trace.time_s > 30.0) & (r.trace.time_s < 58.0)]
     assert (stand.phase != cycle_sim.PH_LAUNCH).all()
     assert (stand.v_mps.abs() < 1e-6).all()
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.floats(-50.0, 400.0), st.floats(40.0, 700.0))
+def test_app_for_torque_inverts_the_desired_torque_map(t_req, w_e):
+    """The exact node walk that replaced the 30-step bisection: the returned APP reproduces
+    the requested torque wherever it is inside the map's 1-60 % range, and clamps outside."""
+    from driveoff_sim.maps import M_TDES, build_maps, interp2
+    from driveoff_sim.params import default_vehicle
+
+    ms = build_maps(default_vehicle())
+    app = cycle_sim._app_for_torque(ms.maps, ms.moff, t_req, w_e)
+    assert 1.0 <= app <= 60.0
+    t_lo = interp2(ms.maps, ms.moff[M_TDES], 1.0, w_e)
+    t_hi = interp2(ms.maps, ms.moff[M_TDES], 60.0, w_e)
+    if t_req <= t_lo:
+        assert app == 1.0
+    elif t_req >= t_hi:
+        assert app == 60.0
+    else:
+        assert interp2(ms.maps, ms.moff[M_TDES], app, w_e) == pytest.approx(t_req, abs=1e-9)

@@ -101,6 +101,8 @@ from driveoff_sim.maps import (
     build_maps,
     interp1,
     interp2,
+    interp2_at,
+    locate_x,
 )
 from driveoff_sim.params import (
     P_AREA,
@@ -992,19 +994,35 @@ def _clutch_cof_factor(
 
 @nb.njit(cache=True)
 def _app_for_torque(maps: np.ndarray, moff: np.ndarray, t_req: float, w_e: float) -> float:
-    """APP [%] whose desired ICE torque at engine speed w_e equals t_req (bisection on the map)."""
+    """APP [%] (1..60) whose desired ICE torque at engine speed w_e equals t_req.
+
+    At a fixed engine speed the bilinear map is piecewise linear in the APP between its
+    grid nodes, so the crossing is found exactly by walking the nodes (it was a 30-step
+    bisection, 32 map look-ups per 10 ms block).
+    """
     lo, hi = 1.0, 60.0
-    if interp2(maps, moff[M_TDES], lo, w_e) >= t_req:
+    off = moff[M_TDES]
+    f0 = interp2(maps, off, lo, w_e)
+    if f0 >= t_req:
         return lo
-    if interp2(maps, moff[M_TDES], hi, w_e) <= t_req:
+    if interp2(maps, off, hi, w_e) <= t_req:
         return hi
-    for _ in range(30):
-        mid = 0.5 * (lo + hi)
-        if interp2(maps, moff[M_TDES], mid, w_e) < t_req:
-            lo = mid
-        else:
-            hi = mid
-    return 0.5 * (lo + hi)
+    nx = abs(int(maps[off]))
+    gx = off + 2
+    a0 = lo
+    for i in range(nx + 1):
+        a1 = maps[gx + i] if i < nx else hi
+        if a1 <= a0:
+            continue
+        if a1 > hi:
+            a1 = hi
+        f1 = interp2(maps, off, a1, w_e)
+        if f1 >= t_req:
+            return a0 + (a1 - a0) * (t_req - f0) / (f1 - f0) if f1 > f0 else a1
+        a0, f0 = a1, f1
+        if a1 >= hi:
+            break
+    return hi
 
 
 @nb.njit(cache=True)
@@ -1108,14 +1126,19 @@ def _launch(
                 r_b = interp2(maps, moff[M_RBATT], S[S_SOC], p[P_BATT_TEMP_K])
                 best = 1e300
                 k_eq = i_em / i1
+                # the speeds are the same for every candidate: locate the map rows once
+                i_f, w_f = locate_x(maps, moff[M_FUEL], w_e)
+                i_m, w_m = locate_x(maps, moff[M_EM_LOSS], abs(w_em))
                 # C4 penalises the change against the previous block's engine command
                 # (not against the best candidate so far)
                 t_ice_prev_blk = t_ice_cmd
                 for c in range(n_cand):
                     t_em_c = t_hi * c / (n_cand - 1) if n_cand > 1 else 0.0
                     t_ice_c = max(t_req - t_em_c * k_eq, 0.0)
-                    fuel_c = interp2(maps, moff[M_FUEL], w_e, t_ice_c)
-                    pdc = em_dc_power(t_em_c, w_em, maps, moff[M_EM_LOSS]) if t_em_c > 0.0 else 0.0
+                    fuel_c = interp2_at(maps, moff[M_FUEL], i_f, w_f, t_ice_c)
+                    pdc = 0.0
+                    if t_em_c > 0.0:
+                        pdc = t_em_c * w_em + interp2_at(maps, moff[M_EM_LOSS], i_m, w_m, t_em_c)
                     i_b = battery_current(pdc, ocv, r_b, p[P_ETA_BATT])
                     if i_b > p[P_I_DIS_MAX] or (pdc > 0.0 and S[S_SOC] <= p[P_SOC_MIN]):
                         continue  # C3: current limit and SOC window
