@@ -179,6 +179,12 @@ def test_bad_documents_name_the_key():
     d["criteria"][0]["cutpoints"] = [[1, 0.0], [2, -1.0]]
     _expect_error(d, "criteria[0].cutpoints", "strictly increasing")
     _expect_error([1, 2], "JSON object")
+    d = published_doc()
+    d["coefficents"] = []  # a typo of a key was accepted silently
+    _expect_error(d, "unknown key 'coefficents'")
+    d = published_doc()
+    d["synthetic_data"] = "yes"
+    _expect_error(d, "synthetic_data", "true or false")
 
 
 def test_load_model_file_errors(tmp_path):

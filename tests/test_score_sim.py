@@ -483,3 +483,29 @@ def test_cli_writes_scores_and_page_consistent_with_the_table(tmp_path, capsys, 
         np.testing.assert_allclose(
             [float(v) if v not in ("", "nan") else np.nan for v in got], want, rtol=1e-9
         )
+
+
+def test_a_model_fitted_on_synthetic_ratings_labels_the_scoring_report(tmp_path):
+    """The scoring pages of the pipeline scored with models fitted on the bundled (synthetic)
+    studies and never said "synthetic" (psychodrive README walkthrough finding)."""
+    import json
+
+    from _paths import STUDIES
+    from psychodrive.objectivation import fit_study
+    from psychodrive.study import load_study
+
+    study = load_study(STUDIES / "study1_acc_jerk")
+    assert study.synthetic
+    m = fit_study(study).model
+    assert m.synthetic_data and "SYNTHETIC" in m.provenance
+    path = save_model(m, tmp_path / "objectivation.json")
+    assert json.loads(path.read_text())["synthetic_data"] is True
+    back = load_model(path)
+    assert back.synthetic_data
+    table = S.simulate_driveoffs((20.0,), (False, True))
+    page = S.build_scores_report(S.join_scores(table, back), back, make_figures=False)
+    assert "Synthetic data" in page.html and "SYNTHETIC ratings" in page.html
+    pub = load_model("published")
+    assert not pub.synthetic_data
+    page = S.build_scores_report(S.join_scores(table, pub), pub, make_figures=False)
+    assert "Synthetic data" not in page.html

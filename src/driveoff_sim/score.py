@@ -1178,6 +1178,17 @@ def build_scores_report(
             "thesis's trends, not its exact numbers.",
         }
     ]
+    if getattr(m, "synthetic_data", False):
+        notices.insert(
+            0,
+            {
+                "title": "Synthetic data",
+                "body": f"The {m.name} model was fitted on SYNTHETIC ratings"
+                + (f" (study {m.study})" if m.study else "")
+                + ": generated to reproduce the published findings, not measured on test "
+                "subjects. Its probabilities show what the reconstructed study implies.",
+            },
+        )
     n_x = int(scores["extrapolated"].astype(bool).sum())
     if n_x:
         notices.append(

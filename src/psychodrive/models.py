@@ -181,6 +181,9 @@ class ModelSet:
         Where the coefficients come from.
     n_rows, n_subjects : int or None
         Size of the fitted data set.
+    synthetic_data : bool
+        The model was fitted on synthetic (generated) ratings; every report built on it
+        says so.
     source : str
         ``"builtin"`` or the path the model was loaded from.
     """
@@ -195,6 +198,7 @@ class ModelSet:
     provenance: str = ""
     n_rows: int | None = None
     n_subjects: int | None = None
+    synthetic_data: bool = False
     source: str = ""
 
     @property
@@ -310,6 +314,7 @@ def model_to_dict(model: ModelSet) -> dict[str, Any]:
         },
         "n_rows": model.n_rows,
         "n_subjects": model.n_subjects,
+        "synthetic_data": bool(model.synthetic_data),
         "predictors": [
             {
                 "name": p.name,
@@ -404,6 +409,26 @@ def _type_name(types: type | tuple) -> str:
     return " or ".join(names.get(t, t.__name__) for t in ts)
 
 
+#: Top-level keys of a model document (``synthetic_data`` is optional, default false).
+_TOP_KEYS = frozenset(
+    {
+        "format",
+        "schema_version",
+        "name",
+        "kind",
+        "link",
+        "study",
+        "provenance",
+        "dichotomization",
+        "n_rows",
+        "n_subjects",
+        "synthetic_data",
+        "predictors",
+        "criteria",
+    }
+)
+
+
 def model_from_dict(doc: Any, *, where: str = "model", source: str = "") -> ModelSet:
     """Validate a model document and build the :class:`ModelSet`.
 
@@ -434,8 +459,14 @@ def model_from_dict(doc: Any, *, where: str = "model", source: str = "") -> Mode
     link = ck.get(doc, "link", "", str)
     if link != "logit":
         ck.fail("link", "'logit'", link)
+    unknown = sorted(set(doc) - _TOP_KEYS)
+    if unknown:
+        raise InputError(f"{where}: unknown key {unknown[0]!r}; expected only {sorted(_TOP_KEYS)}")
     study = ck.get(doc, "study", "", str, nullable=True)
     provenance = ck.get(doc, "provenance", "", str)
+    synthetic_data = doc.get("synthetic_data", False)
+    if not isinstance(synthetic_data, bool):
+        ck.fail("synthetic_data", "true or false", synthetic_data)
     dich = ck.get(doc, "dichotomization", "", dict)
     scale = ck.get(dich, "scale", "dichotomization.", list)
     if (
@@ -549,6 +580,7 @@ def model_from_dict(doc: Any, *, where: str = "model", source: str = "") -> Mode
         provenance=provenance,
         n_rows=n_rows,
         n_subjects=n_subjects,
+        synthetic_data=synthetic_data,
         source=source,
     )
 

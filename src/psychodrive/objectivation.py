@@ -582,6 +582,7 @@ def fit_models(
     level: float = 0.95,
     cv: bool = True,
     where: str = "responses",
+    synthetic: bool = False,
 ) -> FitResult:
     """Fit one logistic model per criterion on tidy responses.
 
@@ -610,6 +611,11 @@ def fit_models(
     cv : bool
         Run the leave-one-subject-out cross-validation (binary fits; one refit
         per subject and criterion).
+    where : str
+        Name of the data source in error messages.
+    synthetic : bool
+        The ratings are synthetic: the model file records ``synthetic_data: true`` and
+        its provenance says so, and reports built on it carry the label.
 
     Returns
     -------
@@ -655,6 +661,7 @@ def fit_models(
         f"fitted by psychodrive {__version__} ({kind} logit, maximum likelihood; "
         f"high ratings {list(high)}; clustered covariance by subject, CRV1 with "
         f"G/(G-1)*(N-1)/(N-K) correction)"
+        + (" on SYNTHETIC ratings (generated, not measured)" if synthetic else "")
     )
     model = ModelSet(
         name=name,
@@ -667,6 +674,7 @@ def fit_models(
         provenance=provenance,
         n_rows=int(len(data[["subject", "profile"]].drop_duplicates())),
         n_subjects=int(data["subject"].nunique()),
+        synthetic_data=bool(synthetic),
     )
     coefs = pd.DataFrame(coef_rows, columns=COEFFICIENT_COLUMNS)
     statistics = pd.DataFrame(stat_rows, columns=FIT_COLUMNS)
@@ -707,6 +715,7 @@ def fit_study(study: Study, *, kind: str = "binary", se_type: str = "cluster") -
         kind=kind,
         se_type=se_type,
         where=str(study.responses_path),
+        synthetic=bool(study.synthetic),
     )
 
 
