@@ -282,3 +282,34 @@ def test_edt_cli_on_analyze_output_round_trips(tmp_path, capsys):
     assert run_cli(["edt", str(out / "tables" / "pairwise.csv"), "--alpha", "0.05"]) == 0
     printed = capsys.readouterr().out
     assert printed == (out / "tables" / "edt.csv").read_text()
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["analyze", "{study}", "--out", "{f}/x"], "--out {f}/x: {f} is a file, not a folder"),
+        (["fit", "{study}", "--out", "{f}/m.json"], "--out {f}/m.json: {f} is a file, not a folder"),
+        (["fit", "{study}", "--out", "{d}"], "--out {d}: is a folder; expected a file name"),
+        (["plan", "{study}", "--sims", "5", "--out", "{f}"], "--out {f}: {f} is a file"),
+        (["pipeline", "--studies", "{studies}", "--out", "{f}"], "--out {f}: {f} is a file"),
+    ],
+)
+def test_out_in_the_way_fails_first_and_names_out(tmp_path, capsys, argv, message):
+    """--out pointing at (or under) a file: `pipeline` analysed every study, then exited 1
+    with tracebacks; `fit` named an internal temporary file; `plan` simulated first;
+    `analyze` named the tables/ folder (README walkthrough finding)."""
+    f = tmp_path / "afile"
+    f.write_text("mine")
+    d = tmp_path / "adir"
+    d.mkdir()
+    fill = {
+        "study": str(REPO / "studies" / "study1_acc_jerk"),
+        "studies": str(REPO / "studies"),
+        "f": str(f),
+        "d": str(d),
+    }
+    code = run_cli([a.format(**fill) for a in argv])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert message.format(**fill) in " ".join(err.split())
+    assert f.read_text() == "mine" and list(d.iterdir()) == []

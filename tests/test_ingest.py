@@ -254,6 +254,35 @@ def test_export_layout_with_subject_column_hint(tmp_path):
     assert set(got["subject"]) == {"101"} and (got["rating"] == 3).all()
 
 
+def test_absent_design_columns_are_reported_and_recorded(tmp_path):
+    """An export without the Komfort_9 column (or a wide file without a criterion column)
+    was accepted as complete: "26 ratings from 1 subject", manifest "missing: 0", and the
+    subject later dropped listwise without a word at ingest (README walkthrough finding)."""
+    import json
+
+    d = tmp_path / "s"
+    d.mkdir()
+    (d / "study.toml").write_text((STUDIES / "study1_acc_jerk" / "study.toml").read_text())
+    cols = [f"{ALIASES[c]}_{p}" for p in range(1, 10) for c in CRITS]
+    gone = cols.pop()  # the last criterion of profile 9
+    f = tmp_path / "export.csv"
+    f.write_text("subject," + ",".join(cols) + "\n" + "S1," + ",".join(["3"] * 26) + "\n")
+    rep = ingest_files(d, [f])
+    assert "WARNING: 1 criterion × profile column(s)" in rep.messages[0]
+    assert gone in rep.messages[0]
+    entry = json.loads((d / "manifest.json").read_text())["files"][0]
+    assert entry["absent_columns"] == [gone] and entry["missing"] == 0
+    w = tmp_path / "wide.csv"
+    crits = list(CRITS)[:-1]
+    w.write_text(
+        "subject,profile," + ",".join(crits) + "\n"
+        + "".join(f"S2,{p}," + ",".join(["2"] * len(crits)) + "\n" for p in range(1, 10))
+    )
+    rep = ingest_files(d, [w])
+    assert "WARNING: 1 criterion column(s)" in rep.messages[0]
+    assert list(CRITS)[-1] in rep.messages[0]
+
+
 def test_unreadable_and_empty_files(study_dir, tmp_path):
     with pytest.raises(InputError, match="nope.csv.*cannot be read"):
         ingest_files(study_dir, [tmp_path / "nope.csv"])

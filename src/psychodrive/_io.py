@@ -33,6 +33,46 @@ __all__ = [
 ]
 
 
+def check_out_folder(path: str | os.PathLike[str], option: str = "--out") -> None:
+    """Fail before any work if ``path`` cannot be (or become) a folder.
+
+    Raises
+    ------
+    InputError
+        Naming ``option`` and the path in the way (a file, or a broken symbolic link).
+    """
+    from psychodrive.errors import InputError
+
+    p = Path(path)
+    for q in (p, *p.parents):
+        if q.is_symlink() and not q.exists():
+            raise InputError(f"{option} {p}: {q} is a broken symbolic link")
+        if q.exists():
+            if not q.is_dir():
+                raise InputError(f"{option} {p}: {q} is a file, not a folder")
+            return
+
+
+def check_out_file(path: str | os.PathLike[str], option: str = "--out") -> None:
+    """Fail before any work if ``path`` cannot be written as a file (a folder is there, or
+    a file stands where one of its folders should be).
+
+    Raises
+    ------
+    InputError
+        Naming ``option`` and what is in the way.
+    """
+    from psychodrive.errors import InputError
+
+    p = Path(path)
+    if p.is_dir():
+        raise InputError(f"{option} {p}: is a folder; expected a file name")
+    try:
+        check_out_folder(p.parent, option)
+    except InputError as exc:
+        raise InputError(str(exc).replace(f"{option} {p.parent}:", f"{option} {p}:", 1)) from None
+
+
 def _current_umask() -> int:
     mask = os.umask(0o022)
     os.umask(mask)

@@ -284,9 +284,12 @@ def run_analyze(
     """
     from psychodrive.study import load_study
 
+    from psychodrive._io import check_out_folder
+
     study = load_study(study_dir)
-    result = analyze_study(study)
     out = Path(out_dir) if out_dir is not None else default_out_dir(study)
+    check_out_folder(out, "--out" if out_dir is not None else "output folder")
+    result = analyze_study(study)
 
     # --- hooks: other modules add to the result here, before anything is written ---
     # objectivation (issue 4): tables/logistic.csv, logistic_fit.csv (+ validation.csv

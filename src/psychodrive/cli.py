@@ -166,9 +166,13 @@ def fit(
 
     if kind not in ("binary", "ordinal"):
         raise PsychodriveError(f"--kind: expected 'binary' or 'ordinal', got {kind!r}")
+    from psychodrive._io import check_out_file
+
     study = load_study(study_dir)
+    target = out or default_model_path(study.name, kind)
+    check_out_file(target, "--out" if out is not None else "model file")
     res = fit_study(study, kind=kind)
-    path = save_model(res.model, out or default_model_path(study.name, kind))
+    path = save_model(res.model, target)
     coefs = res.coefficients[COEFFICIENT_COLUMNS[:10]]  # criterion ... odds_ratio
     _print_table(
         _objectivation_table(coefs, f"{study.name}: {kind} logit (z, p, CI from clustered SE)")
@@ -326,8 +330,11 @@ def plan(
     )
     from psychodrive.study import load_study
 
+    from psychodrive._io import check_out_folder
+
     counts = parse_subjects(subjects)
     study = load_study(study_dir)
+    check_out_folder(out if out is not None else Path("reports") / study.name / "plan")
     spec, source = load_effects(study, effects)
     design, reference = study, "auto"
     if levels:
@@ -381,7 +388,10 @@ def pipeline(
 ) -> None:
     """Analyse every study, fit and validate the objectivation models, score drive-offs and
     write OUT/index.html linking every study report (exit 1 if any step failed)."""
+    from psychodrive._io import check_out_folder
     from psychodrive.pipeline import run_pipeline
+
+    check_out_folder(out)
 
     res = run_pipeline(
         studies, out, progress=not quiet, console=err_console, jobs=jobs, scoring=not skip_scoring

@@ -67,6 +67,9 @@ class ParsedFile:
     data: pd.DataFrame  # subject, profile, criterion, rating (Int64, NA = missing)
     n_missing: int
     ignored_columns: list[str] = field(default_factory=list)
+    #: criterion x profile columns of the design that the file does not have (wide and
+    #: export layouts): their cells are absent, not missing answers
+    absent_columns: list[str] = field(default_factory=list)
     #: (row, column) in the file of each row of ``data`` (rows are the file's line numbers)
     cell_refs: list[tuple[int, str]] = field(default_factory=list)
 
@@ -259,6 +262,7 @@ def parse_questionnaire(raw: bytes, name: str, study: Study) -> ParsedFile:
     # cells: list of (row_no, column_name, subject, profile_text, criterion, rating_text)
     cells: list[tuple[int, str, str, str, str | None, str]] = []
     ignored: list[str] = []
+    absent: list[str] = []
     if {"profile", "criterion", "rating"} <= set(normed):
         layout = "long"
         ip, ic, ir = normed.index("profile"), normed.index("criterion"), normed.index("rating")
@@ -295,6 +299,8 @@ def parse_questionnaire(raw: bytes, name: str, study: Study) -> ParsedFile:
         used = {subj_idx, ip, *crit_cols, *fac_idx.values()}
         ignored = [header[j] for j in range(width) if j not in used]
         _reject_misspelled_criteria(ignored, crit_lookup, name, hrow, study, errors)
+        have = set(crit_cols.values())
+        absent = [c for c in study.criterion_names if c not in have]
         for i, r in body:
             pid = _parse_profile(r[ip], name, i, header[ip], profiles, errors)
             if pid is not None:
@@ -308,6 +314,7 @@ def parse_questionnaire(raw: bytes, name: str, study: Study) -> ParsedFile:
         layout = "export"
         rx = _pattern_regex(study.ingest.pattern)
         item_cols: dict[int, tuple[str, str]] = {}
+        crit_text: dict[str, str] = {}  # criterion -> the name (or alias) the file uses
         unmatched: list[str] = []
         for j, h in enumerate(header):
             if j == subj_idx:
@@ -326,6 +333,7 @@ def parse_questionnaire(raw: bytes, name: str, study: Study) -> ParsedFile:
                 )
                 continue
             item_cols[j] = (crit, m.group("profile"))
+            crit_text.setdefault(crit, m.group("criterion"))
             if int(m.group("profile")) not in profiles:
                 errors.add(
                     name,
@@ -339,6 +347,13 @@ def parse_questionnaire(raw: bytes, name: str, study: Study) -> ParsedFile:
                 f"'subject,profile,<criterion>...' (wide) or columns named like {study.ingest.pattern!r} (export)"
             )
         ignored = unmatched
+        have_cells = {(c, int(pt)) for c, pt in item_cols.values()}
+        absent = [
+            study.ingest.pattern.format(criterion=crit_text.get(c, c), profile=pid)
+            for c in study.criterion_names
+            for pid in sorted(profiles)
+            if (c, pid) not in have_cells
+        ]
         for i, r in body:
             for j, (crit, ptxt) in item_cols.items():
                 cells.append((i, header[j], r[subj_idx].strip(), ptxt, crit, r[j]))
@@ -412,6 +427,7 @@ def parse_questionnaire(raw: bytes, name: str, study: Study) -> ParsedFile:
         data=data,
         n_missing=n_missing,
         ignored_columns=ignored,
+        absent_columns=absent,
         cell_refs=refs,
     )
 
@@ -602,6 +618,7 @@ def _ingest_parsed(
                 "rows": int(len(pf.data)),
                 "subjects": len(subjects),
                 "missing": int(pf.n_missing),
+                "absent_columns": list(pf.absent_columns),
                 "layout": pf.layout,
                 "encoding": pf.encoding,
                 "delimiter": pf.delimiter,
@@ -617,6 +634,16 @@ def _ingest_parsed(
             msg += f", {pf.n_missing} missing answers"
         if pf.ignored_columns:
             msg += f"; ignored columns {pf.ignored_columns}"
+        if pf.absent_columns:
+            shown = ", ".join(pf.absent_columns[:6]) + (
+                f", … ({len(pf.absent_columns)} in all)" if len(pf.absent_columns) > 6 else ""
+            )
+            what = "criterion" if pf.layout == "wide" else "criterion × profile"
+            msg += (
+                f"; WARNING: {len(pf.absent_columns)} {what} column(s) of the design are not in "
+                f"this file ({shown}): those cells stay absent, so its subjects are excluded "
+                "listwise unless another file supplies them"
+            )
         report.messages.append(msg)
         report.added.append(pf.name)
     manifest["schema_version"] = MANIFEST_VERSION
