@@ -288,7 +288,10 @@ def test_edt_cli_on_analyze_output_round_trips(tmp_path, capsys):
     ("argv", "message"),
     [
         (["analyze", "{study}", "--out", "{f}/x"], "--out {f}/x: {f} is a file, not a folder"),
-        (["fit", "{study}", "--out", "{f}/m.json"], "--out {f}/m.json: {f} is a file, not a folder"),
+        (
+            ["fit", "{study}", "--out", "{f}/m.json"],
+            "--out {f}/m.json: {f} is a file, not a folder",
+        ),
         (["fit", "{study}", "--out", "{d}"], "--out {d}: is a folder; expected a file name"),
         (["plan", "{study}", "--sims", "5", "--out", "{f}"], "--out {f}: {f} is a file"),
         (["pipeline", "--studies", "{studies}", "--out", "{f}"], "--out {f}: {f} is a file"),

@@ -275,7 +275,9 @@ def test_absent_design_columns_are_reported_and_recorded(tmp_path):
     w = tmp_path / "wide.csv"
     crits = list(CRITS)[:-1]
     w.write_text(
-        "subject,profile," + ",".join(crits) + "\n"
+        "subject,profile,"
+        + ",".join(crits)
+        + "\n"
         + "".join(f"S2,{p}," + ",".join(["2"] * len(crits)) + "\n" for p in range(1, 10))
     )
     rep = ingest_files(d, [w])

@@ -282,9 +282,8 @@ def run_analyze(
     AnalysisResult
         Including any tables added by the hooks below.
     """
-    from psychodrive.study import load_study
-
     from psychodrive._io import check_out_folder
+    from psychodrive.study import load_study
 
     study = load_study(study_dir)
     out = Path(out_dir) if out_dir is not None else default_out_dir(study)

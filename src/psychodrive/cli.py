@@ -318,6 +318,7 @@ def plan(
     """Monte-Carlo power of the study's analysis vs. number of subjects (power.csv + figure)."""
     from rich.progress import MofNCompleteColumn, Progress, TimeRemainingColumn
 
+    from psychodrive._io import check_out_folder
     from psychodrive.planner import (
         adapt_spec,
         candidate_study,
@@ -329,8 +330,6 @@ def plan(
         write_plan,
     )
     from psychodrive.study import load_study
-
-    from psychodrive._io import check_out_folder
 
     counts = parse_subjects(subjects)
     study = load_study(study_dir)
