@@ -40,3 +40,30 @@ def test_pipeline_fits_each_study_once(tmp_path, monkeypatch):
     assert res.ok
     assert calls == ["study1_acc_jerk"]
     assert (tmp_path / "reports" / "study1_acc_jerk" / "tables" / "logistic.csv").is_file()
+
+
+def test_rerun_without_models_removes_the_earlier_model_tables_and_figures(tmp_path):
+    """Re-running analyze into a folder after the models could no longer be fitted left the
+    old logistic.csv, logistic_fit.csv, validation.csv and model figures beside the new
+    results.json (README walkthrough finding); files that are not the analysis's stay."""
+    import re
+    import shutil
+
+    src = tmp_path / "studies"
+    for name in ("study1_acc_jerk", "study1_validation"):
+        shutil.copytree(STUDIES / name, src / name)
+    out = tmp_path / "out"
+    analysis.run_analyze(src / "study1_acc_jerk", out)
+    assert (out / "tables" / "logistic.csv").exists()
+    assert (out / "figures" / "region_map.svg").exists()
+    (out / "tables" / "notes.txt").write_text("mine")
+    toml = src / "study1_acc_jerk" / "study.toml"
+    text = re.sub(r"(?m)^predictors = .*$", "predictors = []", toml.read_text())
+    toml.write_text(text)
+    analysis.run_analyze(src / "study1_acc_jerk", out)
+    for stale in ("logistic.csv", "logistic_fit.csv", "validation.csv"):
+        assert not (out / "tables" / stale).exists(), stale
+    assert not (out / "figures" / "region_map.svg").exists()
+    assert (out / "tables" / "anova.csv").exists()
+    assert (out / "figures" / "descriptives_comfort.svg").exists()
+    assert (out / "tables" / "notes.txt").read_text() == "mine"

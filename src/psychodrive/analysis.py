@@ -311,9 +311,26 @@ def run_analyze(
 
     report, report_tables = build_analysis_report(result, study, out)
 
-    write_analysis(result, out)
+    written = set(write_analysis(result, out))
     for name, table in report_tables.items():
-        atomic_write_csv(out / "tables" / f"{name}.csv", table)
+        written.add(atomic_write_csv(out / "tables" / f"{name}.csv", table))
     write_report(report, out)
+    for fig in report.figures:
+        written.update(out / "figures" / f"{fig.name}.{ext}" for ext in ("svg", "png"))
+    _prune_stale(out, written)
 
     return result
+
+
+def _prune_stale(out: Path, written: set[Path]) -> None:
+    """Remove the tables and figures an earlier analysis wrote into ``out`` that this one
+    did not (e.g. ``logistic.csv`` once the models can no longer be fitted), so that the
+    folder never mixes two runs; other files are left alone."""
+    keep = {Path(p).resolve() for p in written}
+    for sub, exts in (("tables", (".csv",)), ("figures", (".svg", ".png"))):
+        d = out / sub
+        if not d.is_dir() or d.is_symlink():
+            continue
+        for q in d.iterdir():
+            if q.is_file() and q.suffix in exts and q.resolve() not in keep:
+                q.unlink()
