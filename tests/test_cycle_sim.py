@@ -634,7 +634,7 @@ def test_a_crawl_above_lock_speed_locks_after_the_force_lock_time(grade, mode):
     assert len(r.driveoffs) == 1
     d = r.driveoffs.iloc[0]
     assert d.locked_up == 1
-    assert d.duration_s <= cycle_sim.LAUNCH_FORCE_LOCK_S + 0.01
+    assert d.duration_s <= cycle_sim.LAUNCH_FORCE_LOCK_S + 3.0 + 0.01  # controlled closing
     assert r.summary["soc_end_pct"] > 40.0
     assert r.summary["clutch_heat_J"] < 20000.0
 
@@ -686,3 +686,77 @@ def test_app_for_torque_inverts_the_desired_torque_map(t_req, w_e):
         assert app == 60.0
     else:
         assert interp2(ms.maps, ms.moff[M_TDES], app, w_e) == pytest.approx(t_req, abs=1e-9)
+
+
+@pytest.mark.parametrize("mode", ["hybrid", "conventional"])
+def test_a_downhill_creep_is_braked_to_the_cycle(mode):
+    """Creeping at 1 m/s on a -1.1 % slope: the drive-off had no brake and its exit needed a
+    decelerating cycle, so the car ran up to 0.8 m/s ahead for minutes (Δv_ACA 0.573,
+    second review). The driver now brakes against the creep torque."""
+    t = np.arange(200.0)
+    v = np.interp(t, [0, 2, 3, 190, 192, 200], [0, 0, 1, 1, 0, 0])
+    r = _run(t, v, -1.1, mode)
+    assert r.summary["dv_aca_mps"] < 0.05
+    launch = r.trace[r.trace.phase == cycle_sim.PH_LAUNCH]
+    assert (launch.brake_torque_Nm < 0.0).any()
+    assert abs(r.energy["energy_balance_residual_pct"]) < 1e-6
+
+
+def test_cruising_inside_the_hysteresis_band_locks_after_the_force_lock_time():
+    """At 1.75 m/s (0.99 x idle in first gear) on 8 % the drive-off never locked (lock needs
+    1.02 x idle) and slipped for 199 s with 211 kJ, while 1.77 m/s locked at once (second
+    review). Past the force-lock time it now locks from 0.97 x idle."""
+    t = np.arange(200.0)
+    r = _run(t, np.full_like(t, 1.75), 8.0)  # starts rolling inside the band
+    assert r.driveoffs.duration_s.max() <= cycle_sim.LAUNCH_FORCE_LOCK_S + 3.5
+    assert r.summary["clutch_heat_J"] < 40000.0
+
+
+def test_the_force_lock_closes_the_slip_under_control():
+    """The 20 s force-lock was an impulsive lock with the engine 350 rpm above the clutch:
+    a speed step of about 0.15 m/s in 1 ms (second review). It now targets the clutch speed,
+    so the car's acceleration stays that of a drive-off."""
+    t = np.arange(60.0)
+    v = np.interp(t, [0, 2, 6, 50, 54, 59], [0, 0, 1.85, 1.85, 0, 0])
+    r = _run(t, v, 12.0, "hybrid")
+    tr = r.trace
+    fine = tr[(tr.phase == cycle_sim.PH_LAUNCH) & (tr.time_s > 10.0)]
+    acc = np.diff(fine.v_mps.to_numpy()) / fine.dt_s.to_numpy()[1:]
+    assert np.abs(acc).max() < 1.5
+    assert r.driveoffs.locked_up.iloc[0] == 1
+    # the last drive-off row: the engine is already down at the clutch speed
+    last = fine.iloc[-1]
+    w_co_rpm = last.v_mps / 0.31 * 14.736 * 30.0 / np.pi
+    assert abs(last.engine_speed_rpm - w_co_rpm) < 60.0
+
+
+def test_a_fixed_pedal_that_cannot_climb_is_not_locked_at_standstill():
+    """With a fixed 20 % APP on a 20 % grade the car cannot move; the 20 s rule locked first
+    gear at standstill anyway and the engine's momentum threw the car to 0.43 m/s (101 kJ per
+    lock, second review)."""
+    t = np.arange(120.0)
+    v = np.interp(t, [0, 2, 6, 100, 105, 119], [0, 0, 2, 2, 0, 0])
+    c = cycles.cycle_from_arrays("c", t, v, np.full_like(t, 20.0))
+    r = cycle_sim.simulate(
+        c, options=cycle_sim.CycleOptions(mode="conventional", driveoff_app_pct=20.0)
+    )
+    assert (r.driveoffs.locked_up == 0).all()
+    assert r.trace.v_mps.max() < 0.05
+
+
+@pytest.mark.parametrize("dt_coarse", [0.25, 1.0])
+def test_short_stops_split_drive_offs_at_any_coarse_step(dt_coarse):
+    """1 s stops on a 10 % hill: with dt_coarse 1 s the standstill exit looked past the stop
+    and merged the ten drive-offs into one of 69 s (second review)."""
+    tt, vv, t0 = [], [], 0.0
+    for _ in range(10):
+        for d, x in ((2, 0.0), (1, 0.8), (2, 1.2), (1, 0.3), (1, 0.0)):
+            tt.append(t0)
+            vv.append(x)
+            t0 += d
+    t = np.array(tt)
+    c = cycles.cycle_from_arrays("pulses", t, np.array(vv), np.full_like(t, 10.0))
+    r = cycle_sim.simulate(c, options=cycle_sim.CycleOptions(dt_coarse_s=dt_coarse))
+    # (a stop the car does not reach before the cycle moves on joins two drive-offs)
+    assert len(r.driveoffs) >= 7
+    assert r.driveoffs.duration_s.max() < 15.0

@@ -21,11 +21,15 @@ Phases and step sizes (multi-rate)
   as in the drive-off simulator). It ends at clutch lock-up, which needs first gear at
   or above :data:`LOCK_MIN_FRACTION` × idle speed (below it the clutch keeps slipping,
   as when creeping; the stall protection releases the clutch at once instead of at the
-  comfort rate); after :data:`LAUNCH_FORCE_LOCK_S` first gear is locked as soon as it
-  can be. Without lock-up (and not before :data:`LAUNCH_MIN_S`) it ends with the clutch
-  opening when the cycle brakes over the next coarse step or car and cycle stand still,
-  at the end of the cycle, or after :data:`LAUNCH_MAX_S`; ``driveoffs.locked_up`` tells
-  which. The coarse phase opens first gear again below :data:`OPEN_FRACTION` × idle.
+  comfort rate); after :data:`LAUNCH_FORCE_LOCK_S` the target engine speed becomes the
+  clutch speed, so the slip closes under control and first gear locks from
+  :data:`FORCE_LOCK_FRACTION` × idle (impulsively 3 s later if it has not). Where the
+  cycle asks for less than the creep torque the driver brakes. Without lock-up (and not
+  before :data:`LAUNCH_MIN_S`) it ends with the clutch opening when the cycle brakes over
+  the next coarse step or the car has come to a standstill with the cycle, at the end of
+  the cycle, or after :data:`LAUNCH_MAX_S` (a fixed pedal that cannot move the car ends
+  unlocked after :data:`LAUNCH_FORCE_LOCK_S`); ``driveoffs.locked_up`` tells which. The
+  coarse phase opens first gear again below :data:`OPEN_FRACTION` × idle.
   Inside a cycle the pedal follows the backward model: the APP is the one whose desired
   ICE torque equals the ICE-equivalent of the wheel-torque request (a fixed APP can be
   given instead, as in the drive-off studies).
@@ -392,6 +396,10 @@ LAUNCH_MIN_S = 0.5
 #: coarse phase below ``OPEN_FRACTION`` x idle (hysteresis; ours).
 LOCK_MIN_FRACTION = 1.02
 OPEN_FRACTION = 0.95
+#: After :data:`LAUNCH_FORCE_LOCK_S` the drive-off targets the clutch speed and locks from
+#: this fraction of idle (inside the hysteresis band, so the coarse phase keeps it locked);
+#: if the slip has not closed 3 s later, first gear is locked impulsively.
+FORCE_LOCK_FRACTION = 0.97
 
 
 # ---------------------------------------------------------------- small physics helpers
@@ -1091,6 +1099,7 @@ def _launch(
     fuel_elec = 0.0
     n_cand = int(p[P_N_EM_CAND])
     locked = False
+    moved = False
     v_des_ahead = 0.0
     while not locked:
         v = S[S_V]
@@ -1173,7 +1182,10 @@ def _launch(
             t_full = interp1(maps, moff[M_FULL_LOAD], w_e)
             t_drag = interp1(maps, moff[M_DRAG], w_e)
         app_sum += app
-        w_des = plateau + ramp * w_co
+        # past the force-lock time the target is the clutch speed: the slip closes under
+        # control instead of by an impulsive lock (a 0.15 m/s speed step in 1 ms)
+        forcing = S[S_T] - t0 > LAUNCH_FORCE_LOCK_S and w_co >= FORCE_LOCK_FRACTION * w_idle
+        w_des = w_co if forcing else plateau + ramp * w_co
         # ---- clutch (Eq. 4.36) or, purely electric, engine speed governor with the clutch open
         dw_dt = (w_e - w_e_prev) / dt
         stall = False
@@ -1224,7 +1236,14 @@ def _launch(
         w_e_prev = w_e
         w_e_new = w_e + dt * (t_e - t_fric - p[P_D_CS] * w_e) / j_e
         t_wh = wheel_from_shaft(t_fric, i1, eta) + wheel_from_shaft(t_em, i_em, eta)
-        v_mid, v_new, _b = _integrate_vehicle(S, A, p, dt, m_v, t_wh, 0.0, grade)
+        # the driver brakes against the creep torque where the cycle asks to slow down
+        # (ours; a mild downhill creep ran 0.8 m/s ahead of the cycle without a brake)
+        brake_cmd = 0.0
+        if app_fixed <= 0.0 and t_wh_bw < 0.0:
+            brake_cmd = min(t_wh_bw - t_wh, 0.0)
+        v_mid, v_new, brake_used = _integrate_vehicle(S, A, p, dt, m_v, t_wh, brake_cmd, grade)
+        if v_new > 0.05:
+            moved = True
         a_prev = (v_new - v) / dt
         w_e_mid = 0.5 * (w_e + w_e_new)
         w_co_mid = v_mid * i1 / r
@@ -1264,7 +1283,7 @@ def _launch(
             row[7] = t_e
             row[8] = w_em_mid / RPM
             row[9] = t_em
-            row[10] = 0.0
+            row[10] = brake_used
             row[11] = 100.0 * S[S_SOC]
             row[12] = fuel
             row[13] = lam
@@ -1276,17 +1295,24 @@ def _launch(
         # clutch again; a lock below idle used to stall and restart as a new drive-off)
         w_co_new = v_new * i1 / r
         can_lock = w_co_new >= LOCK_MIN_FRACTION * w_idle
-        if w_e <= w_co_new and can_lock and (t_fric > 0.0 or electric or v_new > 0.5):
+        can_force = w_co_new >= FORCE_LOCK_FRACTION * w_idle
+        if (
+            w_e <= w_co_new
+            and (can_lock or (forcing and can_force))
+            and (t_fric > 0.0 or electric or v_new > 0.5)
+        ):
             locked = True
         elapsed = S[S_T] - t0
-        if elapsed > LAUNCH_FORCE_LOCK_S and (can_lock or app_fixed > 0.0):
-            locked = True
+        if elapsed > LAUNCH_FORCE_LOCK_S + 3.0 and can_force:
+            locked = True  # the controlled closing did not finish: lock impulsively
+        elif app_fixed > 0.0 and elapsed > LAUNCH_FORCE_LOCK_S and not can_force:
+            break  # a fixed pedal that cannot move the car (steep hill): no lock at standstill
         elif S[S_T] >= t_end - 1e-9 or elapsed > LAUNCH_MAX_S:
             break  # the cycle ends (or the creep lasts too long) with the clutch slipping
         elif app_fixed <= 0.0 and elapsed >= LAUNCH_MIN_S:
             if t_wh_bw < 0.0 and v_des_ahead < v_des_blk:
                 break  # the cycle brakes before lock-up: the driver lifts off, clutch opens
-            if v_new <= 1e-9 and v_des_blk <= 0.0 and v_des_ahead <= 0.0:
+            if moved and v_new <= 1e-9 and v_des_blk <= 0.0:
                 break  # car and cycle at standstill (a stop without braking, uphill)
     if locked:
         # close the clutch: momentum exchange for any residual speed difference
