@@ -426,3 +426,18 @@ def test_generated_data_round_trip_through_ingest(tmp_path_factory, n, seed, shi
     assert len(merged) == len(expected) == len(stored) == n * len(study.profiles) * len(crits)
     assert (merged["rating_gen"] == merged["rating_stored"]).all()
     assert stored["rating"].between(study.scale.min, study.scale.max).all()
+
+
+def test_regenerating_with_another_seed_lists_only_that_seed(tmp_path):
+    """`synth --seed 5` replaced every rating, but the manifest then listed the bundled
+    seed and seed 5 as merged sources (README walkthrough finding); no lock file is left
+    in the study folder either."""
+    name = BUNDLED[0]
+    dst = _copy_study(tmp_path, name)
+    synth_study(dst, STUDIES / name / "synth.toml")
+    synth_study(dst, STUDIES / name / "synth.toml", seed=5)
+    manifest = json.loads((dst / "manifest.json").read_text())
+    assert [f["file"] for f in manifest["files"]] == ["synth:synth.toml:seed=5"]
+    assert manifest["responses_sha256"] == sha256_file(dst / "responses.csv")
+    names = sorted(p.name for p in dst.iterdir())
+    assert names == ["manifest.json", "responses.csv", "study.toml"]  # no .ingest.lock

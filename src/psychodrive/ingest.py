@@ -35,7 +35,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from psychodrive._io import atomic_write_bytes, csv_text, file_lock, json_text, sha256_bytes
+from psychodrive._io import atomic_write_bytes, csv_text, dir_lock, json_text, sha256_bytes
 from psychodrive.errors import InputError
 from psychodrive.study import RESPONSE_COLUMNS, Study, load_study, natural_key
 
@@ -591,7 +591,11 @@ def canonical_csv(study: Study, df: pd.DataFrame) -> str:
 
 
 def _ingest_parsed(
-    study: Study, parsed: list[ParsedFile], replace: bool, report: IngestReport
+    study: Study,
+    parsed: list[ParsedFile],
+    replace: bool,
+    report: IngestReport,
+    supersede_prefix: str | None = None,
 ) -> IngestReport:
     manifest = read_manifest(study)
     known = {entry.get("sha256") for entry in manifest["files"]}
@@ -608,6 +612,10 @@ def _ingest_parsed(
     merged, errors = _merge(study, existing, fresh, replace)
     errors.raise_if_any()
     new_text = canonical_csv(study, merged)
+    if supersede_prefix:
+        manifest["files"] = [
+            e for e in manifest["files"] if not str(e.get("file", "")).startswith(supersede_prefix)
+        ]
     now = datetime.now(UTC).replace(microsecond=0).isoformat()
     for pf in fresh:
         subjects = sorted(pd.unique(pf.data["subject"]), key=natural_key)
@@ -693,7 +701,7 @@ def ingest_files(
     if not files:
         raise InputError("no questionnaire files given")
     report = IngestReport()
-    with file_lock(study.path / ".ingest.lock"):
+    with dir_lock(study.path):
         parsed = []
         errs = _Errors()
         for f in files:
@@ -721,12 +729,19 @@ def ingest_files(
 
 
 def ingest_dataframe(
-    study_dir: str | Path, df: pd.DataFrame, source_name: str, replace: bool = False
+    study_dir: str | Path,
+    df: pd.DataFrame,
+    source_name: str,
+    replace: bool = False,
+    supersede_prefix: str | None = None,
 ) -> IngestReport:
     """Ingest a tidy table (``subject, profile, criterion, rating``) through the normal path.
 
     The table is serialised as a long-layout CSV named ``source_name`` and
     validated and recorded exactly like a file given to ``psychodrive ingest``.
+    With ``supersede_prefix`` the manifest entries whose ``file`` starts with it are
+    dropped when this table is added (a regenerated synthetic dataset replaces the
+    previous one, so the manifest lists only the seed the stored ratings come from).
     """
     missing = [c for c in RESPONSE_COLUMNS if c not in df.columns]
     if missing:
@@ -735,6 +750,6 @@ def ingest_dataframe(
     tab["rating"] = pd.array(tab["rating"], dtype="Int64")
     raw = tab.to_csv(index=False, lineterminator="\n", na_rep="").encode("utf-8")
     study = load_study(study_dir)
-    with file_lock(study.path / ".ingest.lock"):
+    with dir_lock(study.path):
         parsed = [parse_questionnaire(raw, source_name, study)]
-        return _ingest_parsed(study, parsed, replace, IngestReport())
+        return _ingest_parsed(study, parsed, replace, IngestReport(), supersede_prefix)

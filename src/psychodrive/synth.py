@@ -887,4 +887,6 @@ def synth_study(
         )
     used_seed = spec.seed if seed is None else seed
     source = f"{SOURCE_PREFIX}{Path(spec_path).name}:seed={used_seed}"
-    return ingest_dataframe(Path(study_dir), df, source, replace=replace)
+    return ingest_dataframe(
+        Path(study_dir), df, source, replace=replace, supersede_prefix=SOURCE_PREFIX
+    )
