@@ -344,14 +344,10 @@ def _check_out_dir(out_dir, owned: tuple[str, ...] = ()) -> None:
     """Fail before any work if ``--out`` cannot be a folder or a file it will hold is a folder."""
     from pathlib import Path
 
+    from psychodrive._io import check_out_folder
+
     p = Path(out_dir)
-    for q in (p, *p.parents):
-        if q.is_symlink() and not q.exists():
-            raise PsychodriveError(f"--out {p}: {q} is a broken symbolic link")
-        if q.exists():
-            if not q.is_dir():
-                raise PsychodriveError(f"--out {p}: {q} is a file, not a folder")
-            break
+    check_out_folder(p, "--out")
     for n in owned:
         if (p / n).is_dir():
             raise PsychodriveError(f"cannot write {p / n}: it is a folder")
