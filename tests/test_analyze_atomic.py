@@ -57,6 +57,8 @@ def test_rerun_without_models_removes_the_earlier_model_tables_and_figures(tmp_p
     assert (out / "tables" / "logistic.csv").exists()
     assert (out / "figures" / "region_map.svg").exists()
     (out / "tables" / "notes.txt").write_text("mine")
+    (out / "tables" / "my_own.csv").write_text("a\n1\n")  # a user's CSV: never pruned
+    (out / "figures" / "logo.svg").write_text("<svg/>")
     toml = src / "study1_acc_jerk" / "study.toml"
     text = re.sub(r"(?m)^predictors = .*$", "predictors = []", toml.read_text())
     toml.write_text(text)
@@ -67,3 +69,8 @@ def test_rerun_without_models_removes_the_earlier_model_tables_and_figures(tmp_p
     assert (out / "tables" / "anova.csv").exists()
     assert (out / "figures" / "descriptives_comfort.svg").exists()
     assert (out / "tables" / "notes.txt").read_text() == "mine"
+    assert (out / "tables" / "my_own.csv").exists() and (out / "figures" / "logo.svg").exists()
+    import json
+
+    outputs = json.loads((out / "results.json").read_text())["metadata"]["outputs"]
+    assert "tables/anova.csv" in outputs and "tables/logistic.csv" not in outputs

@@ -257,7 +257,8 @@ def test_export_layout_with_subject_column_hint(tmp_path):
 def test_absent_design_columns_are_reported_and_recorded(tmp_path):
     """An export without the Komfort_9 column (or a wide file without a criterion column)
     was accepted as complete: "26 ratings from 1 subject", manifest "missing: 0", and the
-    subject later dropped listwise without a word at ingest (README walkthrough finding)."""
+    subject later dropped listwise without a word at ingest (README walkthrough finding).
+    The warning is about the merged data: complementary files give none (review)."""
     import json
 
     d = tmp_path / "s"
@@ -268,21 +269,46 @@ def test_absent_design_columns_are_reported_and_recorded(tmp_path):
     f = tmp_path / "export.csv"
     f.write_text("subject," + ",".join(cols) + "\n" + "S1," + ",".join(["3"] * 26) + "\n")
     rep = ingest_files(d, [f])
-    assert "WARNING: 1 criterion × profile column(s)" in rep.messages[0]
-    assert gone in rep.messages[0]
+    text = " ".join(rep.messages)
+    assert f"1 criterion × profile column(s) of the design not in this file ({gone})" in text
+    assert "WARNING: 1 subject(s) of this ingest lack cells of the design" in text
+    assert "S1: 1 cell(s), e.g. comfort × profile 9" in text
     entry = json.loads((d / "manifest.json").read_text())["files"][0]
     assert entry["absent_columns"] == [gone] and entry["missing"] == 0
-    w = tmp_path / "wide.csv"
-    crits = list(CRITS)[:-1]
-    w.write_text(
-        "subject,profile,"
-        + ",".join(crits)
-        + "\n"
-        + "".join(f"S2,{p}," + ",".join(["2"] * len(crits)) + "\n" for p in range(1, 10))
+    # a second file supplying the cell completes S1: no warning any more
+    g = tmp_path / "export2.csv"
+    g.write_text(f"subject,{gone}\nS1,4\n")
+    assert "WARNING" not in " ".join(ingest_files(d, [g]).messages)
+    # two complementary files in one call: no warning
+    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+    a.write_text("subject," + ",".join(cols[:13]) + "\nS2," + ",".join(["2"] * 13) + "\n")
+    b.write_text("subject," + ",".join([*cols[13:], gone]) + "\nS2," + ",".join(["2"] * 14) + "\n")
+    assert "WARNING" not in " ".join(ingest_files(d, [a, b]).messages)
+    # a long file with one criterion only
+    lng = tmp_path / "long.csv"
+    lng.write_text(
+        "subject,profile,criterion,rating\n"
+        + "".join(f"S3,{p},sportiness,3\n" for p in range(1, 10))
     )
-    rep = ingest_files(d, [w])
-    assert "WARNING: 1 criterion column(s)" in rep.messages[0]
-    assert list(CRITS)[-1] in rep.messages[0]
+    assert "WARNING: 1 subject(s)" in " ".join(ingest_files(d, [lng]).messages)
+
+
+def test_absent_columns_with_a_pattern_of_further_placeholders(tmp_path):
+    """`pattern = "{criterion}_{profile}_{wave}"`: naming an absent column raised KeyError
+    'wave' (review)."""
+    d = tmp_path / "s"
+    d.mkdir()
+    toml = (STUDIES / "study1_acc_jerk" / "study.toml").read_text()
+    (d / "study.toml").write_text(
+        toml.replace(
+            'pattern = "{criterion}_{profile}"', 'pattern = "{criterion}_{profile}_{wave}"'
+        )
+    )
+    cols = [f"{ALIASES[c]}_{p}_{{wave}}" for p in range(1, 10) for c in CRITS][:-1]
+    f = tmp_path / "e.csv"
+    f.write_text("subject," + ",".join(cols) + "\nS1," + ",".join(["3"] * 26) + "\n")
+    rep = ingest_files(d, [f])
+    assert "Komfort_9_{wave}" in " ".join(rep.messages)
 
 
 def test_unreadable_and_empty_files(study_dir, tmp_path):
@@ -547,3 +573,33 @@ def test_arbitrary_files_give_a_parse_or_an_input_error(rows, delim, encoding):
     else:
         assert list(pf.data.columns) == ["subject", "profile", "criterion", "rating"]
         assert len(pf.cell_refs) == len(pf.data)
+
+
+def test_folder_lock_falls_back_to_a_lock_file_where_folders_cannot_be_locked(
+    tmp_path, monkeypatch
+):
+    """On NFS flock() on a folder opened read-only fails (EBADF); the study folder lock then
+    uses a lock file, as before (review)."""
+    import errno
+    import fcntl
+
+    from psychodrive import _io
+
+    real = fcntl.flock
+    calls = []
+
+    def flock(fd, op):
+        import os
+        import stat
+
+        if stat.S_ISDIR(os.fstat(fd).st_mode):
+            calls.append("dir")
+            raise OSError(errno.EBADF, "Bad file descriptor")
+        calls.append("file")
+        return real(fd, op)
+
+    monkeypatch.setattr(_io.fcntl, "flock", flock)
+    with _io.dir_lock(tmp_path):
+        pass
+    assert calls[0] == "dir" and "file" in calls
+    assert (tmp_path / ".ingest.lock").exists()

@@ -167,17 +167,27 @@ def atomic_write_json(path: str | os.PathLike[str], obj: Any) -> Path:
 def dir_lock(path: str | os.PathLike[str]) -> Iterator[None]:
     """Hold an exclusive advisory lock on the folder ``path`` itself for the block.
 
-    Serialises concurrent writers of one study without leaving a lock file in it.
+    Serialises concurrent writers of one study without leaving a lock file in it. Where
+    a folder cannot be locked (NFS emulates ``flock`` with byte-range locks, which need a
+    file open for writing), it falls back to :func:`file_lock` on ``path/.ingest.lock``.
     """
     fd = os.open(Path(path), os.O_RDONLY)
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        except OSError:
+            os.close(fd)
+            fd = -1
+            with file_lock(Path(path) / ".ingest.lock"):
+                yield
+            return
         try:
             yield
         finally:
             fcntl.flock(fd, fcntl.LOCK_UN)
     finally:
-        os.close(fd)
+        if fd >= 0:
+            os.close(fd)
 
 
 @contextlib.contextmanager

@@ -10,6 +10,7 @@ EDT extraction on a :class:`~psychodrive.study.Study` and returns an
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import warnings
 from dataclasses import dataclass, field
@@ -295,8 +296,6 @@ def run_analyze(
     # when the study names a validation study), the fitted model and the fit warnings
     # (also in results.json metadata) for studies with predictors
     if study.predictors:
-        import dataclasses
-
         from psychodrive.objectivation import analysis_extras
 
         extras = analysis_extras(study, fit=fit)
@@ -311,26 +310,46 @@ def run_analyze(
 
     report, report_tables = build_analysis_report(result, study, out)
 
-    written = set(write_analysis(result, out))
+    # every file this run writes is recorded in results.json (metadata.outputs), so that
+    # a later run removes exactly the ones of an earlier run it no longer writes
+    outputs = sorted(
+        {f"tables/{n}.csv" for n in [*result.tables(), *report_tables]}
+        | {f"figures/{f.name}.{ext}" for f in report.figures for ext in ("svg", "png")}
+        | {"results.json", "index.html"}
+    )
+    previous = _recorded_outputs(out)
+    result = dataclasses.replace(result, metadata={**result.metadata, "outputs": outputs})
+    write_analysis(result, out)
     for name, table in report_tables.items():
-        written.add(atomic_write_csv(out / "tables" / f"{name}.csv", table))
+        atomic_write_csv(out / "tables" / f"{name}.csv", table)
     write_report(report, out)
-    for fig in report.figures:
-        written.update(out / "figures" / f"{fig.name}.{ext}" for ext in ("svg", "png"))
-    _prune_stale(out, written)
+    _prune_stale(out, previous, set(outputs))
 
     return result
 
 
-def _prune_stale(out: Path, written: set[Path]) -> None:
-    """Remove the tables and figures an earlier analysis wrote into ``out`` that this one
-    did not (e.g. ``logistic.csv`` once the models can no longer be fitted), so that the
-    folder never mixes two runs; other files are left alone."""
-    keep = {Path(p).resolve() for p in written}
-    for sub, exts in (("tables", (".csv",)), ("figures", (".svg", ".png"))):
-        d = out / sub
-        if not d.is_dir() or d.is_symlink():
+def _recorded_outputs(out: Path) -> list[str]:
+    """The outputs an earlier analysis recorded in ``out/results.json`` (none if absent)."""
+    import json
+
+    try:
+        meta = json.loads((out / "results.json").read_text(encoding="utf-8"))["metadata"]
+        rec = meta.get("outputs", [])
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return []
+    return [r for r in rec if isinstance(r, str)] if isinstance(rec, list) else []
+
+
+def _prune_stale(out: Path, previous: list[str], current: set[str]) -> None:
+    """Remove the tables and figures an earlier analysis recorded writing into ``out`` that
+    this one does not write (e.g. ``logistic.csv`` once the models can no longer be
+    fitted), so that the folder never mixes two runs; files the analysis did not write
+    (a user's own CSV or figure), symbolic links and anything outside ``tables/`` and
+    ``figures/`` are left alone."""
+    for rel in previous:
+        parts = Path(rel).parts
+        if rel in current or len(parts) != 2 or parts[0] not in ("tables", "figures"):
             continue
-        for q in d.iterdir():
-            if q.is_file() and q.suffix in exts and q.resolve() not in keep:
-                q.unlink()
+        q = out / rel
+        if q.is_file() and not q.is_symlink() and not q.parent.is_symlink():
+            q.unlink()

@@ -333,7 +333,10 @@ def plan(
 
     counts = parse_subjects(subjects)
     study = load_study(study_dir)
-    check_out_folder(out if out is not None else Path("reports") / study.name / "plan")
+    check_out_folder(
+        out if out is not None else Path("reports") / study.name / "plan",
+        "--out" if out is not None else "output folder",
+    )
     spec, source = load_effects(study, effects)
     design, reference = study, "auto"
     if levels:

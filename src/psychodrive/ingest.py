@@ -349,7 +349,9 @@ def parse_questionnaire(raw: bytes, name: str, study: Study) -> ParsedFile:
         ignored = unmatched
         have_cells = {(c, int(pt)) for c, pt in item_cols.values()}
         absent = [
-            study.ingest.pattern.format(criterion=crit_text.get(c, c), profile=pid)
+            study.ingest.pattern.replace("{criterion}", crit_text.get(c, c)).replace(
+                "{profile}", str(pid)
+            )
             for c in study.criterion_names
             for pid in sorted(profiles)
             if (c, pid) not in have_cells
@@ -517,6 +519,29 @@ def read_manifest(study: Study) -> dict:
     return data
 
 
+def _incomplete_subjects(
+    study: Study, merged: pd.DataFrame, parsed: list[ParsedFile]
+) -> list[tuple[str, list[tuple[int, str]]]]:
+    """Subjects of ``parsed`` whose merged data lack design cells (no row at all: neither
+    a rating nor a missing answer), with the absent (profile, criterion) cells."""
+    design = [(p.id, c) for p in study.profiles for c in study.criterion_names]
+    subjects = sorted(
+        {str(s) for pf in parsed for s in pd.unique(pf.data["subject"])}, key=natural_key
+    )
+    have: dict[str, set[tuple[int, str]]] = {}
+    for s_, p_, c_ in merged[["subject", "profile", "criterion"]].itertuples(
+        index=False, name=None
+    ):
+        have.setdefault(str(s_), set()).add((int(p_), str(c_)))
+    out = []
+    for subj in subjects:
+        got = have.get(subj, set())
+        absent = [cell for cell in design if cell not in got]
+        if absent:
+            out.append((subj, absent))
+    return out
+
+
 def _merge(
     study: Study, existing: pd.DataFrame, parsed: list[ParsedFile], replace: bool
 ) -> tuple[pd.DataFrame, _Errors]:
@@ -647,13 +672,20 @@ def _ingest_parsed(
                 f", … ({len(pf.absent_columns)} in all)" if len(pf.absent_columns) > 6 else ""
             )
             what = "criterion" if pf.layout == "wide" else "criterion × profile"
-            msg += (
-                f"; WARNING: {len(pf.absent_columns)} {what} column(s) of the design are not in "
-                f"this file ({shown}): those cells stay absent, so its subjects are excluded "
-                "listwise unless another file supplies them"
-            )
+            msg += f"; {len(pf.absent_columns)} {what} column(s) of the design not in this file ({shown})"
         report.messages.append(msg)
         report.added.append(pf.name)
+    incomplete = _incomplete_subjects(study, merged, fresh)
+    if incomplete:
+        shown = "; ".join(
+            f"{subj}: {len(cells)} cell(s), e.g. {cells[0][1]} × profile {cells[0][0]}"
+            for subj, cells in incomplete[:5]
+        ) + (f"; … ({len(incomplete)} subjects in all)" if len(incomplete) > 5 else "")
+        report.messages.append(
+            f"WARNING: {len(incomplete)} subject(s) of this ingest lack cells of the design "
+            f"that no ingested file supplies ({shown}); the analyses exclude them listwise "
+            "until another file supplies the cells"
+        )
     manifest["schema_version"] = MANIFEST_VERSION
     manifest["study"] = study.name
     manifest["responses_sha256"] = sha256_bytes(new_text.encode("utf-8"))
