@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 import pandas as pd
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from scipy import stats as sps
 
@@ -192,9 +192,9 @@ def test_rm_batch_matches_per_study_tables():
 # ------------------------------------------------------------------ invariances
 
 
-def _assert_tables_equal(t1: pd.DataFrame, t2: pd.DataFrame):
+def _assert_tables_equal(t1: pd.DataFrame, t2: pd.DataFrame, rtol: float = 1e-9):
     pd.testing.assert_frame_equal(
-        t1.reset_index(drop=True), t2.reset_index(drop=True), rtol=1e-9, atol=1e-12
+        t1.reset_index(drop=True), t2.reset_index(drop=True), rtol=rtol, atol=1e-12
     )
 
 
@@ -226,12 +226,18 @@ def test_invariant_to_row_order_and_subject_names(spec):
 
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(design)
+@example((58638697, 10, 4, 2, 3, True))
 def test_invariant_to_contrast_basis(spec):
     seed, n, a, b, c, integer = spec
     d = tidy(random_Y(seed, n, a, b, c, integer))
     for fn in (rm_anova, sphericity, rm_manova):
+        # the MANOVA of a design with as many transformed variables as error df is
+        # ill-conditioned (Wilks' lambda ~1e-6, F ~9e5 for n = 10, 4 x 2 levels, 3
+        # criteria): the two bases agree to ~1e-8 there, not to 1e-9 (found by hypothesis)
         _assert_tables_equal(
-            fn(d, within=("A", "B"), kind="helmert"), fn(d, within=("A", "B"), kind="polynomial")
+            fn(d, within=("A", "B"), kind="helmert"),
+            fn(d, within=("A", "B"), kind="polynomial"),
+            rtol=1e-6 if fn is rm_manova else 1e-9,
         )
 
 
