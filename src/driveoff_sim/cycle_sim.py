@@ -24,11 +24,13 @@ Phases and step sizes (multi-rate)
   comfort rate); after :data:`LAUNCH_FORCE_LOCK_S` the target engine speed becomes the
   clutch speed, so the slip closes under control and first gear locks from
   :data:`FORCE_LOCK_FRACTION` × idle (impulsively 3 s later if it has not). Where the
-  cycle asks for less than the creep torque the driver brakes. Without lock-up (and not
+  cycle asks for braking (a negative wheel-torque request, e.g. a downhill creep) the
+  driver brakes against the creep torque. Without lock-up (and not
   before :data:`LAUNCH_MIN_S`) it ends with the clutch opening when the cycle brakes over
   the next coarse step or the car has come to a standstill with the cycle, at the end of
   the cycle, or after :data:`LAUNCH_MAX_S` (a fixed pedal that cannot move the car ends
-  unlocked after :data:`LAUNCH_FORCE_LOCK_S`); ``driveoffs.locked_up`` tells which. The
+  unlocked after :data:`LAUNCH_FORCE_LOCK_S` if the car stands); ``driveoffs.locked_up``
+  tells which. The
   coarse phase opens first gear again below :data:`OPEN_FRACTION` × idle.
   Inside a cycle the pedal follows the backward model: the APP is the one whose desired
   ICE torque equals the ICE-equivalent of the wheel-torque request (a fixed APP can be
@@ -385,9 +387,10 @@ N_DO = len(DO_COLUMNS)
 #: Longest drive-off (clutch slipping in first gear) of a cycle before it is cut [s];
 #: creeping below first-gear idle speed keeps the clutch slipping until then (ours).
 LAUNCH_MAX_S = 300.0
-#: Drive-off time after which first gear is locked as soon as it can run the engine at
-#: idle, even if the slip has not closed (an electric crawl with the engine held at its
-#: plateau speed, a crawl at a fixed APP) [s].
+#: Drive-off time after which the target engine speed becomes the clutch speed, so that
+#: the slip closes under control and first gear locks from :data:`FORCE_LOCK_FRACTION` x
+#: idle (an electric crawl with the engine held at its plateau speed, a crawl at a fixed
+#: APP, a crawl inside the hysteresis band) [s].
 LAUNCH_FORCE_LOCK_S = 20.0
 #: Shortest drive-off before it may end unlocked on a stop or a braking request [s]
 #: (the coarse phase starts one over its own step, ``dt_coarse``).
@@ -398,7 +401,8 @@ LOCK_MIN_FRACTION = 1.02
 OPEN_FRACTION = 0.95
 #: After :data:`LAUNCH_FORCE_LOCK_S` the drive-off targets the clutch speed and locks from
 #: this fraction of idle (inside the hysteresis band, so the coarse phase keeps it locked);
-#: if the slip has not closed 3 s later, first gear is locked impulsively.
+#: if the slip has not closed 3 s after that controlled closing began, first gear is
+#: locked impulsively.
 FORCE_LOCK_FRACTION = 0.97
 
 
@@ -1025,8 +1029,8 @@ def _app_for_torque(maps: np.ndarray, moff: np.ndarray, t_req: float, w_e: float
         if a1 > hi:
             a1 = hi
         f1 = interp2(maps, off, a1, w_e)
-        if f1 >= t_req:
-            return a0 + (a1 - a0) * (t_req - f0) / (f1 - f0) if f1 > f0 else a1
+        if f1 >= t_req:  # f0 < t_req <= f1 here, so f1 > f0
+            return a0 + (a1 - a0) * (t_req - f0) / (f1 - f0)
         a0, f0 = a1, f1
         if a1 >= hi:
             break
@@ -1037,7 +1041,8 @@ def _app_for_torque(maps: np.ndarray, moff: np.ndarray, t_req: float, w_e: float
 def _launch(
     S, A, TR, ntr, DO, ndo, app_fixed, em_drive, ct, cv, cg, t_end, cp, p, maps, moff, pa, pb, pc
 ):
-    """Forward drive-off in first gear under the drive-off controller (4.4.1) until lock-up.
+    """Forward drive-off in first gear under the drive-off controller (4.4.1) until lock-up
+    or an unlocked end (see the module docstring).
 
     With ``app_fixed > 0`` the pedal is fixed (drive-off studies); otherwise the APP
     follows the backward model: the ICE-equivalent torque of the wheel-torque request
@@ -1100,6 +1105,7 @@ def _launch(
     n_cand = int(p[P_N_EM_CAND])
     locked = False
     moved = False
+    t_force0 = -1.0  # start of the controlled closing after LAUNCH_FORCE_LOCK_S
     v_des_ahead = 0.0
     while not locked:
         v = S[S_V]
@@ -1185,6 +1191,8 @@ def _launch(
         # past the force-lock time the target is the clutch speed: the slip closes under
         # control instead of by an impulsive lock (a 0.15 m/s speed step in 1 ms)
         forcing = S[S_T] - t0 > LAUNCH_FORCE_LOCK_S and w_co >= FORCE_LOCK_FRACTION * w_idle
+        if forcing and t_force0 < 0.0:
+            t_force0 = S[S_T]
         w_des = w_co if forcing else plateau + ramp * w_co
         # ---- clutch (Eq. 4.36) or, purely electric, engine speed governor with the clutch open
         dw_dt = (w_e - w_e_prev) / dt
@@ -1303,9 +1311,9 @@ def _launch(
         ):
             locked = True
         elapsed = S[S_T] - t0
-        if elapsed > LAUNCH_FORCE_LOCK_S + 3.0 and can_force:
+        if t_force0 >= 0.0 and S[S_T] - t_force0 > 3.0 and can_force:
             locked = True  # the controlled closing did not finish: lock impulsively
-        elif app_fixed > 0.0 and elapsed > LAUNCH_FORCE_LOCK_S and not can_force:
+        elif app_fixed > 0.0 and elapsed > LAUNCH_FORCE_LOCK_S and v_new < 0.05:
             break  # a fixed pedal that cannot move the car (steep hill): no lock at standstill
         elif S[S_T] >= t_end - 1e-9 or elapsed > LAUNCH_MAX_S:
             break  # the cycle ends (or the creep lasts too long) with the clutch slipping
@@ -1998,6 +2006,8 @@ def _collect(cycle, opt, p, S, A, TR, SH, DO, soc0, ke0, compute_s, t_start, x0)
     for c in ("from_gear", "to_gear", "clutch", "phased"):
         shifts[c] = shifts[c].astype(int)
     driveoffs = pd.DataFrame(DO, columns=list(DO_COLUMNS))
+    for c in ("em_support", "pure_electric", "locked_up"):
+        driveoffs[c] = driveoffs[c].astype(int)
     ke_end = 0.5 * float(_m_vehicle(p)) * S[S_V] ** 2 + 0.5 * p[P_J_E] * S[S_WE] ** 2
     losses = {
         "engine_J": A[A_L_ICE],

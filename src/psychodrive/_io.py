@@ -28,6 +28,9 @@ __all__ = [
     "csv_text",
     "json_text",
     "file_lock",
+    "dir_lock",
+    "check_out_folder",
+    "check_out_file",
     "sha256_bytes",
     "sha256_file",
 ]

@@ -265,6 +265,7 @@ def run_analyze(
     out_dir: str | os.PathLike[str] | None = None,
     *,
     fit: Any = None,
+    option: str | None = None,
 ) -> AnalysisResult:
     """Load a study, analyse it and write its tables (``psychodrive analyze``).
 
@@ -277,6 +278,8 @@ def run_analyze(
     fit : psychodrive.objectivation.FitResult, optional
         The study's objectivation fit when already computed (the pipeline's);
         by default it is fitted here.
+    option : str, optional
+        How the output folder is named in an error (the CLI passes ``"--out"``).
 
     Returns
     -------
@@ -288,7 +291,7 @@ def run_analyze(
 
     study = load_study(study_dir)
     out = Path(out_dir) if out_dir is not None else default_out_dir(study)
-    check_out_folder(out, "--out" if out_dir is not None else "output folder")
+    check_out_folder(out, option or "output folder")
     result = analyze_study(study)
 
     # --- hooks: other modules add to the result here, before anything is written ---

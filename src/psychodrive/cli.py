@@ -69,7 +69,7 @@ def analyze(
     and the report DIR/index.html."""
     from psychodrive.analysis import default_out_dir, run_analyze
 
-    result = run_analyze(study_dir, out)
+    result = run_analyze(study_dir, out, option="--out" if out is not None else None)
     dest = out if out is not None else default_out_dir(result.study)
     console.print(
         f"[bold]{escape(result.study.name)}[/]: n = {result.n} subjects"
