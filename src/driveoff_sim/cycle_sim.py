@@ -25,13 +25,12 @@ Phases and step sizes (multi-rate)
   clutch speed, so the slip closes under control and first gear locks from
   :data:`FORCE_LOCK_FRACTION` × idle (impulsively 3 s later if it has not). Where the
   cycle asks for braking (a negative wheel-torque request, e.g. a downhill creep) the
-  driver brakes against the creep torque. Without lock-up (and not
-  before :data:`LAUNCH_MIN_S`) it ends with the clutch opening when the cycle brakes over
-  the next coarse step or the car has come to a standstill with the cycle, at the end of
-  the cycle, or after :data:`LAUNCH_MAX_S` (a fixed pedal that cannot move the car ends
+  driver brakes against the creep torque. Without lock-up (and not before
+  :data:`LAUNCH_MIN_S`) it ends with the clutch opening when the cycle brakes over the
+  next coarse step or the car has come to a standstill with the cycle, at the end of the
+  cycle, or after :data:`LAUNCH_MAX_S` (a fixed pedal that cannot move the car ends
   unlocked after :data:`LAUNCH_FORCE_LOCK_S` if the car stands); ``driveoffs.locked_up``
-  tells which. The
-  coarse phase opens first gear again below :data:`OPEN_FRACTION` × idle.
+  tells which. The coarse phase opens first gear again below :data:`OPEN_FRACTION` × idle.
   Inside a cycle the pedal follows the backward model: the APP is the one whose desired
   ICE torque equals the ICE-equivalent of the wheel-torque request (a fixed APP can be
   given instead, as in the drive-off studies).
@@ -741,6 +740,14 @@ def _integrate_vehicle(
     return v_mid, v_new, f_brake * r
 
 
+@nb.njit(cache=True)
+def _engine_to_idle(S: np.ndarray, A: np.ndarray, p: np.ndarray) -> None:
+    """The engine is decoupled and returns to idle speed; the difference of its kinetic
+    energy is booked as an engine loss (negative when it spins up from below idle)."""
+    A[A_L_ICE] += 0.5 * p[P_J_E] * (S[S_WE] ** 2 - p[P_W_IDLE] ** 2)
+    S[S_WE] = p[P_W_IDLE]
+
+
 # ---------------------------------------------------------------- impulsive synchronisation
 @nb.njit(cache=True)
 def _impulsive_sync(
@@ -838,8 +845,7 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
             w_e1 = v * _ratio(p, 1) / r
             if gear == 1 and w_e1 < OPEN_FRACTION * w_idle:
                 # too slow for first gear: open the clutch (engine to idle, its kinetic energy lost in the engine)
-                A[A_L_ICE] += 0.5 * p[P_J_E] * (S[S_WE] ** 2 - w_idle * w_idle)
-                S[S_WE] = w_idle
+                _engine_to_idle(S, A, p)
                 S[S_MODE] = MODE_OPEN
                 mode = MODE_OPEN
                 m_eq = m_v
@@ -900,8 +906,7 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
             dwell_ok = S[S_TMODE] >= MODE_DWELL_S
             if mode == MODE_LOCKED and dwell_ok and c_dec < c_cpl - margin:
                 # decouple: the engine drops to idle, its kinetic energy is lost in the engine
-                A[A_L_ICE] += 0.5 * p[P_J_E] * (S[S_WE] ** 2 - w_idle * w_idle)
-                S[S_WE] = w_idle
+                _engine_to_idle(S, A, p)
                 S[S_MODE] = MODE_EMDRIVE
                 S[S_TMODE] = 0.0
                 mode = MODE_EMDRIVE
@@ -1339,8 +1344,7 @@ def _launch(
         S[S_GEAR] = 1.0
         S[S_MODE] = MODE_OPEN
         if S[S_T] < t_end - 1e-9:
-            A[A_L_ICE] += 0.5 * j_e * (S[S_WE] ** 2 - w_idle * w_idle)
-            S[S_WE] = w_idle
+            _engine_to_idle(S, A, p)
         S[S_TICE] = 0.0
     S[S_TEM] = t_em
     S[S_TGEAR] = 0.0
