@@ -36,8 +36,12 @@ __all__ = [
 ]
 
 
-def check_out_folder(path: str | os.PathLike[str], option: str = "--out") -> None:
+def check_out_folder(
+    path: str | os.PathLike[str], option: str = "--out", shown: str | None = None
+) -> None:
     """Fail before any work if ``path`` cannot be (or become) a folder.
+
+    ``shown`` is the path the message names after ``option`` (default: ``path``).
 
     Raises
     ------
@@ -47,12 +51,13 @@ def check_out_folder(path: str | os.PathLike[str], option: str = "--out") -> Non
     from psychodrive.errors import InputError
 
     p = Path(path)
+    label = f"{option} {shown if shown is not None else p}"
     for q in (p, *p.parents):
         if q.is_symlink() and not q.exists():
-            raise InputError(f"{option} {p}: {q} is a broken symbolic link")
+            raise InputError(f"{label}: {q} is a broken symbolic link")
         if q.exists():
             if not q.is_dir():
-                raise InputError(f"{option} {p}: {q} is a file, not a folder")
+                raise InputError(f"{label}: {q} is a file, not a folder")
             return
 
 
@@ -70,10 +75,7 @@ def check_out_file(path: str | os.PathLike[str], option: str = "--out") -> None:
     p = Path(path)
     if p.is_dir():
         raise InputError(f"{option} {p}: is a folder; expected a file name")
-    try:
-        check_out_folder(p.parent, option)
-    except InputError as exc:
-        raise InputError(str(exc).replace(f"{option} {p.parent}:", f"{option} {p}:", 1)) from None
+    check_out_folder(p.parent, option, shown=str(p))
 
 
 def _current_umask() -> int:
