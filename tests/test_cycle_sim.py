@@ -631,7 +631,8 @@ def test_a_crawl_above_lock_speed_locks_after_the_force_lock_time(grade, mode):
     t = np.arange(221.0)
     v = np.interp(t, [0, 2, 6, 210, 214, 220], [0, 0, 1.9, 1.9, 0, 0])
     r = _run(t, v, grade, mode)
-    assert len(r.driveoffs) == 1
+    # (a conventional car creeps again to follow the final gentle stop uphill)
+    assert len(r.driveoffs) == 1 or (r.driveoffs.time_s.iloc[1:] > 205.0).all()
     d = r.driveoffs.iloc[0]
     assert d.locked_up == 1
     assert d.duration_s <= cycle_sim.LAUNCH_FORCE_LOCK_S + 3.0 + 0.01  # controlled closing
@@ -778,3 +779,17 @@ def test_the_force_lock_grace_runs_from_the_start_of_the_controlled_closing(mode
     assert d.locked_up == 1
     assert abs(last.engine_speed_rpm - w_co_rpm) < 80.0  # slip closed, no impulsive lock
     assert r.driveoffs.locked_up.dtype.kind == "i"
+
+
+@pytest.mark.parametrize("grade", [5.0, 10.0])
+def test_a_gentle_stop_uphill_is_followed_by_creeping(grade):
+    """A conventional car decelerating from 2.6 m/s to 0 over 25 s uphill: first gear opened
+    at 0.95 x idle and, the cycle decelerating, no drive-off started, so the grade stopped
+    the car up to 1.5 m/s short of the cycle (Δv_ACA 0.19-0.21). Behind the cycle under
+    traction, the clutch now creeps again."""
+    t = np.arange(0.0, 60.0)
+    v = np.interp(t, [0, 2, 8, 20, 45, 59], [0, 0, 2.6, 2.6, 0, 0])
+    r = _run(t, v, grade)
+    assert r.summary["dv_aca_mps"] < 0.06
+    assert (r.trace.v_des_mps - r.trace.v_mps).max() < 0.9
+    assert abs(r.energy["energy_balance_residual_pct"]) < 1e-6

@@ -403,6 +403,9 @@ OPEN_FRACTION = 0.95
 #: if the slip has not closed 3 s after that controlled closing began, first gear is
 #: locked impulsively.
 FORCE_LOCK_FRACTION = 0.97
+#: With the clutch open and the cycle decelerating under traction, a drive-off (creeping
+#: clutch) starts once the car is this far behind the cycle [m/s] (ours).
+LAG_RELAUNCH_MPS = 0.1
 
 
 # ---------------------------------------------------------------- small physics helpers
@@ -820,8 +823,12 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
         v_des_next, _ = _cycle_at(ct, cv, cg, S[S_T] + h)
         # ---- events
         if mode == MODE_OPEN:
-            # a drive-off starts when the cycle asks for traction and is not decelerating
-            if t_req > 0.0 and v_des_next > 0.0 and v_des_next >= v_des:
+            # a drive-off starts when the cycle asks for traction and is not decelerating,
+            # or (ours) when it asks for traction while decelerating and the car has fallen
+            # behind (a gentle stop uphill: with the clutch open the grade stopped the car
+            # up to 1.5 m/s short of the cycle)
+            behind = v < v_des - LAG_RELAUNCH_MPS
+            if t_req > 0.0 and v_des_next > 0.0 and (v_des_next >= v_des or behind):
                 if v * _ratio(p, 1) / r < LOCK_MIN_FRACTION * w_idle:
                     S[S_DVIR] = dvir0
                     S[S_AFILT] = afilt0
@@ -1323,8 +1330,10 @@ def _launch(
         elif S[S_T] >= t_end - 1e-9 or elapsed > LAUNCH_MAX_S:
             break  # the cycle ends (or the creep lasts too long) with the clutch slipping
         elif app_fixed <= 0.0 and elapsed >= LAUNCH_MIN_S:
-            if t_wh_bw < 0.0 and v_des_ahead < v_des_blk:
-                break  # the cycle brakes before lock-up: the driver lifts off, clutch opens
+            if t_wh_bw < 0.0 and v_des_ahead < v_des_blk and v_new >= v_des_blk:
+                # the cycle brakes before lock-up and the car is not behind it: the
+                # driver lifts off, the clutch opens (behind, the creep goes on)
+                break
             if moved and v_new <= 1e-9 and v_des_blk <= 0.0:
                 break  # car and cycle at standstill (a stop without braking, uphill)
     if locked:
