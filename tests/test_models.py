@@ -251,3 +251,13 @@ def test_any_corruption_is_an_input_error_or_a_valid_model(path, value):
         # whatever was accepted must still predict probabilities
         p = m.predict(np.array([[5.0] * len(m.predictors)]))
         assert np.all((p.to_numpy() >= 0) & (p.to_numpy() <= 1))
+
+
+def test_the_allowed_top_level_keys_are_the_ones_the_writer_emits():
+    """The reader's list of top-level keys is a second copy of what model_to_dict writes;
+    the two must not drift apart (a written key the reader rejected would make every
+    saved model unreadable)."""
+    from psychodrive.models import _TOP_KEYS
+
+    for kind in ("binary", "ordinal"):
+        assert set(model_to_dict(_toy(kind))) == set(_TOP_KEYS)
