@@ -49,10 +49,17 @@ def test_driveoff_rerun_leaves_no_files_of_the_earlier_run(tmp_path):
     out = tmp_path / "o"
     (out / "traces").mkdir(parents=True)
     (out / "notes.txt").write_text("mine")  # not the command's: kept
-    assert run(["driveoff", "--app", "10", "20", "--em", "both", "--out", str(out)]) == 0
-    assert len(list((out / "traces").iterdir())) == 4
+    # a user's files in traces/ are not the command's either (the whole folder was pruned)
+    (out / "traces" / "measured_app30.csv").write_text("time_s\n0\n")
+    (out / "traces" / "app30_with_em_edited.csv").write_text("x\n")
+    assert run(["driveoff", "--app", "10", "20.5", "--em", "both", "--out", str(out)]) == 0
+    assert len(list((out / "traces").iterdir())) == 6
     assert run(["driveoff", "--app", "30", "--em", "off", "--out", str(out)]) == 0
-    assert sorted(p.name for p in (out / "traces").iterdir()) == ["app30_without_em.csv"]
+    assert sorted(p.name for p in (out / "traces").iterdir()) == [
+        "app30_with_em_edited.csv",
+        "app30_without_em.csv",
+        "measured_app30.csv",
+    ]
     assert not (out / "fig_5_2_driveoffs.png").exists()  # no APP <= 20 % in this run
     assert (out / "fig_5_3_driveoffs.png").exists()
     assert (out / "notes.txt").read_text() == "mine"

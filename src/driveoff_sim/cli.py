@@ -119,7 +119,9 @@ def driveoff_cmd(
             for fmt in ("png", "svg")
         ),
     )
-    with _staged(root, owned, owned_dirs=("traces",)) as stage:
+    # traces/app<APP>_<with|without>_em.csv of an earlier run; other files there are kept
+    trace_names = r"traces/app[0-9]+(\.[0-9]+)?_(with|without)_em\.csv"
+    with _staged(root, owned, owned_patterns=(trace_names,)) as stage:
         for name, df in files.items():
             atomic_write_csv(stage / name, df)
         for stem, blobs in figs.items():
@@ -361,15 +363,18 @@ class _staged:
     (folders this run created are removed again); a target that is a folder is reported
     before anything is moved; ``summary.json`` is moved last, so an interrupted move leaves
     no summary of a mixed folder; files of ``owned`` that this run did not produce are
-    removed.
+    removed, and so are files whose relative path (``/``-separated) fully matches one of the
+    regular expressions ``owned_patterns`` (the command's own naming scheme, e.g. its
+    ``traces/app30_with_em.csv``); any other file, a user's included, is kept.
     """
 
-    def __init__(self, out_dir, owned: tuple[str, ...], owned_dirs: tuple[str, ...] = ()):
+    def __init__(self, out_dir, owned: tuple[str, ...], owned_patterns: tuple[str, ...] = ()):
+        import re
         from pathlib import Path
 
         self.out_dir = Path(out_dir)
         self.owned = owned
-        self.owned_dirs = owned_dirs  # sub-folders wholly written by the command (traces/)
+        self.owned_patterns = tuple(re.compile(p) for p in owned_patterns)
 
     def __enter__(self):
         import tempfile
@@ -419,12 +424,16 @@ class _staged:
                 if n not in names and (self.out_dir / n).is_file():
                     (self.out_dir / n).unlink()
             produced = set(names)
-            for d in self.owned_dirs:
-                sub = self.out_dir / d
-                if sub.is_dir() and not sub.is_symlink():
-                    for q in sorted(sub.rglob("*")):
-                        rel = str(q.relative_to(self.out_dir))
-                        if (q.is_file() or q.is_symlink()) and rel not in produced:
+            for rx in self.owned_patterns:
+                # only the sub-folder a pattern names is searched, never through a symlink
+                top = rx.pattern.split("/")[0] if "/" in rx.pattern else ""
+                base = self.out_dir / top
+                if not base.is_dir() or base.is_symlink():
+                    continue
+                for q in sorted(base.rglob("*")):
+                    rel = q.relative_to(self.out_dir).as_posix()
+                    if q.is_file() and not q.is_symlink() and rel not in produced:
+                        if rx.fullmatch(rel):
                             q.unlink()
             ok = True
             return False
