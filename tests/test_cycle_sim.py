@@ -793,3 +793,27 @@ def test_a_gentle_stop_uphill_is_followed_by_creeping(grade):
     assert r.summary["dv_aca_mps"] < 0.06
     assert (r.trace.v_des_mps - r.trace.v_mps).max() < 0.9
     assert abs(r.energy["energy_balance_residual_pct"]) < 1e-6
+
+
+@pytest.mark.parametrize("grade", [5.0, 10.0])
+def test_creeps_while_rolling_are_told_apart_from_drive_offs_from_standstill(grade):
+    """The creep that follows a gentle stop uphill starts while the car rolls: it is a row of
+    driveoffs.csv like a drive-off, so its start speed and a from_standstill flag say which
+    rows are standstill-to-motion starts, and the summary counts those apart."""
+    t = np.arange(0.0, 60.0)
+    v = np.interp(t, [0, 2, 8, 20, 45, 59], [0, 0, 2.6, 2.6, 0, 0])
+    r = _run(t, v, grade)
+    d = r.driveoffs
+    assert d.from_standstill.dtype.kind == "i"
+    assert len(d) >= 2  # the start, then at least one creep behind the decelerating cycle
+    assert d.from_standstill.iloc[0] == 1 and d.velocity_start_mps.iloc[0] == 0.0
+    rolling = d[d.from_standstill == 0]
+    assert len(rolling) >= 1 and (rolling.velocity_start_mps >= cycle_sim.STANDSTILL_MPS).all()
+    # the start speed is the car's speed in the trace at the row's time
+    for row in d.itertuples():
+        k = int(np.searchsorted(r.trace.time_s.to_numpy(), row.time_s))
+        assert (
+            r.trace.v_mps.iloc[max(k - 1, 0) : k + 2].sub(row.velocity_start_mps).abs().min() < 0.05
+        )
+    assert r.summary["drive_offs_from_standstill"] == int(d.from_standstill.sum()) == 1
+    assert r.summary["drive_offs"] == len(d)

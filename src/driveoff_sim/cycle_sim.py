@@ -380,7 +380,12 @@ DO_COLUMNS = (
     "loss_battery_J",
     "loss_roll_aero_J",
     "locked_up",
+    "velocity_start_mps",
+    "from_standstill",
 )
+#: Car speed below which a drive-off counts as starting from standstill [m/s]
+#: (``driveoffs.from_standstill``; the rest are re-accelerations and creeps while rolling).
+STANDSTILL_MPS = 0.01
 N_DO = len(DO_COLUMNS)
 
 #: Longest drive-off (clutch slipping in first gear) of a cycle before it is cut [s];
@@ -1084,6 +1089,7 @@ def _launch(
     # snapshot for the drive-off record
     a0 = A.copy()
     t0 = S[S_T]
+    v0 = S[S_V]
     if S[S_MODE] != MODE_OPEN or S[S_WE] < w_idle:
         S[S_WE] = max(S[S_WE], w_idle)
     w_e = S[S_WE]
@@ -1383,6 +1389,8 @@ def _launch(
         DO[ndo, 15] = A[A_L_BATT] - a0[A_L_BATT]
         DO[ndo, 16] = (A[A_L_ROLL] - a0[A_L_ROLL]) + (A[A_L_AERO] - a0[A_L_AERO])
         DO[ndo, 17] = 1.0 if locked else 0.0
+        DO[ndo, 18] = v0
+        DO[ndo, 19] = 1.0 if v0 < STANDSTILL_MPS else 0.0
         ndo += 1
     return ntr, ndo
 
@@ -2019,7 +2027,7 @@ def _collect(cycle, opt, p, S, A, TR, SH, DO, soc0, ke0, compute_s, t_start, x0)
     for c in ("from_gear", "to_gear", "clutch", "phased"):
         shifts[c] = shifts[c].astype(int)
     driveoffs = pd.DataFrame(DO, columns=list(DO_COLUMNS))
-    for c in ("em_support", "pure_electric", "locked_up"):
+    for c in ("em_support", "pure_electric", "locked_up", "from_standstill"):
         driveoffs[c] = driveoffs[c].astype(int)
     ke_end = 0.5 * float(_m_vehicle(p)) * S[S_V] ** 2 + 0.5 * p[P_J_E] * S[S_WE] ** 2
     losses = {
@@ -2091,6 +2099,7 @@ def _collect(cycle, opt, p, S, A, TR, SH, DO, soc0, ke0, compute_s, t_start, x0)
         "clutch_heat_shifts_J": A[A_HEAT_SHIFT],
         "clutch_heat_driveoffs_J": A[A_HEAT_DRIVEOFF],
         "drive_offs": int(A[A_N_DRIVEOFF]),
+        "drive_offs_from_standstill": int(driveoffs["from_standstill"].sum()),
         "shooting_iterations": 0,
         "lambda0": opt.lambda0,
         "energy_balance_residual_pct": residual_pct,
