@@ -509,3 +509,37 @@ def test_a_model_fitted_on_synthetic_ratings_labels_the_scoring_report(tmp_path)
     assert not pub.synthetic_data
     page = S.build_scores_report(S.join_scores(table, pub), pub, make_figures=False)
     assert "Synthetic data" not in page.html
+
+
+def test_score_writes_all_or_nothing_and_drops_its_own_stale_figures(tmp_path, monkeypatch):
+    """score_driveoffs wrote its figures, scores.csv and index.html one by one: a failure
+    after the figures left a page of the earlier run beside new figures, and figures the
+    new run does not draw stayed behind. Now the files move in together, index.html last,
+    and only the command's own stale figures are removed."""
+    import psychodrive._io as io
+
+    out = tmp_path / "s"
+    table = thesis_driveoffs()
+    S.score_driveoffs("published", out, driveoffs=table)
+    names = sorted(p.name for p in (out / "figures").iterdir())
+    assert names == sorted(f"{n}.{e}" for n in S.SCORE_FIGURES for e in ("png", "svg"))
+    (out / "figures" / "my_notes.png").write_bytes(b"mine")
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+
+    def broken(path, text):  # the page fails to write: nothing of the new run lands
+        raise OSError("disk full")
+
+    monkeypatch.setattr(io, "atomic_write_text", broken)
+    changed = table.copy()
+    changed["heat_J"] *= 2.0
+    with pytest.raises(OSError):
+        S.score_driveoffs("published", out, driveoffs=changed)
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+    assert [p.name for p in out.iterdir() if p.name.startswith(".stage")] == []
+    monkeypatch.undo()
+
+    S.score_driveoffs("published", out, driveoffs=changed, figures=False)
+    assert sorted(p.name for p in (out / "figures").iterdir()) == ["my_notes.png"]
+    csv = pd.read_csv(out / "scores.csv")
+    np.testing.assert_allclose(csv["heat_J"], changed["heat_J"], rtol=1e-12)
+    assert "figures/driveoffs_on_regions" not in (out / "index.html").read_text("utf-8")

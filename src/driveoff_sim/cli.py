@@ -344,107 +344,16 @@ CYCLE_OUTPUTS = (
 
 def _check_out_dir(out_dir, owned: tuple[str, ...] = ()) -> None:
     """Fail before any work if ``--out`` cannot be a folder or a file it will hold is a folder."""
-    from pathlib import Path
+    from psychodrive._io import check_out_outputs
 
-    from psychodrive._io import check_out_folder
-
-    p = Path(out_dir)
-    check_out_folder(p, "--out")
-    for n in owned:
-        if (p / n).is_dir():
-            raise PsychodriveError(f"cannot write {p / n}: it is a folder")
+    check_out_outputs(out_dir, owned)
 
 
-class _staged:
-    """Write a command's outputs into a staging folder inside ``out_dir``, then move them in.
+def _staged(out_dir, owned: tuple[str, ...], owned_patterns: tuple[str, ...] = ()):
+    """The command's outputs, written all-or-nothing (:class:`psychodrive._io.StagedOutputs`)."""
+    from psychodrive._io import StagedOutputs
 
-    The staging folder lives in ``out_dir`` itself, so the moves never cross file systems
-    and need no write access to its parent. Nothing in ``out_dir`` changes if writing fails
-    (folders this run created are removed again); a target that is a folder is reported
-    before anything is moved; ``summary.json`` is moved last, so an interrupted move leaves
-    no summary of a mixed folder; files of ``owned`` that this run did not produce are
-    removed, and so are files whose relative path (``/``-separated) fully matches one of the
-    regular expressions ``owned_patterns`` (the command's own naming scheme, e.g. its
-    ``traces/app30_with_em.csv``); any other file, a user's included, is kept.
-    """
-
-    def __init__(self, out_dir, owned: tuple[str, ...], owned_patterns: tuple[str, ...] = ()):
-        import re
-        from pathlib import Path
-
-        self.out_dir = Path(out_dir)
-        self.owned = owned
-        self.owned_patterns = tuple(re.compile(p) for p in owned_patterns)
-
-    def __enter__(self):
-        import tempfile
-        from pathlib import Path
-
-        _check_out_dir(self.out_dir, self.owned)
-        missing = []
-        q = self.out_dir
-        while not q.exists():
-            missing.append(q)
-            if q.parent == q:
-                break
-            q = q.parent
-        self.created = missing  # deepest first
-        self.out_dir.mkdir(parents=True, exist_ok=True)
-        self.stage = Path(tempfile.mkdtemp(prefix=".stage-", dir=self.out_dir))
-        return self.stage
-
-    def __exit__(self, exc_type, exc, tb):
-        import os
-        import shutil
-        from pathlib import Path
-
-        ok = False
-        try:
-            if exc_type is not None:
-                return False
-            # relative paths of every staged file (sub-folders such as traces/ included)
-            names = sorted(
-                str(q.relative_to(self.stage)) for q in self.stage.rglob("*") if q.is_file()
-            )
-            for n in names:
-                target = self.out_dir / n
-                # the file itself must not be a folder, nor a folder on its way a file
-                sub = [
-                    self.out_dir.joinpath(*Path(n).parts[:k]) for k in range(1, len(Path(n).parts))
-                ]
-                if target.is_dir() or any(d.exists() and not d.is_dir() for d in sub):
-                    raise PsychodriveError(
-                        f"cannot write {target}: something is in the way (nothing was changed)"
-                    )
-            last = [n for n in names if n == "summary.json"]
-            for n in [n for n in names if n != "summary.json"] + last:
-                (self.out_dir / n).parent.mkdir(parents=True, exist_ok=True)
-                os.replace(self.stage / n, self.out_dir / n)
-            for n in self.owned:
-                if n not in names and (self.out_dir / n).is_file():
-                    (self.out_dir / n).unlink()
-            produced = set(names)
-            for rx in self.owned_patterns:
-                # only the sub-folder a pattern names is searched, never through a symlink
-                top = rx.pattern.split("/")[0] if "/" in rx.pattern else ""
-                base = self.out_dir / top
-                if not base.is_dir() or base.is_symlink():
-                    continue
-                for q in sorted(base.rglob("*")):
-                    rel = q.relative_to(self.out_dir).as_posix()
-                    if q.is_file() and not q.is_symlink() and rel not in produced:
-                        if rx.fullmatch(rel):
-                            q.unlink()
-            ok = True
-            return False
-        finally:
-            shutil.rmtree(self.stage, ignore_errors=True)
-            if not ok:
-                for d in self.created:  # deepest first; only if still empty
-                    try:
-                        d.rmdir()
-                    except OSError:
-                        break
+    return StagedOutputs(out_dir, owned, owned_patterns, last=("summary.json",))
 
 
 def _cycle_vehicle(vehicle: str | None):

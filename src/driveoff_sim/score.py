@@ -90,6 +90,8 @@ FUEL_COLUMN = "effective_fuel_saving_g"
 EM_MODES: dict[str, tuple[bool, ...]] = {"off": (False,), "on": (True,), "both": (False, True)}
 
 _EM_LABELS = {False: "without_em", True: "with_em"}
+#: Stems of the figures a scores page may draw (``figures/<stem>.svg`` / ``.png``).
+SCORE_FIGURES = ("driveoffs_on_regions", "probability_vs_heat_fuel")
 _UNITS = {
     "app_pct": "%",
     "max_acceleration_mps2": "m/s^2",
@@ -1234,8 +1236,10 @@ def score_driveoffs(
         Objectivation model set (built-in ``published`` or a ``psychodrive fit`` file).
     out_dir : path-like, optional
         Where to write ``scores.csv``, ``index.html`` and ``figures/``; nothing is
-        written when ``None``. Everything is computed before the first file is
-        written, and each file is written atomically.
+        written when ``None``. The folder is checked before any simulation, everything
+        is computed before the first file is written, and the files are moved in
+        together (``index.html`` last); figures of an earlier run that this one does
+        not draw are removed, other files are kept.
     apps : iterable of float
         Pedal positions [%].
     em : {"both", "on", "off"}
@@ -1259,10 +1263,18 @@ def score_driveoffs(
     DataFrame
         The scores table (:func:`join_scores`).
     """
-    from psychodrive._io import atomic_write_bytes, atomic_write_csv, atomic_write_text
+    from psychodrive._io import (
+        StagedOutputs,
+        atomic_write_bytes,
+        atomic_write_csv,
+        atomic_write_text,
+        check_out_outputs,
+    )
 
     m = _model(model)
     modes = em_modes(em)
+    if out_dir is not None:
+        check_out_outputs(out_dir, ("scores.csv", "index.html"))  # before the simulations
     fuel = None
     if with_fuel:
         if modes != EM_MODES["both"]:
@@ -1312,11 +1324,19 @@ def score_driveoffs(
         make_figures=figures,
         driveoffs=table.reset_index(drop=True),
     )
-    for f in page.figures:
-        atomic_write_bytes(out / "figures" / f"{f.name}.svg", f.svg)
-        atomic_write_bytes(out / "figures" / f"{f.name}.png", f.png)
-    atomic_write_csv(out / "scores.csv", scores)
-    atomic_write_text(out / "index.html", page.html)
+    # all-or-nothing, index.html last; the figures of an earlier run that this one does not
+    # draw (a one-predictor model has no region map) are removed, a user's files are kept
+    owned = (
+        "scores.csv",
+        "index.html",
+        *(f"figures/{n}.{ext}" for n in SCORE_FIGURES for ext in ("svg", "png")),
+    )
+    with StagedOutputs(out, owned, last=("index.html",)) as stage:
+        for f in page.figures:
+            atomic_write_bytes(stage / "figures" / f"{f.name}.svg", f.svg)
+            atomic_write_bytes(stage / "figures" / f"{f.name}.png", f.png)
+        atomic_write_csv(stage / "scores.csv", scores)
+        atomic_write_text(stage / "index.html", page.html)
     return scores
 
 

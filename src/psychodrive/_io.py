@@ -31,6 +31,8 @@ __all__ = [
     "dir_lock",
     "check_out_folder",
     "check_out_file",
+    "check_out_outputs",
+    "StagedOutputs",
     "sha256_bytes",
     "sha256_file",
 ]
@@ -223,3 +225,137 @@ def sha256_file(path: str | os.PathLike[str]) -> str:
         for chunk in iter(lambda: fh.read(1 << 20), b""):
             h.update(chunk)
     return h.hexdigest()
+
+
+def check_out_outputs(out_dir: str | os.PathLike[str], owned: tuple[str, ...] = ()) -> None:
+    """Fail before any work if ``out_dir`` cannot be a folder or a file it will hold is one.
+
+    Parameters
+    ----------
+    out_dir : path-like
+        The output folder (``--out``).
+    owned : tuple of str
+        Relative paths of files the command writes there.
+
+    Raises
+    ------
+    PsychodriveError
+        Naming the path that is in the way.
+    """
+    from psychodrive.errors import PsychodriveError
+
+    p = Path(out_dir)
+    check_out_folder(p, "--out")
+    for n in owned:
+        if (p / n).is_dir():
+            raise PsychodriveError(f"cannot write {p / n}: it is a folder")
+
+
+class StagedOutputs:
+    """Write a command's outputs into a staging folder inside ``out_dir``, then move them in.
+
+    Use as ``with StagedOutputs(out, owned) as stage:`` and write every output below
+    ``stage`` (sub-folders allowed). The staging folder lives in ``out_dir`` itself, so the
+    moves never cross file systems and need no write access to its parent. Nothing in
+    ``out_dir`` changes if writing fails (folders this run created are removed again); a
+    target that is a folder, or a file on the way to one, is reported before anything is
+    moved; the files named in ``last`` (e.g. ``summary.json``, ``index.html``) are moved
+    last, so an interrupted move leaves no summary of a mixed folder.
+
+    Files of an earlier run that this run does not produce are removed when they are
+    named in ``owned`` or their relative path (``/``-separated) fully matches one of the
+    regular expressions ``owned_patterns`` (the command's own naming scheme, e.g.
+    ``traces/app30_with_em.csv``); any other file, a user's included, is kept.
+
+    Parameters
+    ----------
+    out_dir : path-like
+        The output folder; created (with its parents) if missing.
+    owned : tuple of str
+        Relative paths of the files the command may write.
+    owned_patterns : tuple of str
+        Regular expressions of further relative paths the command may write.
+    last : tuple of str
+        Relative paths moved in after all others.
+    """
+
+    def __init__(
+        self,
+        out_dir: str | os.PathLike[str],
+        owned: tuple[str, ...],
+        owned_patterns: tuple[str, ...] = (),
+        last: tuple[str, ...] = (),
+    ) -> None:
+        import re
+
+        self.out_dir = Path(out_dir)
+        self.owned = owned
+        self.owned_patterns = tuple(re.compile(p) for p in owned_patterns)
+        self.last = last
+
+    def __enter__(self) -> Path:
+        check_out_outputs(self.out_dir, self.owned)
+        missing = []
+        q = self.out_dir
+        while not q.exists():
+            missing.append(q)
+            if q.parent == q:
+                break
+            q = q.parent
+        self.created = missing  # deepest first
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        self.stage = Path(tempfile.mkdtemp(prefix=".stage-", dir=self.out_dir))
+        return self.stage
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        import shutil
+
+        from psychodrive.errors import PsychodriveError
+
+        ok = False
+        try:
+            if exc_type is not None:
+                return False
+            # relative paths of every staged file (sub-folders such as traces/ included)
+            names = sorted(
+                q.relative_to(self.stage).as_posix() for q in self.stage.rglob("*") if q.is_file()
+            )
+            for n in names:
+                target = self.out_dir / n
+                parts = Path(n).parts
+                # the file itself must not be a folder, nor a folder on its way a file
+                sub = [self.out_dir.joinpath(*parts[:k]) for k in range(1, len(parts))]
+                if target.is_dir() or any(d.exists() and not d.is_dir() for d in sub):
+                    raise PsychodriveError(
+                        f"cannot write {target}: something is in the way (nothing was changed)"
+                    )
+            order = [n for n in names if n not in self.last]
+            order += [n for n in self.last if n in names]
+            for n in order:
+                (self.out_dir / n).parent.mkdir(parents=True, exist_ok=True)
+                os.replace(self.stage / n, self.out_dir / n)
+            produced = set(names)
+            for n in self.owned:
+                if n not in produced and (self.out_dir / n).is_file():
+                    (self.out_dir / n).unlink()
+            for rx in self.owned_patterns:
+                # only the sub-folder a pattern names is searched, never through a symlink
+                top = rx.pattern.split("/")[0] if "/" in rx.pattern else ""
+                base = self.out_dir / top
+                if not base.is_dir() or base.is_symlink():
+                    continue
+                for q in sorted(base.rglob("*")):
+                    rel = q.relative_to(self.out_dir).as_posix()
+                    if q.is_file() and not q.is_symlink() and rel not in produced:
+                        if rx.fullmatch(rel):
+                            q.unlink()
+            ok = True
+            return False
+        finally:
+            shutil.rmtree(self.stage, ignore_errors=True)
+            if not ok:
+                for d in self.created:  # deepest first; only if still empty
+                    try:
+                        d.rmdir()
+                    except OSError:
+                        break
