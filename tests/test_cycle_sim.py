@@ -817,3 +817,40 @@ def test_creeps_while_rolling_are_told_apart_from_drive_offs_from_standstill(gra
         )
     assert r.summary["drive_offs_from_standstill"] == int(d.from_standstill.sum()) == 1
     assert r.summary["drive_offs"] == len(d)
+
+
+@pytest.mark.parametrize("strategy", ["a-ecms", "ecms"])
+def test_a_long_idling_stop_charges_at_standstill_and_keeps_the_soc_window(strategy):
+    """An hour of idling at a stop started at 33 % SOC: the motor's no-load loss drained the
+    battery through the lower SOC limit (a 9 h stop went down to -11 % SOC), and the A-ECMS
+    integral wound up, so the drive after the stop overshot the 50 % target to 68.5 %. Now
+    the engine charges the battery through C2 at standstill below the limit, and the
+    equivalence factor stops at 3 x lambda0."""
+    t = np.concatenate([np.arange(0.0, 3600.0, 5.0), 3600.0 + np.arange(0.0, 1201.0)])
+    v = np.interp(t, [0, 3605, 3615, 4700, 4710, 4721], [0, 0, 10, 10, 0, 0])
+    opt = cycle_sim.CycleOptions(strategy=strategy, soc_start_pct=33.0)
+    r = cycle_sim.simulate(cycles.cycle_from_arrays("stop", t, v), options=opt)
+    tr = r.trace
+    veh_min = 30.0
+    assert tr.soc_pct.min() > veh_min - 0.05
+    charging = tr[(tr.time_s < 3600.0) & (tr.v_mps == 0.0) & (tr.em_torque_Nm < 0.0)]
+    assert len(charging) > 0
+    # the charging engine runs above its idle torque at idle speed; the car stands still
+    assert (charging.engine_torque_Nm > 0.0).all()
+    assert np.allclose(charging.engine_speed_rpm, tr.engine_speed_rpm.iloc[0])
+    # booked as ICE charging (not recuperation), and the balance closes
+    assert r.energy["battery_charge_ice_J"] > 1e5
+    # recuperation only from the stop of the drive at 10 m/s (at most its kinetic energy)
+    assert r.energy["battery_charge_recuperation_J"] < 0.5 * 1700.0 * 10.0**2
+    assert r.energy["battery_charge_ice_J"] > 5.0 * r.energy["battery_charge_recuperation_J"]
+    assert abs(r.energy["energy_balance_residual_pct"]) < 1e-6
+    # the band above the limit: charging stops within 2 pp (+ one coarse step)
+    after = tr[(tr.time_s >= charging.time_s.iloc[0]) & (tr.time_s < 3600.0)]
+    assert after.soc_pct.max() < veh_min + 2.0 + 0.3
+    lam0 = r.summary["lambda0"]
+    assert tr.equivalence_factor.max() <= cycle_sim.LAMBDA_MAX_FRACTION * lam0 + 1e-9
+    # the 18 min drive after the stop recharges towards the 50 % target without a wound-up
+    # integral overshooting it (without the ceiling: lambda 44 = 20 lambda0, SOC to 68.5 %)
+    drive = tr[tr.time_s > 3600.0]
+    assert drive.soc_pct.max() < 50.5
+    assert drive.soc_pct.iloc[-1] > drive.soc_pct.iloc[0] + 3.0

@@ -120,6 +120,7 @@ from driveoff_sim.params import (
     P_ETA_BATT,
     P_ETA_DCT,
     P_I_1,
+    P_I_CHG_MAX,
     P_I_DIS_MAX,
     P_I_EM,
     P_J_DIFF,
@@ -284,8 +285,9 @@ RPM = math.pi / 30.0
     S_SOCDEV,
     S_PENDING,
     S_TMODE,
+    S_CHG,
     N_S,
-) = range(21)
+) = range(22)
 
 # accumulators
 (
@@ -354,6 +356,10 @@ PH_COARSE, PH_LAUNCH, PH_SHIFT, PH_DECOUPLED = 0.0, 1.0, 2.0, 3.0
 
 #: Floor of the adaptive equivalence factor as a fraction of λ0 [-] (our addition).
 LAMBDA_MIN_FRACTION = 0.1
+#: Ceiling of the adaptive equivalence factor as a multiple of λ0 [-] (our addition; WLTC 3b
+#: peaks at 2.0 λ0). The SOC error stops integrating upwards there: a long stop below the
+#: target wound the integral up, and the next drive recharged the battery by 30 pp.
+LAMBDA_MAX_FRACTION = 3.0
 
 # event codes of the coarse phase
 EV_END, EV_LAUNCH, EV_UPSHIFT = 0, 1, 2
@@ -383,6 +389,13 @@ DO_COLUMNS = (
     "velocity_start_mps",
     "from_standstill",
 )
+#: Standstill charging (ours): with the car standing, the clutch open and the SOC below
+#: the lower SOC limit, the engine charges the battery through clutch C2 with no even gear
+#: engaged (the P2.5 motor sits on that input shaft) until the SOC is this far above the
+#: limit or the car drives off [-] (the motor's no-load loss drained the battery of a long
+#: idling stop below 0 %).
+STANDSTILL_CHARGE_BAND = 0.02
+
 #: Car speed below which a drive-off counts as starting from standstill [m/s]
 #: (``driveoffs.from_standstill``; the rest are re-accelerations and creeps while rolling).
 STANDSTILL_MPS = 0.01
@@ -624,18 +637,20 @@ def _lambda(S: np.ndarray, cp: np.ndarray, p: np.ndarray) -> float:
         lam = equivalence_factor(
             cp[C_LAM0], cp[C_KP_LAM], cp[C_KI_LAM], _soc_ref(S, cp, p) - S[S_SOC], S[S_ISOC]
         )
-        return max(lam, LAMBDA_MIN_FRACTION * cp[C_LAM0])
+        return min(max(lam, LAMBDA_MIN_FRACTION * cp[C_LAM0]), LAMBDA_MAX_FRACTION * cp[C_LAM0])
     return cp[C_LAM0]
 
 
 @nb.njit(cache=True)
 def _integrate_soc_error(S: np.ndarray, cp: np.ndarray, p: np.ndarray, soc_ref: float, h: float):
     """Σ ΔSOC·Δt of Eq. 4.45, with anti-windup: it does not integrate further down while λ
-    sits on its floor."""
+    sits on its floor, nor further up while it sits on its ceiling."""
     e = soc_ref - S[S_SOC]
-    if cp[C_ADAPT] > 0.5 and e < 0.0:
+    if cp[C_ADAPT] > 0.5 and e != 0.0:
         raw = equivalence_factor(cp[C_LAM0], cp[C_KP_LAM], cp[C_KI_LAM], e, S[S_ISOC])
-        if raw <= LAMBDA_MIN_FRACTION * cp[C_LAM0]:
+        if e < 0.0 and raw <= LAMBDA_MIN_FRACTION * cp[C_LAM0]:
+            return
+        if e > 0.0 and raw >= LAMBDA_MAX_FRACTION * cp[C_LAM0]:
             return
     S[S_ISOC] += e * h
 
@@ -796,6 +811,30 @@ def _impulsive_sync(
 
 # ---------------------------------------------------------------- coarse phase
 @nb.njit(cache=True)
+def _standstill_charge_torque(
+    soc: float, p: np.ndarray, maps: np.ndarray, moff: np.ndarray
+) -> float:
+    """Motor torque of standstill charging [N m] (negative: generating).
+
+    The motor turns at the engine's idle speed times its ratio; it generates at its
+    maximum torque there, reduced (halving) until the battery's charge current limit
+    and the engine's full-load torque at idle are kept.
+    """
+    w_em = p[P_W_IDLE] * p[P_I_EM]
+    t_em = interp1(maps, moff[M_EM_TMAX], w_em)
+    t_ice_max = 0.9 * interp1(maps, moff[M_FULL_LOAD], p[P_W_IDLE])
+    ocv = interp1(maps, moff[M_OCV], soc)
+    r_b = interp2(maps, moff[M_RBATT], soc, p[P_BATT_TEMP_K])
+    for _ in range(20):
+        p_dc = em_dc_power(-t_em, w_em, maps, moff[M_EM_LOSS])
+        i_b = battery_current(p_dc, ocv, r_b, p[P_ETA_BATT])
+        if i_b >= -p[P_I_CHG_MAX] and t_em * p[P_I_EM] / p[P_ETA_DCT] <= t_ice_max:
+            break
+        t_em *= 0.5
+    return -t_em
+
+
+@nb.njit(cache=True)
 def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, vg, ag):
     """Backward-driven coarse phase until the cycle ends, a drive-off or an upshift under traction.
 
@@ -895,11 +934,22 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
         w_em = w_wh * i_em
         lam = _lambda(S, cp, p)
         soc_ref = _soc_ref(S, cp, p)
+        charging = False
         if mode == MODE_OPEN:
             t_ice, t_em, brake, _c = select_split(
                 t_req, v_des, i_g, i_em, w_idle, w_em, S[S_SOC], lam, S[S_TICE], em_on, False,
                 p, maps, moff, n_cand, soc_ref,
             )  # fmt: skip
+            if em_on and v <= 1e-6 and t_req <= 0.0:
+                lo = p[P_SOC_MIN]
+                charging = S[S_SOC] < lo or (
+                    S[S_CHG] > 0.5 and S[S_SOC] < lo + STANDSTILL_CHARGE_BAND
+                )
+            if charging:
+                t_em = _standstill_charge_torque(S[S_SOC], p, maps, moff)
+                w_em = w_idle * p[P_I_EM]
+                # the engine turns the motor through C2 and the gear mesh of the motor
+                t_ice = -t_em * p[P_I_EM] / p[P_ETA_DCT]
         else:
             w_g = w_wh * i_g
             ti1, te1, br1, c_cpl = select_split(
@@ -943,10 +993,11 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
                 t_ice, t_em, brake = ti1, te1, br1
             else:
                 t_ice, t_em, brake = 0.0, te2, br2
+        S[S_CHG] = 1.0 if charging else 0.0
         locked = mode == MODE_LOCKED
-        t_wh_drive = (
-            wheel_from_shaft(t_ice, i_g, p[P_ETA_DCT]) if locked else 0.0
-        ) + wheel_from_shaft(t_em, i_em, p[P_ETA_DCT])
+        t_wh_drive = (wheel_from_shaft(t_ice, i_g, p[P_ETA_DCT]) if locked else 0.0) + (
+            0.0 if charging else wheel_from_shaft(t_em, i_em, p[P_ETA_DCT])
+        )
         v_mid, v_new, brake_used = _integrate_vehicle(S, A, p, h, m_eq, t_wh_drive, brake, grade)
         w_wh_mid = v_mid / r
         # ---- engine
@@ -957,6 +1008,11 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
             p_e = t_ice * w_e_mid
             A[A_L_TR] += p_e * h - wheel_from_shaft(t_ice, i_g, p[P_ETA_DCT]) * w_wh_mid * h
             S[S_WE] = v_new * i_g / r
+        elif charging:
+            w_e_mid = w_idle
+            fuel = interp2(maps, moff[M_FUEL], w_idle, t_ice)
+            p_e = t_ice * w_idle
+            A[A_L_TR] += p_e * h + t_em * w_em * h  # the mesh loss (t_em < 0)
         else:
             w_e_mid = w_idle
             t_ice = 0.0
@@ -969,13 +1025,13 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
             A[A_W_ICE_POS] += p_e * h
             A[A_E_FUEL_POS] += fuel * p[P_LHV] * h
         # ---- motor and battery
-        w_em_mid = w_wh_mid * i_em
-        if em_on:
+        w_em_mid = w_em if charging else w_wh_mid * i_em
+        if em_on and not charging:
             A[A_L_TR] += (
                 t_em * w_em_mid * h - wheel_from_shaft(t_em, i_em, p[P_ETA_DCT]) * w_wh_mid * h
             )
         p_dc = _em_step(t_em, w_em_mid, h, A, maps, moff, em_on)
-        _battery_step(p_dc, h, S, A, p, maps, moff, t_req <= 0.0)
+        _battery_step(p_dc, h, S, A, p, maps, moff, t_req <= 0.0 and not charging)
         # ---- bookkeeping
         v_des_end, _ = _cycle_at(ct, cv, cg, S[S_T] + h)
         A[A_DVABS] += 0.5 * (abs(v_des - v) + abs(v_des_end - v_new)) * h
