@@ -51,3 +51,33 @@ def test_printed_counts_cannot_give_printed_percentages():
     for pid, n in N_FITTING.items():
         for pct in TABLE[pid - 1]["experiment_pct"].values():
             assert any(round(100.0 * k / n, 1) == pct for k in range(n + 1))
+
+
+def test_the_report_names_the_subjects_with_missing_ratings(tmp_path):
+    """The validation study's page said "No subject was excluded: every subject rated every
+    profile on every criterion" and "(n = 30)" in every caption, although V29 and V30 have
+    no ratings of profiles 1-2 (n = 28 / 28 / 30; browser audit finding)."""
+    from psychodrive.analysis import analyze_study
+    from psychodrive.report import build_study_report, render_html
+
+    study = load_study(STUDIES / "study1_validation")
+    r = analyze_study(study)
+    desc = r.descriptives
+    # the independent count: subjects with a rating per profile
+    rated = r.responses[r.responses["rating"].notna()]
+    per_profile = rated.groupby("profile")["subject"].nunique().to_dict()
+    assert sorted(desc[desc.criterion == "sportiness"].n) == sorted(per_profile.values())
+    all_subjects = set(rated["subject"])
+    lacking = {
+        s
+        for s in all_subjects
+        if any(s not in set(rated[rated.profile == p].subject) for p in per_profile)
+    }
+    assert set(r.metadata["incomplete_subjects"]) == lacking == {"V29", "V30"}
+    assert r.metadata["incomplete_subjects"]["V29"] == (
+        "no rating of profile 1: all criteria; profile 2: all criteria"
+    )
+    html = render_html(build_study_report(r, study))
+    assert "every subject rated every profile" not in html
+    assert 'data-table="incomplete"' in html and "V30" in html
+    assert "(n = 28–30 per profile)" in html and "(n = 30)" not in html

@@ -143,6 +143,31 @@ def test_anova_cells_are_the_result_numbers(study1):
         assert row["df1"][0] == apa.fmt_df(r["df1"])
 
 
+def test_anova_rows_give_the_df_of_the_reported_correction():
+    """Rows reported Greenhouse-Geisser / Huynh-Feldt showed only the uncorrected df (an SPSS
+    user reads the corrected df off the table; browser audit finding). Study 3 has both."""
+    from psychodrive.analysis import analyze_study
+
+    study = load_study(STUDIES / "study3_engine_speed")
+    result = analyze_study(study)
+    page = _parse(report.render_html(report.build_study_report(result, study)))
+    sph = result.sphericity.set_index(["criterion", "effect"])
+    rows = page.tables["anova"]
+    kinds = set()
+    for row, (_, r) in zip(rows, result.anova.iterrows(), strict=True):
+        s = sph.loc[(r["criterion"], r["effect"])]
+        corr = apa.sphericity_correction(s["p"], s["eps_gg"], alpha=study.alpha)
+        kinds.add(corr)
+        eps = {"none": 1.0, "gg": r["eps_gg"], "hf": r["eps_hf"]}[corr]
+        assert float(row["df1_reported"][1]) == pytest.approx(r["df1"] * eps, rel=1e-9)
+        assert float(row["df2_reported"][1]) == pytest.approx(r["df2"] * eps, rel=1e-9)
+        # the same df as the APA sentence, e.g. F(1.65, 43.00)
+        sentence = apa.anova_sentence(r, corr)
+        assert f"({row['df1_reported'][0]}, {row['df2_reported'][0]})" in sentence
+        assert row["correction"][0] in ("sphericity assumed", "Greenhouse–Geisser", "Huynh–Feldt")
+    assert len(kinds) >= 2  # corrected and uncorrected rows
+
+
 def test_descriptive_means_parse_back(study1):
     _, result, *_, page = study1
     rows = page.tables["descriptives"]

@@ -130,6 +130,34 @@ def _empty(name: str) -> pd.DataFrame:
     return pd.DataFrame({c: pd.Series(dtype=object) for c in TABLE_COLUMNS[name]})
 
 
+def _missing_cells(used: pd.DataFrame, study: Any) -> dict[str, str]:
+    """Subjects of ``used`` (rated rows) that lack ratings of some design cells.
+
+    Returns
+    -------
+    dict
+        Subject ID → which profiles lack which criteria, e.g. ``"profile 1: all criteria;
+        profile 2: comfort"``, in natural subject order.
+    """
+    from psychodrive.study import natural_key
+
+    crits = list(study.criterion_names)
+    have: dict[str, set[tuple[int, str]]] = {}
+    for s_, p_, c_ in used[["subject", "profile", "criterion"]].itertuples(index=False, name=None):
+        have.setdefault(str(s_), set()).add((int(p_), str(c_)))
+    out: dict[str, str] = {}
+    for subj in sorted(have, key=natural_key):
+        parts = []
+        for pid in study.profile_ids:
+            miss = [c for c in crits if (pid, c) not in have[subj]]
+            if miss:
+                what = "all criteria" if len(miss) == len(crits) else ", ".join(miss)
+                parts.append(f"profile {pid}: {what}")
+        if parts:
+            out[subj] = "no rating of " + "; ".join(parts)
+    return out
+
+
 def analyze_study(study: Any) -> AnalysisResult:
     """Run the chapter-3 statistics chain on a study.
 
@@ -159,6 +187,7 @@ def analyze_study(study: Any) -> AnalysisResult:
         n = int(used["subject"].nunique())
         excluded: tuple[str, ...] = ()
         reasons: dict[str, str] = {}
+        incomplete = _missing_cells(used, study)
         tabs = {name: _empty(name) for name in TABLE_NAMES if name != "descriptives"}
         tabs["descriptives"] = desc
     else:
@@ -197,6 +226,7 @@ def analyze_study(study: Any) -> AnalysisResult:
             "edt": edt_table(pw, alpha=study.alpha),
         }
         n, excluded, reasons = rm.n, rm.excluded, dict(rm.exclusion_reasons)
+        incomplete = {}  # listwise: incomplete subjects are the excluded ones
     for t in tabs.values():
         t.attrs.clear()
     metadata = {
@@ -212,6 +242,8 @@ def analyze_study(study: Any) -> AnalysisResult:
         "n": int(n),
         "excluded": list(excluded),
         "exclusion_reasons": reasons,
+        # profiles designs use every rating: subjects lacking some are kept, named here
+        "incomplete_subjects": incomplete,
         "warnings": warn_msgs,
         "psychodrive_version": __version__,
         "responses_sha256": sha256_file(study.responses_path),

@@ -348,12 +348,21 @@ def _metadata(result: Any) -> dict:
 # ------------------------------------------------------------------ sections
 
 
+def _n_text(desc: pd.DataFrame, crit: str, n: Any) -> str:
+    """``n = 30``, or ``n = 28–30 per profile`` when the profiles' n differ (missing ratings)."""
+    ns = desc.loc[desc["criterion"] == crit, "n"] if "n" in desc else pd.Series(dtype=float)
+    if len(ns) and ns.min() != ns.max():
+        return f"n = {int(ns.min())}–{int(ns.max())} per profile"
+    return f"n = {int(ns.iloc[0]) if len(ns) else n}"
+
+
 def _design_section(study: Any, result: Any) -> Section:
     md = _metadata(result)
     blocks: list[Block] = []
     n = _get(result, "n")
     excluded = list(_get(result, "excluded") or [])
     reasons = dict(_get(result, "exclusion_reasons") or {})
+    incomplete = dict(md.get("incomplete_subjects") or {})
     responses = _get(result, "responses")
     n_total = None
     if isinstance(responses, pd.DataFrame) and "subject" in responses:
@@ -364,7 +373,11 @@ def _design_section(study: Any, result: Any) -> Section:
             f"{n}" if n is not None else "–",
             f"of {n_total}" if n_total is not None else "",
         ),
-        ("Excluded", f"{len(excluded)}", "listwise" if excluded else ""),
+        (
+            ("Excluded", f"{len(excluded)}", "listwise" if excluded else "")
+            if study.design == "factorial"
+            else ("Incomplete", f"{len(incomplete)}", "kept: every rating used")
+        ),
         ("Drive-off profiles", f"{len(study.profiles)}", study.design),
         ("Criteria", f"{len(study.criteria)}", f"scale {study.scale.min}–{study.scale.max}"),
         ("Significance level", f"α = {apa.fmt_unit_interval(study.alpha, 2)}", ""),
@@ -455,6 +468,20 @@ def _design_section(study: Any, result: Any) -> Section:
                     "Excluded subjects (listwise: a subject missing any rating is excluded from all repeated-measures tests)",
                     [Column("subject", "Subject"), Column("reason", "Reason")],
                     [Row([text(s), text(reasons.get(s, "incomplete ratings"))]) for s in excluded],
+                ),
+            )
+        )
+    elif incomplete:
+        blocks.append(
+            Block(
+                "table",
+                Table(
+                    "incomplete",
+                    "Subjects with missing ratings (kept: this design has no repeated-measures "
+                    "tests, so every available rating is used; the descriptives give each "
+                    "profile's n)",
+                    [Column("subject", "Subject"), Column("reason", "Missing")],
+                    [Row([text(s), text(r)]) for s, r in incomplete.items()],
                 ),
             )
         )
@@ -560,7 +587,8 @@ def _descriptives_section(study: Any, result: Any, figs: FigureSink) -> Section:
             f"descriptives_{crit}",
             f"Mean {crit} rating per drive-off profile",
             f"Descriptive statistics of the {crit} ratings: mean rating per drive-off profile, whiskers ±1 SD "
-            f"(n = {_get(result, 'n')}). Tick labels give the profile number and its factor levels.",
+            f"({_n_text(desc, crit, _get(result, 'n'))}). Tick labels give the profile number and "
+            "its factor levels.",
         )
         if blk:
             blocks.append(blk)
@@ -817,11 +845,15 @@ def _anova_section(study: Any, result: Any) -> Section:
         Column("eps_hf", "ε HF", "num"),
         Column("partial_eta_sq", "ηp²", "num"),
         Column("correction", "Reported"),
+        Column("df1_reported", "df1 (reported)", "num"),
+        Column("df2_reported", "df2 (reported)", "num"),
     ]
     rows = []
     items = []
     for (_, r), group in zip(av.iterrows(), group_starts(av["criterion"]), strict=True):
         c = corr.get((r["criterion"], r["effect"]), "none")
+        # the df of the reported test, ε-scaled under a correction (SPSS's GG / HF rows)
+        eps = {"none": 1.0, "gg": r["eps_gg"], "hf": r["eps_hf"]}[c]
         reported = {"none": "p", "gg": "p_gg", "hf": "p_hf"}[c]
         cells = [
             text(pretty_name(r["criterion"])),
@@ -841,7 +873,9 @@ def _anova_section(study: Any, result: Any) -> Section:
             unit_cell(r["eps_gg"], 3),
             unit_cell(r["eps_hf"], 3),
             unit_cell(r["partial_eta_sq"], 3),
-            text(_CORR_SHORT[c].split(" (")[0]),
+            text("sphericity assumed" if c == "none" else _CORR_SHORT[c]),
+            dfcell(r["df1"] * float(eps) if is_finite(eps) else r["df1"]),
+            dfcell(r["df2"] * float(eps) if is_finite(eps) else r["df2"]),
         ]
         rows.append(Row(cells, group))
         items.append(
@@ -852,7 +886,9 @@ def _anova_section(study: Any, result: Any) -> Section:
         )
     intro = (
         "Two-way repeated-measures ANOVA (type III) per criterion. The p value in bold is the one reported for "
-        "the correction the sphericity rule selects; the other columns are shown greyed for reference."
+        "the correction the sphericity rule selects; the other columns are shown greyed for reference. df1 and "
+        "df2 are those of the sphericity-assumed test; the last two columns give the df of the reported test "
+        "(multiplied by ε under a Greenhouse–Geisser or Huynh–Feldt correction)."
     )
     return Section(
         "anova",
