@@ -543,3 +543,32 @@ def test_score_writes_all_or_nothing_and_drops_its_own_stale_figures(tmp_path, m
     csv = pd.read_csv(out / "scores.csv")
     np.testing.assert_allclose(csv["heat_J"], changed["heat_J"], rtol=1e-12)
     assert "figures/driveoffs_on_regions" not in (out / "index.html").read_text("utf-8")
+
+
+def test_findings_of_a_model_without_jerkiness_say_why_and_that_they_are_the_thesis_s(tmp_path):
+    """A study-3 model's page marked "The EM raises jerkiness at 20 % and 50 % APP" as "not
+    checkable here (needs 20 % and 50 % APP in both modes)" although both were simulated
+    (the model has no jerkiness), and showed "does not hold" verdicts on the thesis's
+    study-1 statements without saying so; the published model's page read as fitted on the
+    bundled study (browser audit findings)."""
+    path = _study3_like_model(tmp_path)
+    df = thesis_driveoffs()
+    df["engine_speed_plateau_rpm"] = np.linspace(1300, 1700, len(df))
+    df["engine_speed_flare_rpm"] = np.linspace(0, 300, len(df))
+    m = load_model(path)
+    scores = S.join_scores(df, m)
+    got = {f.key: f for f in S.findings(scores)}
+    assert got["em_raises_jerkiness"].holds is None
+    assert got["em_raises_jerkiness"].detail == (
+        "not checkable here: the model has no jerkiness criterion"
+    )
+    assert got["jerkiness_rises_with_app"].detail.endswith("no jerkiness criterion")
+    assert got["em_lowers_comfort"].holds is not None  # comfort is there: checked
+    html = S.build_scores_report(scores, m, make_figures=False).html
+    assert "((" not in html
+    assert "not whether the thesis holds" in html
+    pub = load_model("published")
+    page = S.build_scores_report(S.join_scores(df, pub), pub, make_figures=False).html
+    assert "not whether the thesis holds" not in page
+    assert "fitted on study study1_acc_jerk" not in page
+    assert "thesis Eqs 3.1–3.3, fitted on the original ratings of study 1" in page

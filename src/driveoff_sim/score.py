@@ -531,7 +531,12 @@ def findings(scores: pd.DataFrame) -> list[Finding]:
         verb = "rises" if rises else "falls"
         st = f"Without EM, {crit} {verb} with the APP"
         if col not in scores.columns or len(without) < 2:
-            out.append(Finding(f"{crit}_{verb}_with_app", st, None, "not checkable here"))
+            why = (
+                f"the model has no {crit} criterion"
+                if col not in scores.columns
+                else "needs at least two APPs without EM"
+            )
+            out.append(Finding(f"{crit}_{verb}_with_app", st, None, f"not checkable here: {why}"))
             continue
         v = without[col].to_numpy(dtype=float)
         d = np.diff(v)
@@ -547,9 +552,12 @@ def findings(scores: pd.DataFrame) -> list[Finding]:
         key = f"em_{'raises' if up else 'lowers'}_{crit}"
         apps = [] if p is None else [a for a in (20.0, 50.0) if (a, "with_em") in p.index]
         if col not in scores.columns or len(apps) < 2:
-            out.append(
-                Finding(key, st, None, "not checkable here (needs 20 % and 50 % APP in both modes)")
+            why = (
+                f"the model has no {crit} criterion"
+                if col not in scores.columns
+                else "needs 20 % and 50 % APP in both modes"
             )
+            out.append(Finding(key, st, None, f"not checkable here: {why}"))
             continue
         parts, ok = [], True
         for a in apps:
@@ -560,7 +568,7 @@ def findings(scores: pd.DataFrame) -> list[Finding]:
     hr = heat_reduction(scores)
     st = "The EM lowers the clutch heat at every APP"
     if hr.empty:
-        out.append(Finding("em_lowers_heat", st, None, "not checkable here (needs both modes)"))
+        out.append(Finding("em_lowers_heat", st, None, "not checkable here: needs both modes"))
     else:
         holds = bool((hr["heat_with_em_J"] < hr["heat_without_em_J"]).all())
         detail = ", ".join(
@@ -945,7 +953,12 @@ def _model_block(model: Any, model_file: tuple[str, str] | None = None) -> Any:
         src = Path(model.source).name
     return Markup(
         f"<p><b>Model</b> {escape(model.name)} ({escape(model.kind)}; source: {escape(src)}"
-        + (f"; fitted on study {escape(model.study)}" if model.study else "")
+        + (
+            "; thesis Eqs 3.1–3.3, fitted on the original ratings of study 1, not on the "
+            "bundled reconstruction"
+            if model.source == "builtin" and model.name == "published"
+            else (f"; fitted on study {escape(model.study)}" if model.study else "")
+        )
         + f"). Predictors: {escape(preds)}. P(high) = 1 / (1 + e<sup>−z</sup>):</p>"
         + f'<ul class="apa">{"".join(items)}</ul>'
     )
@@ -978,6 +991,16 @@ def _cards(scores: pd.DataFrame, model: Any) -> Any:
         for k, v, s in cards
     )
     return Markup(f'<div class="cards">{html}</div>')
+
+
+def _thesis_like(model: Any) -> bool:
+    """The model rates sportiness, jerkiness and comfort from mean jerk and max acceleration."""
+    crits = {c.criterion for c in model.criteria}
+    preds = {p.column for p in model.predictors}
+    return {"sportiness", "jerkiness", "comfort"} <= crits and preds == {
+        "mean_jerk_mps3",
+        "max_acceleration_mps2",
+    }
 
 
 def _findings_block(scores: pd.DataFrame) -> Any:
@@ -1113,7 +1136,14 @@ def build_scores_report(
             "findings",
             "Thesis findings (5.1.2) on these drive-offs",
             "The qualitative statements of the thesis's subjective and ecological evaluation, checked on the "
-            "drive-offs above.",
+            "drive-offs above."
+            + (
+                ""
+                if _thesis_like(m)
+                else " The thesis made them with its study-1 model (sportiness, jerkiness and comfort from "
+                "mean jerk and maximum acceleration); this model has other criteria or predictors, so a verdict "
+                "here says how its view of the drive-offs differs, not whether the thesis holds."
+            ),
             [Block("html", _findings_block(scores))],
         )
     )
