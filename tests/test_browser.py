@@ -194,6 +194,31 @@ def test_summary_page_in_chromium(reports, browser, tmp_path):
         ctx.close()
 
 
+@pytest.mark.parametrize("name", ["study1_acc_jerk", "study3_engine_speed", "index.html"])
+def test_printed_pages_keep_every_table_column(reports, browser, name):
+    """Wide tables scroll on screen (``overflow-x: auto``); printed, the right columns were
+    cut off (e.g. LOSO AUC of the fit statistics; browser audit finding). In print media at
+    A4 width every table fits the page."""
+    path = reports / "index.html" if name == "index.html" else reports / name / "index.html"
+    ctx = browser.new_context(viewport={"width": 794, "height": 1123}, service_workers="block")
+    try:
+        page = ctx.new_page()
+        page.goto(path.resolve().as_uri(), wait_until="load")
+        page.emulate_media(media="print")
+        over = page.evaluate(
+            """() => [...document.querySelectorAll('table')].map(t => ({
+                   name: t.dataset.table || t.className,
+                   right: t.getBoundingClientRect().right,
+                   hidden: t.parentElement.scrollWidth > t.parentElement.clientWidth + 1}))
+                 .filter(t => t.right > document.documentElement.clientWidth + 1 || t.hidden)"""
+        )
+        assert not over, over
+        page.emulate_media(media="screen")
+        assert page.locator("table").count() > 3
+    finally:
+        ctx.close()
+
+
 def test_external_resource_would_be_caught(browser, tmp_path):
     """The network check can fail: a page with an external image is flagged."""
     page_file = tmp_path / "bad" / "index.html"
