@@ -230,3 +230,17 @@ def test_effective_saving_magnitude_of_thesis(study):
     for app in (10, 20):
         pub = F512["effective_fuel_saving_g"][str(app)]
         assert t.loc[app, "effective_fuel_saving_g"] >= 0.5 * pub, app
+
+
+def test_energy_flow_legend_labels_cover_every_energy_term():
+    """Fig. 5.8's legends showed the raw column names (electric_J, loss_aero_J, ...;
+    browser audit finding): every term of a drive-off's energy balance has a label."""
+    from driveoff_sim import fuel
+    from driveoff_sim.experiments import simulate_driveoff
+
+    r = simulate_driveoff(20.0, True)
+    keys = [k for k in r.energy_driveoff if not k.startswith("residual")]
+    assert keys and all(k in fuel.ENERGY_LABELS for k in keys), set(keys) - set(fuel.ENERGY_LABELS)
+    labels = [fuel.ENERGY_LABELS[k] for k in keys]
+    assert len(set(labels)) == len(labels)
+    assert all("_" not in lab for lab in labels)

@@ -2231,7 +2231,7 @@ def plot_cycle_figures(results: dict, out_dir, vehicle: Vehicle | None = None) -
         cs = ax.contourf(n, t, eff, levels=np.arange(0, 40, 2.5), cmap="viridis", alpha=0.8)
         fig.colorbar(cs, ax=ax, label="ICE efficiency [%]")
         ax.plot(n, full, "k", lw=1.5)
-        ax.hist2d(
+        *_, img = ax.hist2d(
             on.engine_speed_rpm,
             on.engine_torque_Nm,
             bins=[40, 35],
@@ -2240,6 +2240,7 @@ def plot_cycle_figures(results: dict, out_dir, vehicle: Vehicle | None = None) -
             cmap="Blues",
             alpha=0.9,
         )
+        fig.colorbar(img, ax=ax, label="time at the operating point [s]", pad=0.01)
         neg = tr[(tr.engine_torque_Nm < 0) & (tr.phase != PH_DECOUPLED)]
         ax.scatter(neg.engine_speed_rpm, neg.engine_torque_Nm, s=2, c="0.4", label="overrun (drag)")
         ax.set_xlabel("engine speed [rpm]")
@@ -2280,16 +2281,28 @@ def plot_cycle_figures(results: dict, out_dir, vehicle: Vehicle | None = None) -
         save(fig, "ice_distribution_hybrid_vs_conventional.png")
     if "hybrid" in results:
         tr = results["hybrid"].trace
-        fig, ax = plt.subplots(figsize=(7, 5))
-        ax.hist2d(
-            tr.em_speed_rpm, tr.em_torque_Nm, bins=[48, 26], weights=tr.dt_s, cmin=0.5, cmap="Reds"
-        )
+        # the motor idling (zero torque: standstill, EM off) is left out; it dominated the
+        # colour scale and hid the driving and recuperation points
+        act = tr[tr.em_torque_Nm.abs() > 0.05]
+        fig, ax = plt.subplots(figsize=(7.5, 5))
+        t_max = veh.em.max_torque_Nm
+        if len(act):
+            *_, img = ax.hist2d(
+                act.em_speed_rpm,
+                act.em_torque_Nm,
+                bins=[np.linspace(0.0, 12000.0, 49), np.linspace(-1.1 * t_max, 1.1 * t_max, 27)],
+                weights=act.dt_s,
+                cmin=0.5,
+                cmap="Reds",
+            )
+            fig.colorbar(img, ax=ax, label="time at the operating point [s]", pad=0.01)
         w = np.linspace(1.0, 12000.0, 200)
-        t_lim = np.minimum(veh.em.max_torque_Nm, veh.em.max_power_kW * 1e3 / (w * RPM))
-        ax.plot(w, t_lim, "k", w, -t_lim, "k")
+        t_lim = np.minimum(t_max, veh.em.max_power_kW * 1e3 / (w * RPM))
+        ax.plot(w, t_lim, "k", w, -t_lim, "k", lw=1.2)
+        ax.set_ylim(-1.15 * t_max, 1.15 * t_max)
         ax.set_xlabel("EM speed [rpm]")
         ax.set_ylabel("EM torque [N·m]")
-        ax.set_title("EM operating points, hybrid mode (Fig. 4.23)")
+        ax.set_title("EM operating points, hybrid mode (Fig. 4.23; zero torque not shown)")
         save(fig, "em_operating_points.png")
     soc_runs = [(k, results[k]) for k in ("a-ecms", "ecms") if k in results]
     if not soc_runs:  # conventional only: the (flat) SOC of that run
@@ -2302,6 +2315,6 @@ def plot_cycle_figures(results: dict, out_dir, vehicle: Vehicle | None = None) -
         ax.set_xlabel("time [s]")
         ax.set_ylabel("SOC [%]")
         ax.set_title("SOC, ECMS vs A-ECMS (Fig. 4.24)")
-        ax.legend()
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)  # off the traces
         save(fig, "soc_ecms_vs_a_ecms.png")
     return written

@@ -557,7 +557,8 @@ def plot_fuel_improvement(table: pd.DataFrame, details: dict, out_dir) -> list:
     ax[1].set_xticks(x, [f"{a:g} %" for a in table["app_pct"]])
     ax[1].set_ylabel("battery charge after the EM drive-off [kJ]")
     ax[1].set_title("Recharge split (Fig. 5.7)")
-    ax[1].legend(fontsize=8)
+    ax[1].margins(y=0.25)  # room above the tallest bar for the legend
+    ax[1].legend(fontsize=8, loc="upper left")
     save(fig, "fuel_improvement.png")
 
     # Fig. 5.8: energy inputs and outputs+losses per drive-off
@@ -581,7 +582,7 @@ def plot_fuel_improvement(table: pd.DataFrame, details: dict, out_dir) -> list:
     left = np.zeros(len(labels))
     for k in in_keys:
         vals = np.array([max(float(e.get(k, 0.0)), 0.0) for e in outputs]) / 1e3
-        ax[0].barh(y, vals, left=left, label=k)
+        ax[0].barh(y, vals, left=left, label=_energy_label(k))
         left += vals
     ax[0].set_yticks(y, labels)
     ax[0].set_xlabel("energy input [kJ]")
@@ -590,7 +591,7 @@ def plot_fuel_improvement(table: pd.DataFrame, details: dict, out_dir) -> list:
     left = np.zeros(len(labels))
     for k in out_keys:
         vals = np.array([max(float(e.get(k, 0.0)), 0.0) for e in outputs]) / 1e3
-        ax[1].barh(y, vals, left=left, label=k)
+        ax[1].barh(y, vals, left=left, label=_energy_label(k))
         left += vals
     ax[1].set_yticks(y, labels)
     ax[1].set_xlabel("energy output and losses [kJ]")
@@ -598,6 +599,29 @@ def plot_fuel_improvement(table: pd.DataFrame, details: dict, out_dir) -> list:
     ax[1].legend(fontsize=7)
     save(fig, "driveoff_energy_flows.png")
     return written
+
+
+#: Legend labels of the energy terms of a drive-off (Fig. 5.8).
+ENERGY_LABELS = {
+    "fuel_J": "fuel (chemical)",
+    "electric_J": "electric (battery DC)",
+    "kinetic_J": "kinetic energy",
+    "potential_J": "potential energy",
+    "loss_aero_J": "aerodynamic drag",
+    "loss_batt_J": "battery loss",
+    "loss_clutch_J": "clutch slip (heat)",
+    "loss_crank_J": "crankshaft damping",
+    "loss_em_J": "motor + inverter loss",
+    "loss_engine_J": "engine loss",
+    "loss_roll_J": "rolling resistance",
+    "loss_tire_J": "tyre slip",
+    "loss_trans_J": "transmission loss",
+}
+
+
+def _energy_label(key: str) -> str:
+    """Readable legend label of an energy column (the column name if unknown)."""
+    return ENERGY_LABELS.get(key, key.removesuffix("_J").replace("_", " "))
 
 
 def _is_input(key: str) -> bool:
