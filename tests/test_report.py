@@ -199,6 +199,22 @@ def test_anova_sentence_uses_the_sphericity_rule(study1):
         assert apa.anova_sentence(r, corr) in page.text
 
 
+def test_edt_bounds_are_printed_like_the_levels(study1):
+    """EDT bounds were printed with three decimals ("600.000" rpm, "20.000" %; browser
+    audit finding); they are level spans and print like the levels."""
+    _, result, *_, page = study1
+    rows = page.tables["edt"]
+    shown = 0
+    for row in rows:
+        for key in ("edt_lower", "edt_upper"):
+            txt, raw = row[key]
+            if raw not in ("", "nan", None):
+                assert txt == apa.fmt_level(float(raw), missing="–")
+                assert not txt.endswith(".000")
+                shown += 1
+    assert shown >= 4
+
+
 def test_edt_table_matches_result_regions(study1):
     _, result, *_, page = study1
     rows = page.tables["edt"]

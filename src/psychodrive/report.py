@@ -1032,8 +1032,9 @@ def edt_rows(edt: pd.DataFrame, study: Any) -> list[Row]:
                 text(pretty_name(crit) if k == 0 else ""),
                 Cell(region, f"{_raw(lo)}..{_raw(hi)}"),
                 Cell(_prettify_edt(txt, unit), str(txt)),
-                num(el, 3),
-                num(eu, 3),
+                # the bounds are level spans: printed like the levels (600, not 600.000)
+                Cell(_level(el), _raw(el), "num"),
+                Cell(_level(eu), _raw(eu), "num"),
             ]
             rows.append(
                 Row(cells, "group-start" if k == 0 and prev_f is not None and prev_f != fac else "")
