@@ -170,7 +170,7 @@ def test_scoring_step_uses_the_fitted_and_the_published_model(tmp_path, monkeypa
     )
     calls = []
 
-    def fake_score(model, out_dir):
+    def fake_score(model, out_dir, links=()):
         calls.append((model, out_dir))
         if str(model).endswith("study3_engine_speed/models/objectivation.json"):
             raise PsychodriveError("needs engine-speed metrics")

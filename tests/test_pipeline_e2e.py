@@ -161,3 +161,26 @@ def test_scoring_used_the_model_the_pipeline_fitted(run):
     assert 'href="../../study1_acc_jerk/models/objectivation.json"' in page
     # and sets it beside the published model on the same drive-offs
     assert 'data-table="comparison"' in page
+
+
+def test_every_report_links_back_to_the_summary_and_scorings_to_their_study(run):
+    """Study and scoring pages had no way back to reports/index.html, and a scoring page
+    did not link the study report its model came from (browser audit finding)."""
+    _, _, out = run
+    s = _summary(out)
+    index = (out / "index.html").resolve()
+
+    def up_links(page: Path) -> list[Path]:
+        hrefs = re.findall(r'<a href="([^"]+)" data-link="up">', page.read_text("utf-8"))
+        return [(page.parent / h).resolve() for h in hrefs]
+
+    for st in s["studies"]:
+        assert up_links(out / st["report"]) == [index], st["name"]
+    for label, r in s["scoring"]["runs"].items():
+        got = up_links(out / r["dir"] / "index.html")
+        assert got[0] == index
+        if label == "published":
+            assert len(got) == 1
+        else:
+            assert got[1:] == [(out / label / "index.html").resolve()]
+            assert got[1].is_file()

@@ -298,6 +298,7 @@ def run_analyze(
     *,
     fit: Any = None,
     option: str | None = None,
+    links: list[tuple[str, str]] | None = None,
 ) -> AnalysisResult:
     """Load a study, analyse it and write its tables (``psychodrive analyze``).
 
@@ -312,6 +313,8 @@ def run_analyze(
         by default it is fitted here.
     option : str, optional
         How the output folder is named in an error (the CLI passes ``"--out"``).
+    links : list of (str, str), optional
+        ``(href, label)`` of pages above the report (the pipeline's summary page).
 
     Returns
     -------
@@ -344,6 +347,7 @@ def run_analyze(
     from psychodrive.report import build_analysis_report, write_report
 
     report, report_tables = build_analysis_report(result, study, out)
+    report.links = list(links or [])
 
     # every file this run writes is recorded in results.json (metadata.outputs), so that
     # a later run removes exactly the ones of an earlier run it no longer writes

@@ -402,7 +402,11 @@ def _analyze_step(study_dir: Path, out: Path, fit: Any = None) -> Any:
     from psychodrive.study import load_study
 
     study = load_study(study_dir)
-    return run_analyze(study_dir, out / study.name, fit=fit)
+    return run_analyze(study_dir, out / study.name, fit=fit, links=[UP_LINK])
+
+
+#: The summary page, linked from every study report of the pipeline (one level down).
+UP_LINK = ("../index.html", "↑ All studies")
 
 
 def _scoring_step(res: PipelineResult, out: Path, record: Callable) -> dict[str, Any]:
@@ -421,8 +425,13 @@ def _scoring_step(res: PipelineResult, out: Path, record: Callable) -> dict[str,
                 models.append((oc.name, oc.model_path))
     for label, model in models:
         dest = out / "scoring" / label
+        links = [("../../index.html", "↑ All studies")]
+        if label != "published":
+            links.append((f"../../{label}/index.html", f"Study report ({label})"))
         value = record(
-            f"scoring:{label}", "score", lambda model=model, dest=dest: score(model, dest)
+            f"scoring:{label}",
+            "score",
+            lambda model=model, dest=dest, links=links: score(model, dest, links=links),
         )
         if isinstance(value, Exception):
             runs[label] = {"ok": False, "error": _one_line(value), "dir": dest}

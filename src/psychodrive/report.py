@@ -184,6 +184,8 @@ class Report:
     notices: list[dict[str, Any]] = field(default_factory=list)
     footer: Any = ""
     figures: list[RenderedFigure] = field(default_factory=list)
+    #: (relative href, label) of pages above this one, shown first in the contents bar
+    links: list[tuple[str, str]] = field(default_factory=list)
 
 
 # ------------------------------------------------------------------ formatting
@@ -1626,6 +1628,7 @@ def render_html(report: Report) -> str:
         sections=report.sections,
         notices=report.notices,
         footer=report.footer,
+        links=report.links,
         version=__version__,
     )
 
