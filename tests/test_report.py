@@ -199,6 +199,27 @@ def test_anova_sentence_uses_the_sphericity_rule(study1):
         assert apa.anova_sentence(r, corr) in page.text
 
 
+def test_region_a_text_says_how_much_of_it_is_extrapolated(study1):
+    """The region-A sentence gave its span over the plotted box (jerk 1.00-6.26 m/s^3),
+    which is mostly outside the fitted range (jerk 5-9 m/s^3; browser audit finding)."""
+    from psychodrive import regions
+
+    *_, fit, _val, _rep, page = study1
+    m = fit.model
+    box = regions.region_a(m)
+    fitted = {p.name: tuple(p.range) for p in m.predictors}
+    inner = regions.region_a(m, fitted)
+    assert box.exists and inner.exists and inner.area < 0.5 * box.area
+    # the fitted-range part lies inside the fitted range and inside the box's part
+    for n, (lo, hi) in inner.ranges.items():
+        assert fitted[n][0] - 1e-9 <= lo <= hi <= fitted[n][1] + 1e-9
+        assert box.ranges[n][0] - 1e-9 <= lo and hi <= box.ranges[n][1] + 1e-9
+    lo, hi = inner.ranges["mean_jerk"]
+    assert f"Mean jerk {apa.fmt_num(lo)}–{apa.fmt_num(hi)}" in page.text
+    share = 100.0 - 100.0 * inner.area / box.area
+    assert f"the rest ({share:.0f} % of its area in the box) is extrapolated" in page.text
+
+
 def test_edt_bounds_are_printed_like_the_levels(study1):
     """EDT bounds were printed with three decimals ("600.000" rpm, "20.000" %; browser
     audit finding); they are level spans and print like the levels."""

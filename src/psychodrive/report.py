@@ -1334,12 +1334,33 @@ def _objectivation_section(study: Any, result: Any, model: Any, figs: FigureSink
         if all(c in model.criterion_names for c in regions.REGION_A_RULE):
             ext = regions.region_a(model, bounds)
             blocks.append(Block("h3", {"id": "regions", "text": "Rating regions and region A"}))
-            if ext.exists:
-                rng = "; ".join(
-                    f"{pretty_name(n)} {apa.fmt_num(ext.ranges[n][0])}–{apa.fmt_num(ext.ranges[n][1])} {pretty_unit(model.predictors[i].unit)}"
-                    for i, n in enumerate(ext.predictors)
+
+            def _ranges(e: Any) -> str:
+                return "; ".join(
+                    f"{pretty_name(n)} {apa.fmt_num(e.ranges[n][0])}–{apa.fmt_num(e.ranges[n][1])} {pretty_unit(model.predictors[i].unit)}"
+                    for i, n in enumerate(e.predictors)
                 )
-                msg = f"Region A (sporty, comfortable and not jerky) exists within the plotted box: {rng}."
+
+            if ext.exists:
+                msg = (
+                    "Region A (sporty, comfortable and not jerky) exists within the plotted box: "
+                    f"{_ranges(ext)}."
+                )
+                fitted = {
+                    pr.name: tuple(pr.range)
+                    for pr in model.predictors
+                    if pr.range is not None and pr.range[1] > pr.range[0]
+                }
+                if len(fitted) == len(model.predictors):
+                    inner = regions.region_a(model, fitted)
+                    if not inner.exists:
+                        msg += " All of it lies outside the fitted range (extrapolation)."
+                    elif inner.area < 0.999 * ext.area:
+                        share = 100.0 * inner.area / ext.area
+                        msg += (
+                            f" Within the fitted range (the profiles' levels) it spans {_ranges(inner)}; "
+                            f"the rest ({100.0 - share:.0f} % of its area in the box) is extrapolated."
+                        )
             else:
                 msg = "Region A (sporty, comfortable and not jerky) does not exist within the plotted box."
             blocks.append(Block("html", Markup(f"<p>{escape(msg)}</p>")))
