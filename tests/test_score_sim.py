@@ -572,3 +572,48 @@ def test_findings_of_a_model_without_jerkiness_say_why_and_that_they_are_the_the
     assert "not whether the thesis holds" not in page
     assert "fitted on study study1_acc_jerk" not in page
     assert "thesis Eqs 3.1–3.3, fitted on the original ratings of study 1" in page
+
+
+def test_the_region_map_labels_coinciding_drive_offs_once_and_draws_edge_points_whole(tmp_path):
+    """Study 3's scoring map piled ten APP labels into unreadable text ("4B0%%"), half-
+    clipped the drive-offs at zero flare, and listed a P(sportiness) = 50 % line that no
+    boundary in the box drew (browser audit findings)."""
+    path = _study3_like_model(tmp_path)
+    df = thesis_driveoffs()
+    df["engine_speed_plateau_rpm"] = 900.0  # every drive-off at one point, on the axis
+    df["engine_speed_flare_rpm"] = 0.0
+    m = load_model(path)
+    scores = S.join_scores(df, m)
+    fig = S.tradeoff_map(m, scores)
+    ax = fig.axes[0]
+    labels = [t.get_text() for t in ax.texts if t.get_text().endswith("%")]
+    apps = "/".join(f"{a:g}" for a in sorted(set(df["app_pct"])))
+    assert sorted(labels) == [f"{apps} %", f"{apps} %"]  # one per mode
+    assert all(not c.get_clip_on() for c in ax.collections if c.get_offsets().shape[0] == 5)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+
+
+def test_region_map_legend_names_only_boundaries_it_draws():
+    """The legend listed "P(sportiness) = 50 %" where no such boundary lay in the box."""
+    import matplotlib.pyplot as plt
+
+    from psychodrive.figures import region_map
+
+    x = np.linspace(0.0, 1.0, 21)
+    y = np.linspace(0.0, 1.0, 11)
+    X, Y = np.meshgrid(x, y)
+    probs = {"sportiness": 0.2 + 0.1 * X, "comfort": X, "jerkiness": 0.7 + 0.0 * X}
+    fig = region_map(x, y, probs, None, x_label="x", y_label="y")
+    texts = [
+        t.get_text()
+        for lg in [*fig.legends, fig.axes[0].get_legend()]
+        if lg
+        for t in lg.get_texts()
+    ]
+    assert "P(comfort) = 50 %" in texts
+    assert "P(sportiness) < 50 % everywhere here" in texts
+    assert "P(jerkiness) ≥ 50 % everywhere here" in texts
+    assert not any(t in texts for t in ("P(sportiness) = 50 %", "P(jerkiness) = 50 %"))
+    plt.close(fig)

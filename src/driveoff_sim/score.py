@@ -673,6 +673,7 @@ def tradeoff_map(model: Any, scores: pd.DataFrame) -> Any:
                 arrowprops={"arrowstyle": "->", "color": "#444444", "lw": 1.0},
                 zorder=3,
             )
+    placed: list[tuple[float, float, float, float]] = []  # label boxes [points]
     for em in ("without_em", "with_em"):
         sub = scores[scores["em"] == em]
         if sub.empty:
@@ -687,16 +688,23 @@ def tradeoff_map(model: Any, scores: pd.DataFrame) -> Any:
             edgecolor=st["edgecolor"],
             linewidth=1.0,
             zorder=4,
+            clip_on=False,  # drive-offs on the box edge (e.g. no flare) are drawn whole
         )
-        for _, r in sub.iterrows():
+        # drive-offs that (nearly) coincide get one label ("30/40/50 %") instead of a pile,
+        # and a label that would overlap one already placed moves up or down a line
+        for x0, y0, apps in _label_groups(ax, sub, xc, yc):
+            label = "/".join(f"{a:g}" for a in apps) + " %"
+            base = 4.0 if em == "with_em" else -11.0
+            dy = _free_offset(ax, placed, (x0, y0), label, base, 1.0 if em == "with_em" else -1.0)
             ax.annotate(
-                f"{r['app_pct']:g} %",
-                (float(r[xc]), float(r[yc])),
-                xytext=(5, 4 if em == "with_em" else -11),
+                label,
+                (x0, y0),
+                xytext=(5, dy),
                 textcoords="offset points",
                 fontsize=8,
                 color="#1f5f99" if em == "with_em" else "#333333",
                 zorder=5,
+                annotation_clip=False,
             )
     handles = [
         Line2D(
@@ -715,6 +723,53 @@ def tradeoff_map(model: Any, scores: pd.DataFrame) -> Any:
     ax.legend(handles=handles, loc="upper right", fontsize=8, frameon=True, framealpha=0.9)
     ax.set_title(f"Drive-offs on the rating regions ({m.name} model)", loc="left")
     return fig
+
+
+def _label_groups(
+    ax: Any, sub: pd.DataFrame, xc: str, yc: str, px: float = 14.0
+) -> list[tuple[float, float, list[float]]]:
+    """Drive-offs of one mode grouped where their markers lie within ``px`` points of the
+    group's first one on the plot; each group is labelled once with all its APPs [%]."""
+    ax.figure.canvas.draw()  # the axis limits are final: data to display coordinates
+    to_px = ax.transData.transform
+    scale = ax.figure.dpi / 72.0
+    groups: list[tuple[float, float, np.ndarray, list[float]]] = []
+    for _, r in sub.sort_values("app_pct").iterrows():
+        xy = (float(r[xc]), float(r[yc]))
+        if not all(math.isfinite(v) for v in xy):
+            continue
+        d = to_px(xy)
+        for g in groups:
+            if float(np.hypot(*(d - g[2]))) <= px * scale:
+                g[3].append(float(r["app_pct"]))
+                break
+        else:
+            groups.append((xy[0], xy[1], d, [float(r["app_pct"])]))
+    return [(x, y, apps) for x, y, _, apps in groups]
+
+
+def _free_offset(
+    ax: Any,
+    placed: list[tuple[float, float, float, float]],
+    xy: tuple[float, float],
+    label: str,
+    dy: float,
+    step: float,
+) -> float:
+    """Vertical label offset [points] from ``dy`` on, one line (10 pt) at a time in the
+    direction ``step``, at which the label's box meets none of ``placed`` (then added)."""
+    scale = ax.figure.dpi / 72.0
+    x, y = ax.transData.transform(xy) / scale  # anchor in points
+    w, h = 4.9 * len(label), 9.0  # fontsize 8
+    for _ in range(8):
+        box = (x + 5.0, y + dy, x + 5.0 + w, y + dy + h)
+        if not any(
+            box[0] < b[2] and b[0] < box[2] and box[1] < b[3] and b[1] < box[3] for b in placed
+        ):
+            break
+        dy += 10.0 * step
+    placed.append(box)
+    return dy
 
 
 def _tradeoff_criteria(model: Any) -> list[str]:

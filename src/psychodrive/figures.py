@@ -555,11 +555,20 @@ def region_map(
         if np.nanmax(P) >= 0.5:
             tint = ax.contourf(x, y, P, levels=[0.5, 1.0 + 1e-9], colors=[colour], alpha=0.08)
             tint.set_rasterized(True)
+        name = pretty_name(crit).lower()
         if np.nanmin(P) < 0.5 < np.nanmax(P):
             ax.contour(x, y, P, levels=[0.5], colors=[colour], linewidths=2.0)
+            label = f"P({name}) = 50 %"
+        else:  # no boundary in the plotted box: say which side the box is on
+            label = f"P({name}) {'≥' if np.nanmin(P) >= 0.5 else '<'} 50 % everywhere here"
         handles.append(
             matplotlib.lines.Line2D(
-                [], [], color=colour, linewidth=2, label=f"P({pretty_name(crit).lower()}) = 50 %"
+                [],
+                [],
+                color=colour,
+                linewidth=2,
+                linestyle="-" if "everywhere" not in label else (0, (1, 2)),
+                label=label,
             )
         )
     if region_a is not None and len(region_a) >= 3:
