@@ -456,3 +456,43 @@ def test_non_finite_values_never_reach_the_page(study3, data):
     words = " ".join(page.text_parts)
     assert not re.search(r"\b(nan|inf)\b", words, re.I)
     assert len(page.tables["anova"]) == len(result.anova)
+
+
+def test_significance_matrix_prints_p_as_the_tables_do():
+    """The matrix printed "p = 1" where the tables print ">.999", and "Δ −0.00" (browser
+    audit finding): its cells use the tables' p format and no negative zero."""
+    import matplotlib.pyplot as plt
+    import pandas as pd
+
+    from psychodrive import figures
+
+    rows = []
+    for a, b, p, d in ((5, 7, 1.0, -0.001), (5, 9, 0.0004, 1.2), (7, 9, 0.0321, 0.5)):
+        rows.append(
+            {
+                "criterion": "comfort",
+                "factor": "mean_jerk",
+                "level_a": a,
+                "level_b": b,
+                "mean_diff": d,
+                "p_bonf": p,
+                "p_unc": p,
+            }
+        )
+    fig = figures.significance_matrix(
+        pd.DataFrame(rows), "mean_jerk", "m/s^3", (5, 7, 9), ["comfort"]
+    )
+    texts = [t.get_text() for ax in fig.axes for t in ax.texts]
+    plt.close(fig)
+    assert any(t.startswith("p >.999") for t in texts), texts
+    assert any(t.startswith("p <.001") for t in texts)
+    assert any(t.startswith("p = .032") for t in texts)
+    assert not any("p = 1" in t or "−0.00" in t for t in texts), texts
+
+
+def test_names_inside_sentences_keep_acronyms():
+    from psychodrive import figures
+
+    assert figures.lower_name("app") == "APP"
+    assert figures.lower_name("response_time") == "response time"
+    assert figures.lower_name("em_torque") == "EM torque"

@@ -42,7 +42,10 @@ def driveoff_figure(results: Sequence[DriveoffResult], title: str) -> dict[str, 
     """
     apps = sorted({r.app_pct for r in results})
     modes = sorted({r.em for r in results})
-    fig, axes = plt.subplots(2, len(modes), figsize=(5.4 * len(modes), 7.0), squeeze=False)
+    # shared axes per row: the modes side by side compare at one scale
+    fig, axes = plt.subplots(
+        2, len(modes), figsize=(5.4 * len(modes), 7.0), squeeze=False, sharex=True, sharey="row"
+    )
     for j, em in enumerate(modes):
         ax_s, ax_t = axes[0, j], axes[1, j]
         for k, app in enumerate(apps):
@@ -99,7 +102,7 @@ def cooling_figure(curves: pd.DataFrame, app_pct: float) -> dict[str, bytes]:
                 c["time_s"],
                 c["clutch_temperature_C"],
                 color=cmap(shade),
-                label=f"{flow:g} l/min, {em_label.replace('_', ' ')}",
+                label=f"{flow:g} l/min, {em_label.replace('_', ' ').replace(' em', ' EM')}",
             )
     ax.set_xlabel("time [s]")
     ax.set_ylabel("clutch surface temperature [°C]")

@@ -791,7 +791,7 @@ def probability_tradeoffs(model: Any, scores: pd.DataFrame) -> Any:
     """
     import matplotlib.pyplot as plt
 
-    from psychodrive.figures import CRITERION_COLOURS, apply_style, pretty_name
+    from psychodrive.figures import CRITERION_COLOURS, apply_style, lower_name, pretty_name
 
     m = _model(model)
     apply_style()
@@ -849,7 +849,7 @@ def probability_tradeoffs(model: Any, scores: pd.DataFrame) -> Any:
             ax.set_ylim(-4, 104)
             ax.set_xlabel(xlabel)
             if j == 0:
-                ax.set_ylabel(f"P({pretty_name(crit).lower()} high) [%]")
+                ax.set_ylabel(f"P({lower_name(crit)} high) [%]")
             ax.set_title(
                 f"{pretty_name(crit)} vs {xlabel.split(' [')[0].lower()}",
                 loc="left",

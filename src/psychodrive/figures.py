@@ -32,7 +32,7 @@ from matplotlib.colors import BoundaryNorm, ListedColormap  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.patches import Patch, Polygon  # noqa: E402
 
-from psychodrive.apa import fmt_level  # noqa: E402
+from psychodrive.apa import fmt_level, fmt_p_bare  # noqa: E402
 
 __all__ = [
     "RenderedFigure",
@@ -133,6 +133,13 @@ def pretty_name(name: str) -> str:
     words = [_ACRONYMS.get(w, w) for w in name.split("_")]
     if words and words[0] == name.split("_")[0]:
         words[0] = words[0][:1].upper() + words[0][1:]
+    return " ".join(words)
+
+
+def lower_name(name: str) -> str:
+    """:func:`pretty_name` for use inside a sentence: ``response_time`` → ``response time``,
+    acronyms kept (``app`` → ``APP``, not ``app``)."""
+    words = [_ACRONYMS.get(w, w) for w in name.split("_")]
     return " ".join(words)
 
 
@@ -364,13 +371,14 @@ def significance_matrix(
                 if np.isfinite(mat[i, j]):
                     p = mat[i, j]
                     dark = p < bounds[2]
-                    ptxt = "<.001" if p < 0.001 else f"{p:.3f}".lstrip("0") if p < 1 else "1"
+                    ptxt = fmt_p_bare(p)  # as in the tables: <.001, .032, >.999
+                    d = diff[i, j] if abs(diff[i, j]) >= 0.005 else 0.0  # no "−0.00"
                     ax.text(
                         j + 0.5,
                         i + 0.5,
-                        f"p {ptxt if ptxt.startswith('<') else '= ' + ptxt}\nΔ {diff[i, j]:+.2f}".replace(
+                        f"p {ptxt if ptxt[0] in '<>' else '= ' + ptxt}\nΔ {d:+.2f}".replace(
                             "-", "−"
-                        ),
+                        ).replace("+0.00", "0.00"),
                         ha="center",
                         va="center",
                         fontsize=8,
@@ -497,7 +505,7 @@ def characteristic_maps(
         if points is not None and point_columns is not None:
             _profile_points(ax, points, point_columns, 22, label="study profiles")
         ax.set_title(
-            f"P({pretty_name(crit).lower()} rating high)",
+            f"P({lower_name(crit)} rating high)",
             loc="left",
             color=_criterion_colour(crit, i),
         )
@@ -555,7 +563,7 @@ def region_map(
         if np.nanmax(P) >= 0.5:
             tint = ax.contourf(x, y, P, levels=[0.5, 1.0 + 1e-9], colors=[colour], alpha=0.08)
             tint.set_rasterized(True)
-        name = pretty_name(crit).lower()
+        name = lower_name(crit)
         if np.nanmin(P) < 0.5 < np.nanmax(P):
             ax.contour(x, y, P, levels=[0.5], colors=[colour], linewidths=2.0)
             label = f"P({name}) = 50 %"

@@ -834,7 +834,8 @@ def power_figure(
     fig, axes = plt.subplots(
         len(factors),
         len(crits),
-        figsize=(3.2 * len(crits), 2.6 * len(factors)),
+        # the EDT panels each carry a legend beside them: wider
+        figsize=((5.6 if kind == "edt" else 3.2) * len(crits), 2.6 * len(factors)),
         sharex=True,
         sharey=True,
         squeeze=False,
@@ -862,7 +863,15 @@ def power_figure(
             ax.set_xlabel("subjects")
             ax.set_ylabel(ylabel)
             if show_legend and ax.get_legend() is not None:
-                ax.legend(title=legend_title, fontsize=7, title_fontsize=7, loc="lower right")
+                # beside the panel: inside it covered curves at large n
+                ax.legend(
+                    title=legend_title,
+                    fontsize=7,
+                    title_fontsize=7,
+                    loc="upper left",
+                    bbox_to_anchor=(1.02, 1.0),
+                    borderaxespad=0.0,
+                )
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()

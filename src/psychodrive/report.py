@@ -35,7 +35,7 @@ from psychodrive import __version__, apa
 from psychodrive._io import atomic_write_bytes, atomic_write_text, sha256_file
 from psychodrive.apa import is_finite
 from psychodrive.edt import same_bound
-from psychodrive.figures import RenderedFigure, pretty_name, pretty_unit
+from psychodrive.figures import RenderedFigure, lower_name, pretty_name, pretty_unit
 
 __all__ = [
     "SECTION_TITLES",
@@ -396,7 +396,7 @@ def _design_section(study: Any, result: Any) -> Section:
 
     facs = Table(
         "factors",
-        "Factors (within subjects)",
+        "Factors (within subjects)" if study.design == "factorial" else "Factors of the profiles",
         [Column("factor", "Factor"), Column("unit", "Unit"), Column("levels", "Levels")],
         [
             Row(
@@ -926,7 +926,7 @@ def _pairwise_section(study: Any, result: Any, figs: FigureSink) -> Section:
             f"pairwise_{f.name}",
             f"Pairwise comparisons of {f.name} levels",
             f"Significance matrix of the Bonferroni-adjusted pairwise comparisons between the levels of "
-            f"{pretty_name(f.name).lower()} (marginal means over the other factor); cells give p and the mean "
+            f"{lower_name(f.name)} (marginal means over the other factor); cells give p and the mean "
             "rating difference Δ (row level − column level).",
         )
         if blk:
@@ -971,7 +971,7 @@ def _pairwise_section(study: Any, result: Any, figs: FigureSink) -> Section:
                 "table",
                 Table(
                     f"pairwise-{f.name}",
-                    f"Pairwise comparisons of {pretty_name(f.name).lower()}",
+                    f"Pairwise comparisons of {lower_name(f.name)}",
                     cols,
                     rows,
                     note="CI: Bonferroni-adjusted 95 % confidence interval of the mean difference.",
@@ -1083,7 +1083,8 @@ def _edt_section(study: Any, result: Any) -> Section:
                     "EDT ranges (as Table 3.20)",
                     EDT_COLUMNS,
                     rows,
-                    note="Bounds in the factor's unit; – means unbounded.",
+                    note="Bounds in the factor's unit; – means unbounded. Where no pair of levels differs "
+                    "significantly, the EDT exceeds the widest span tested: that span is its lower bound.",
                 ),
             )
         ],
@@ -1602,7 +1603,12 @@ def build_study_report(
     meta = f"Study folder {study.path.name} · n = {n} · α = {study.alpha:g} · psychodrive {__version__}"
     return Report(
         title=study.title,
-        subtitle=f"Repeated-measures analysis report · {len(study.criteria)} criteria · {len(study.profiles)} drive-off profiles",
+        subtitle=(
+            "Repeated-measures analysis report"
+            if study.design == "factorial"
+            else "Descriptive report (profiles design: no repeated-measures tests)"
+        )
+        + f" · {len(study.criteria)} criteria · {len(study.profiles)} drive-off profiles",
         meta=meta,
         sections=sections,
         notices=notices,
