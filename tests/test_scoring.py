@@ -154,11 +154,13 @@ def test_cli_score_errors_exit_2_and_write_nothing(tmp_path, capsys):
     assert run_cli(["score", str(src), "--model", str(tmp_path / "nomodel.json")]) == 2
     empty = tmp_path / "e.csv"
     empty.write_text("")
-    with pytest.raises(InputError, match="cannot be read"):
+    with pytest.raises(InputError, match="empty metrics file"):
         score_file(empty)
     semi = tmp_path / "semi.csv"  # a German-locale spreadsheet export
     semi.write_text("max_acceleration_mps2;mean_jerk_mps3\n3,2;5\n")
-    with pytest.raises(InputError, match="looks ';'-separated, expected a comma-separated CSV"):
+    with pytest.raises(
+        InputError, match="looks semicolon- or tab-separated, expected a comma-separated CSV"
+    ):
         score_file(semi)
 
 

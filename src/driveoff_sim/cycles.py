@@ -14,6 +14,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import warnings
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -260,10 +261,20 @@ def load_cycle_csv(path: str | Path) -> Cycle:
             body = body[nl + 1 :]
             lead += 1
         text = body
-        df = pd.read_csv(
-            io.StringIO(text), dtype=str, keep_default_na=False, skip_blank_lines=False
-        )
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+        with warnings.catch_warnings():  # a ragged row is refused below, naming it
+            warnings.simplefilter("ignore", pd.errors.ParserWarning)
+            df = pd.read_csv(
+                io.StringIO(text),
+                dtype=str,
+                keep_default_na=False,
+                skip_blank_lines=False,
+                index_col=False,
+            )
+    except UnicodeDecodeError as exc:
+        raise InputError(
+            f"{path}: not UTF-8 text at byte {exc.start}; save the cycle as UTF-8 CSV"
+        ) from None
+    except (pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
         msg = " ".join(str(exc).split())
         raise InputError(f"{path}: not a readable CSV file ({msg})") from None
     cols = [c.strip() for c in df.columns]
@@ -272,10 +283,27 @@ def load_cycle_csv(path: str | Path) -> Cycle:
     keep = ~(df.apply(lambda c: c.str.strip()).eq("").all(axis=1)).to_numpy()
     lines = np.arange(2 + lead, 2 + lead + len(df))[keep]
     df = df[keep].reset_index(drop=True)
-    header = [h.strip() for h in next(csv.reader(io.StringIO(text)), [])]
+    try:
+        rows = list(csv.reader(io.StringIO(text, newline="")))
+    except csv.Error as exc:
+        raise InputError(f"{path}: not a readable CSV file ({exc})") from None
+    header = [h.strip() for h in (rows[0] if rows else [])]
     dupes = sorted({h for h in header if header.count(h) > 1})
     if dupes:
         raise InputError(f"{path}: row {1 + lead}: duplicate column(s) {', '.join(dupes)}")
+    if len(header) == 1 and ";" in header[0]:
+        raise InputError(
+            f"{path}: one column {header[0]!r}; the file looks ';'-separated, expected a "
+            "comma-separated CSV"
+        )
+    for i, r in enumerate(rows[1:]):
+        # a row with a field more than the header shifted every column by one (pandas
+        # took the first as the index): cycle_distance_m came out 0
+        if any(f.strip() for f in r) and len(r) != len(header):
+            raise InputError(
+                f"{path}: row {i + 2 + lead}: {len(r)} fields, but the header names "
+                f"{len(header)} columns"
+            )
     if "time_s" not in cols:
         raise InputError(
             f"{path}: missing column time_s (columns found: {', '.join(cols) or 'none'})"

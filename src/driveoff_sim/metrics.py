@@ -379,9 +379,6 @@ def driveoff_metrics(
 
 def read_trace_csv(path: str) -> pd.DataFrame:
     """Read a measured drive-off trace CSV with a clear error when it cannot be parsed."""
-    try:
-        return pd.read_csv(path)
-    except FileNotFoundError as exc:
-        raise InputError(f"trace file {path}: not found") from exc
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-        raise InputError(f"trace file {path}: not a readable CSV ({exc})") from exc
+    from psychodrive._io import read_csv_table
+
+    return read_csv_table(path, "trace file")

@@ -33,6 +33,7 @@ __all__ = [
     "check_out_file",
     "check_out_outputs",
     "StagedOutputs",
+    "read_csv_table",
     "sha256_bytes",
     "sha256_file",
 ]
@@ -359,3 +360,84 @@ class StagedOutputs:
                         d.rmdir()
                     except OSError:
                         break
+
+
+def read_csv_table(
+    path: str | os.PathLike[str], what: str = "CSV file", **kwargs: Any
+) -> pd.DataFrame:
+    """Read a comma-separated table with a clear error for what pandas would misread.
+
+    Every row must have as many fields as the header (a row with one field more made
+    pandas take the first column as the index and shift the others silently), the header
+    names must be unique (pandas renames a repeated one to ``name.1``), the text must be
+    UTF-8 (a BOM is allowed) and the file must not be ``;``-separated.
+
+    Parameters
+    ----------
+    path : path-like
+        The CSV file.
+    what : str
+        What the file is, for the messages (``"trace file"``).
+    **kwargs
+        Passed to :func:`pandas.read_csv` (``dtype``, ``keep_default_na``, ...).
+
+    Returns
+    -------
+    pandas.DataFrame
+
+    Raises
+    ------
+    InputError
+        Naming the file and, where there is one, the row (header = row 1).
+    """
+    import csv
+    import io
+
+    from psychodrive.errors import InputError
+
+    p = Path(path)
+    if p.is_dir():
+        raise InputError(f"{p}: is a folder; expected a {what}")
+    try:
+        raw = p.read_bytes()
+    except FileNotFoundError:
+        raise InputError(f"{p}: {what} not found") from None
+    except OSError as exc:
+        raise InputError(f"{p}: cannot read the {what} ({exc.strerror or exc})") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        hint = " (it looks like UTF-16)" if raw[:2] in (b"\xff\xfe", b"\xfe\xff") else ""
+        raise InputError(
+            f"{p}: not UTF-8 text{hint} at byte {exc.start}; save the {what} as UTF-8 CSV"
+        ) from None
+    csv.field_size_limit(max(csv.field_size_limit(), 1 << 24))
+    try:
+        rows = list(csv.reader(io.StringIO(text, newline="")))
+    except csv.Error as exc:
+        raise InputError(f"{p}: not a readable CSV ({exc})") from None
+    lines = [(i + 1, r) for i, r in enumerate(rows) if any(f.strip() for f in r)]
+    if not lines:
+        raise InputError(f"{p}: empty {what} (no header row)")
+    hline, header = lines[0]
+    names = [h.strip() for h in header]
+    if len(names) == 1 and (";" in names[0] or "\t" in names[0]):
+        raise InputError(
+            f"{p}: one column {names[0]!r}; the file looks semicolon- or tab-separated, "
+            "expected a comma-separated CSV"
+        )
+    dupes = sorted({h for h in names if names.count(h) > 1})
+    if dupes:
+        raise InputError(f"{p}: row {hline}: duplicate column(s) {', '.join(dupes)}")
+    for line, r in lines[1:]:
+        if len(r) != len(names):
+            raise InputError(
+                f"{p}: row {line}: {len(r)} fields, but the header (row {hline}) names "
+                f"{len(names)} columns"
+            )
+    try:
+        df = pd.read_csv(io.StringIO(text), index_col=False, **kwargs)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, ValueError) as exc:
+        raise InputError(f"{p}: cannot be read as CSV ({' '.join(str(exc).split())})") from None
+    df.columns = [str(c).strip() for c in df.columns]
+    return df

@@ -235,10 +235,11 @@ def read_pairwise_csv(path: str | Path) -> pd.DataFrame:
     if not path.is_file():
         what = "is a directory" if path.is_dir() else "no such file"
         raise InputError(f"{path}: {what} (expected a pairwise-comparison CSV file)")
-    try:
-        df = pd.read_csv(path, dtype={"p_bonf": str, "criterion": str, "factor": str})
-    except Exception as exc:
-        raise InputError(f"{path}: cannot be read as CSV ({exc})") from exc
+    from psychodrive._io import read_csv_table
+
+    df = read_csv_table(
+        path, "pairwise-comparison CSV", dtype={"p_bonf": str, "criterion": str, "factor": str}
+    )
     missing = [c for c in REQUIRED if c not in df.columns]
     if missing:
         raise InputError(f"{path}: missing column(s) {missing}; expected at least {REQUIRED}")

@@ -115,13 +115,12 @@ def score_file(
     out: str | os.PathLike[str] | None = None,
 ) -> pd.DataFrame:
     """Score a CSV table of drive-offs; write the result atomically to ``out`` if given."""
+    from psychodrive._io import read_csv_table
+
     path = Path(metrics_csv)
-    if not path.is_file():
+    if not path.exists():
         raise InputError(f"metrics file {path} does not exist")
-    try:
-        df = pd.read_csv(path)
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: cannot be read as CSV ({exc})") from None
+    df = read_csv_table(path, "metrics file")
     if df.empty:
         raise InputError(f"{path}: no drive-offs (the table has no data rows)")
     if len(df.columns) == 1 and ";" in str(df.columns[0]):

@@ -1,0 +1,88 @@
+"""The checked CSV reader of score / metrics / edt (and the cycle reader's field check)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from _clirun import run_cli
+from driveoff_sim.cycles import load_cycle_csv
+from psychodrive._io import read_csv_table
+from psychodrive.errors import InputError
+
+
+@pytest.mark.parametrize(
+    ("content", "pattern"),
+    [
+        (b"a,b\n3,7,9\n2.5,5,1\n", r"row 2: 3 fields, but the header \(row 1\) names 2 columns"),
+        (b"a,b\n3,7\n2.5\n", r"row 3: 1 fields"),
+        (b"a,a\n1,2\n", r"row 1: duplicate column\(s\) a"),
+        ("a,b\n1,2\n".encode("utf-16"), r"not UTF-8 text \(it looks like UTF-16\)"),
+        ("a,b\n# für\n".encode("latin-1"), r"not UTF-8 text at byte"),
+        (b"a;b\n1;2\n", r"looks semicolon- or tab-separated"),
+        (b"a\tb\n1\t2\n", r"looks semicolon- or tab-separated"),
+        (b"", r"empty"),
+        (b'a,b\n"unterminated,1\n' + b"x" * 10, None),  # read or refused, never a traceback
+    ],
+)
+def test_misread_tables_are_refused_naming_the_row(tmp_path, content, pattern):
+    """A row with one field more made pandas shift every column (scored acceleration 7 /
+    jerk 9 instead of 3 / 7, exit 0); UTF-16, Latin-1 and CR-only files gave raw codec or
+    csv errors (bad-input audit)."""
+    f = tmp_path / "t.csv"
+    f.write_bytes(content)
+    if pattern is None:
+        try:
+            read_csv_table(f)
+        except InputError as exc:
+            assert str(f) in str(exc)
+        return
+    with pytest.raises(InputError, match=pattern) as exc:
+        read_csv_table(f)
+    assert str(f) in str(exc.value)
+
+
+def test_cr_only_and_bom_files_read_like_plain_ones(tmp_path):
+    plain = tmp_path / "p.csv"
+    plain.write_bytes(b"a,b\n1,2\n3,4\n")
+    for name, data in (
+        ("cr.csv", b"a,b\r1,2\r3,4\r"),
+        ("bom.csv", b"\xef\xbb\xbfa,b\r\n1,2\r\n3,4\r\n"),
+    ):
+        f = tmp_path / name
+        f.write_bytes(data)
+        pd.testing.assert_frame_equal(read_csv_table(f), read_csv_table(plain))
+
+
+@given(st.lists(st.lists(st.integers(-99, 99), min_size=1, max_size=4), min_size=1, max_size=6))
+def test_any_ragged_table_is_refused_and_any_rectangular_one_read_exactly(tmp_path_factory, rows):
+    width = len(rows[0])
+    f = tmp_path_factory.mktemp("h") / "t.csv"
+    header = ",".join(f"c{i}" for i in range(width))
+    f.write_text(header + "\n" + "\n".join(",".join(map(str, r)) for r in rows) + "\n")
+    bad = [i for i, r in enumerate(rows) if len(r) != width]
+    if bad:
+        with pytest.raises(InputError, match=rf"row {bad[0] + 2}: {len(rows[bad[0]])} fields"):
+            read_csv_table(f)
+    else:
+        df = read_csv_table(f)
+        assert list(df.columns) == [f"c{i}" for i in range(width)]
+        np.testing.assert_array_equal(df.to_numpy(), np.array(rows))
+
+
+def test_score_cli_refuses_a_ragged_metrics_file(tmp_path, capsys):
+    f = tmp_path / "m.csv"
+    f.write_text("max_acceleration_mps2,mean_jerk_mps3\n3,7,9\n2.5,5,1\n")
+    assert run_cli(["score", str(f)]) == 2
+    assert "row 2: 3 fields" in capsys.readouterr().err
+
+
+def test_a_cycle_row_with_an_extra_field_is_refused(tmp_path):
+    """cycle_distance_m came out 0 with exit 0 (every column shifted by one)."""
+    f = tmp_path / "c.csv"
+    f.write_text("time_s,speed_kmh\n0,0.0,0\n1,5.0,0\n2,10.0,0\n")
+    with pytest.raises(InputError, match=r"row 2: 3 fields, but the header names 2 columns"):
+        load_cycle_csv(f)
