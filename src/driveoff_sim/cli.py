@@ -157,10 +157,17 @@ def metrics_cmd(
 ) -> None:
     """Drive-off metrics of a measured (or simulated) trace, with the simulator's definitions."""
     from driveoff_sim.metrics import driveoff_metrics, read_trace_csv
-    from psychodrive._io import atomic_write_json
+    from psychodrive._io import atomic_write_json, check_out_file
 
-    if mass_kg is not None and not (mass_kg > 0):
-        raise PsychodriveError(f"--mass-kg: expected a positive mass, got {mass_kg}")
+    if mass_kg is not None and not (0 < mass_kg < 1e6):
+        raise PsychodriveError(f"--mass-kg: expected a vehicle mass in (0, 1e6) kg, got {mass_kg}")
+    if not (0 < sync_tolerance_rpm < 10000):
+        raise PsychodriveError(
+            f"--sync-tolerance-rpm: expected a positive speed difference below 10000 rpm, "
+            f"got {sync_tolerance_rpm}"
+        )
+    if out:
+        check_out_file(out, "--out", inputs=(trace_csv,))
     df = read_trace_csv(trace_csv)
     met = driveoff_metrics(
         df, vehicle_mass_kg=mass_kg, sync_tolerance_rpm=sync_tolerance_rpm, source=trace_csv
@@ -342,11 +349,12 @@ CYCLE_OUTPUTS = (
 )
 
 
-def _check_out_dir(out_dir, owned: tuple[str, ...] = ()) -> None:
-    """Fail before any work if ``--out`` cannot be a folder or a file it will hold is a folder."""
+def _check_out_dir(out_dir, owned: tuple[str, ...] = (), inputs=()) -> None:
+    """Fail before any work if ``--out`` cannot be a folder, a file it will hold is a folder,
+    or one is an input of the command (``inputs``) or a study's stored file."""
     from psychodrive._io import check_out_outputs
 
-    check_out_outputs(out_dir, owned)
+    check_out_outputs(out_dir, owned, tuple(i for i in inputs if i is not None))
 
 
 def _staged(out_dir, owned: tuple[str, ...], owned_patterns: tuple[str, ...] = ()):
@@ -409,7 +417,7 @@ def cycle_cmd(
     from psychodrive._io import atomic_write_csv, atomic_write_json
 
     out_dir = Path(out)
-    _check_out_dir(out_dir, CYCLE_OUTPUTS)
+    _check_out_dir(out_dir, CYCLE_OUTPUTS, inputs=(cycle, vehicle))
     cyc = get_cycle(cycle)
     veh = _cycle_vehicle(vehicle)
     opt = cycle_sim.CycleOptions(

@@ -32,6 +32,7 @@ __all__ = [
     "check_out_folder",
     "check_out_file",
     "check_out_outputs",
+    "check_not_input",
     "StagedOutputs",
     "read_csv_table",
     "sha256_bytes",
@@ -64,9 +65,48 @@ def check_out_folder(
             return
 
 
-def check_out_file(path: str | os.PathLike[str], option: str = "--out") -> None:
+#: Files of a study folder (beside its ``study.toml``) that no output may overwrite.
+STUDY_FILES = ("study.toml", "responses.csv", "manifest.json")
+
+
+def check_not_input(
+    path: str | os.PathLike[str],
+    inputs: tuple[str | os.PathLike[str], ...] = (),
+    option: str = "--out",
+) -> None:
+    """Fail if the output ``path`` is one of the command's ``inputs`` or a study's stored file.
+
+    Raises
+    ------
+    InputError
+        Naming ``option``, the path and the file it would overwrite (``fit --out
+        study/responses.csv`` replaced the study's ratings with a model file).
+    """
+    from psychodrive.errors import InputError
+
+    p = Path(path)
+    target = p.resolve()
+    for i in inputs:
+        if Path(i).exists() and Path(i).resolve() == target:
+            raise InputError(
+                f"{option} {p}: is the input file {i}; writing it would replace the input "
+                "(choose another output)"
+            )
+    if target.name in STUDY_FILES and (target.parent / "study.toml").is_file():
+        raise InputError(
+            f"{option} {p}: would overwrite the {target.name} of the study in {target.parent} "
+            "(choose another output)"
+        )
+
+
+def check_out_file(
+    path: str | os.PathLike[str],
+    option: str = "--out",
+    inputs: tuple[str | os.PathLike[str], ...] = (),
+) -> None:
     """Fail before any work if ``path`` cannot be written as a file (a folder is there, or
-    a file stands where one of its folders should be).
+    a file stands where one of its folders should be), or is an input of the command or a
+    study's stored file (:func:`check_not_input`).
 
     Raises
     ------
@@ -79,6 +119,7 @@ def check_out_file(path: str | os.PathLike[str], option: str = "--out") -> None:
     if p.is_dir():
         raise InputError(f"{option} {p}: is a folder; expected a file name")
     check_out_folder(p.parent, option, shown=str(p))
+    check_not_input(p, inputs, option)
 
 
 def _current_umask() -> int:
@@ -228,8 +269,13 @@ def sha256_file(path: str | os.PathLike[str]) -> str:
     return h.hexdigest()
 
 
-def check_out_outputs(out_dir: str | os.PathLike[str], owned: tuple[str, ...] = ()) -> None:
-    """Fail before any work if ``out_dir`` cannot be a folder or a file it will hold is one.
+def check_out_outputs(
+    out_dir: str | os.PathLike[str],
+    owned: tuple[str, ...] = (),
+    inputs: tuple[str | os.PathLike[str], ...] = (),
+) -> None:
+    """Fail before any work if ``out_dir`` cannot be a folder, a file it will hold is a
+    folder, or one is an input of the command or a study's stored file.
 
     Parameters
     ----------
@@ -237,6 +283,8 @@ def check_out_outputs(out_dir: str | os.PathLike[str], owned: tuple[str, ...] = 
         The output folder (``--out``).
     owned : tuple of str
         Relative paths of files the command writes there.
+    inputs : tuple of path-like
+        The command's input files (e.g. a cycle CSV named ``trace.csv`` in ``--out``).
 
     Raises
     ------
@@ -250,6 +298,7 @@ def check_out_outputs(out_dir: str | os.PathLike[str], owned: tuple[str, ...] = 
     for n in owned:
         if (p / n).is_dir():
             raise PsychodriveError(f"cannot write {p / n}: it is a folder")
+        check_not_input(p / n, inputs, "--out")
 
 
 class StagedOutputs:

@@ -220,11 +220,14 @@ def validate(
     out: Annotated[Path | None, typer.Option("--out", help="Also write the table as CSV.")] = None,
 ) -> None:
     """Compare model predictions P_R with observed high-rating shares P_E (Table 3.8)."""
-    from psychodrive._io import atomic_write_csv
+    from psychodrive._io import atomic_write_csv, check_out_file
     from psychodrive.models import load_model
     from psychodrive.study import load_study
     from psychodrive.validation import validate_study
 
+    if out is not None:
+        inputs = (model,) if Path(model).exists() else ()
+        check_out_file(out, "--out", inputs=inputs)
     m = load_model(model)
     table = validate_study(m, load_study(validation_study_dir))
     show = table.copy()

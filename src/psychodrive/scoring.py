@@ -115,11 +115,14 @@ def score_file(
     out: str | os.PathLike[str] | None = None,
 ) -> pd.DataFrame:
     """Score a CSV table of drive-offs; write the result atomically to ``out`` if given."""
-    from psychodrive._io import read_csv_table
+    from psychodrive._io import check_out_file, read_csv_table
 
     path = Path(metrics_csv)
     if not path.exists():
         raise InputError(f"metrics file {path} does not exist")
+    if out is not None:
+        models = (model,) if isinstance(model, str | os.PathLike) and Path(model).exists() else ()
+        check_out_file(out, "--out", inputs=(path, *models))
     df = read_csv_table(path, "metrics file")
     if df.empty:
         raise InputError(f"{path}: no drive-offs (the table has no data rows)")

@@ -1,0 +1,94 @@
+"""An output path never overwrites the command's own input or a study's stored files.
+
+Bad-input audit: ``fit --out study/responses.csv`` replaced the study's ratings with a model
+file, ``validate --out`` did the same to the validation study, ``metrics --out`` and
+``score --out`` replaced their input, and ``cycle trace.csv --out`` (the cycle file in the
+output folder) overwrote the cycle with the simulated trace; all exited 0.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import shutil
+
+import pytest
+
+from _clirun import run_cli
+from _paths import STUDIES
+
+
+def _sim(argv):
+    from driveoff_sim.cli import main
+
+    try:
+        main(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    return 0
+
+
+def _digest(folder):
+    return {
+        p.relative_to(folder).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file()
+    }
+
+
+@pytest.fixture
+def study(tmp_path):
+    dst = tmp_path / "s1"
+    shutil.copytree(STUDIES / "study1_acc_jerk", dst)
+    val = tmp_path / "study1_validation"
+    shutil.copytree(STUDIES / "study1_validation", val)
+    return dst, val
+
+
+@pytest.mark.parametrize("name", ["responses.csv", "manifest.json", "study.toml"])
+def test_fit_and_validate_refuse_to_overwrite_a_study_file(study, capsys, name):
+    s1, val = study
+    before = _digest(s1), _digest(val)
+    assert run_cli(["fit", str(s1), "--out", str(s1 / name)]) == 2
+    assert f"would overwrite the {name} of the study" in capsys.readouterr().err
+    assert run_cli(["validate", "published", str(val), "--out", str(val / name)]) == 2
+    assert f"would overwrite the {name} of the study" in capsys.readouterr().err
+    assert (_digest(s1), _digest(val)) == before
+
+
+def test_score_and_metrics_refuse_to_overwrite_their_input(tmp_path, capsys):
+    m = tmp_path / "d.csv"
+    m.write_text("max_acceleration_mps2,mean_jerk_mps3\n3,7\n")
+    before = m.read_bytes()
+    assert run_cli(["score", str(m), "--out", str(m)]) == 2
+    assert "is the input file" in capsys.readouterr().err
+    assert m.read_bytes() == before
+    out = tmp_path / "o"
+    assert _sim(["driveoff", "--app", "30", "--em", "off", "--out", str(out)]) == 0
+    trace = out / "traces" / "app30_without_em.csv"
+    before = trace.read_bytes()
+    capsys.readouterr()
+    assert _sim(["metrics", str(trace), "--out", str(trace)]) == 2
+    assert "is the input file" in capsys.readouterr().err
+    assert trace.read_bytes() == before
+    # a different output is written as before
+    assert _sim(["metrics", str(trace), "--out", str(tmp_path / "m.json")]) == 0
+
+
+def test_cycle_refuses_an_output_folder_holding_its_cycle_under_an_output_name(tmp_path, capsys):
+    out = tmp_path / "cy"
+    out.mkdir()
+    cyc = out / "trace.csv"
+    cyc.write_text("time_s,speed_kmh\n0,0\n1,5\n2,10\n3,10\n4,5\n5,0\n6,0\n")
+    before = cyc.read_bytes()
+    assert _sim(["cycle", str(cyc), "--no-compare", "--out", str(out)]) == 2
+    assert "is the input file" in capsys.readouterr().err
+    assert cyc.read_bytes() == before
+    assert sorted(p.name for p in out.iterdir()) == ["trace.csv"]
+
+
+@pytest.mark.parametrize("bad", ["-1", "0", "nan"])
+def test_metrics_refuses_a_non_positive_sync_tolerance(tmp_path, capsys, bad):
+    t = tmp_path / "t.csv"
+    t.write_text("time_s,acceleration_mps2\n0,0\n0.1,1\n0.2,2\n")
+    assert _sim(["metrics", str(t), "--sync-tolerance-rpm", bad]) == 2
+    assert "--sync-tolerance-rpm" in capsys.readouterr().err
