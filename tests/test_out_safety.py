@@ -92,3 +92,41 @@ def test_metrics_refuses_a_non_positive_sync_tolerance(tmp_path, capsys, bad):
     t.write_text("time_s,acceleration_mps2\n0,0\n0.1,1\n0.2,2\n")
     assert _sim(["metrics", str(t), "--sync-tolerance-rpm", bad]) == 2
     assert "--sync-tolerance-rpm" in capsys.readouterr().err
+
+
+def test_analyze_with_a_file_in_place_of_figures_changes_nothing(study, tmp_path, capsys):
+    """analyze exited 2 with "figures: File exists" after results.json and tables/ had been
+    replaced, leaving the old index.html and figures beside them."""
+    s1, _ = study
+    out = tmp_path / "rep"
+    assert run_cli(["analyze", str(s1), "--out", str(out)]) == 0
+    shutil.rmtree(out / "figures")
+    (out / "figures").write_text("notes")
+    before = _digest(out)
+    assert run_cli(["analyze", str(s1), "--out", str(out)]) == 2
+    assert "it is a file, expected a folder" in capsys.readouterr().err
+    assert _digest(out) == before
+
+
+def test_staged_outputs_check_every_target_folder_before_moving(tmp_path, monkeypatch):
+    """A read-only traces/ failed after driveoffs.csv, energy.csv and the figures had been
+    replaced. (As root the permission itself cannot be taken away: os.access is faked.)"""
+    import os
+
+    from psychodrive._io import StagedOutputs
+    from psychodrive.errors import PsychodriveError
+
+    out = tmp_path / "o"
+    (out / "traces").mkdir(parents=True)
+    (out / "a.csv").write_text("old")
+    real = os.access
+    monkeypatch.setattr(
+        os, "access", lambda p, m: False if str(p).endswith("traces") else real(p, m)
+    )
+    with pytest.raises(PsychodriveError, match="traces: permission denied"):
+        with StagedOutputs(out, ("a.csv",)) as stage:
+            (stage / "a.csv").write_text("new")
+            (stage / "traces").mkdir()
+            (stage / "traces" / "t.csv").write_text("new")
+    assert (out / "a.csv").read_text() == "old"
+    assert sorted(p.name for p in out.iterdir()) == ["a.csv", "traces"]

@@ -33,6 +33,7 @@ __all__ = [
     "check_out_file",
     "check_out_outputs",
     "check_not_input",
+    "check_writable_folders",
     "StagedOutputs",
     "read_csv_table",
     "sha256_bytes",
@@ -269,6 +270,28 @@ def sha256_file(path: str | os.PathLike[str]) -> str:
     return h.hexdigest()
 
 
+def check_writable_folders(
+    out_dir: str | os.PathLike[str], subfolders: tuple[str, ...] = ()
+) -> None:
+    """Fail before the first write if ``out_dir`` or one of its ``subfolders`` that exists
+    is a file or cannot be written (a failed write half-way left a folder of two runs).
+
+    Raises
+    ------
+    InputError
+        Naming the folder and what is wrong with it.
+    """
+    from psychodrive.errors import InputError
+
+    base = Path(out_dir)
+    for q in (base, *(base / s for s in subfolders)):
+        if q.exists() or q.is_symlink():
+            if not q.is_dir():
+                raise InputError(f"cannot write into {q}: it is a file, expected a folder")
+            if not os.access(q, os.W_OK | os.X_OK):
+                raise InputError(f"cannot write into {q}: permission denied")
+
+
 def check_out_outputs(
     out_dir: str | os.PathLike[str],
     owned: tuple[str, ...] = (),
@@ -379,6 +402,13 @@ class StagedOutputs:
                     raise PsychodriveError(
                         f"cannot write {target}: something is in the way (nothing was changed)"
                     )
+                # every existing folder a file moves into must take it: a read-only
+                # traces/ failed after the top-level files had been replaced
+                for d in (self.out_dir, *sub):
+                    if d.is_dir() and not os.access(d, os.W_OK | os.X_OK):
+                        raise PsychodriveError(
+                            f"cannot write into {d}: permission denied (nothing was changed)"
+                        )
             order = [n for n in names if n not in self.last]
             order += [n for n in self.last if n in names]
             for n in order:
