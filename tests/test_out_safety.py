@@ -130,3 +130,35 @@ def test_staged_outputs_check_every_target_folder_before_moving(tmp_path, monkey
             (stage / "traces" / "t.csv").write_text("new")
     assert (out / "a.csv").read_text() == "old"
     assert sorted(p.name for p in out.iterdir()) == ["a.csv", "traces"]
+
+
+def test_atomic_writes_go_through_a_symbolic_link(tmp_path):
+    """Ingest replaced a responses.csv linked to a shared store by a plain file; the store
+    kept the old data (bad-input audit)."""
+    from psychodrive._io import atomic_write_text
+
+    store = tmp_path / "store"
+    store.mkdir()
+    (store / "responses.csv").write_text("old")
+    link = tmp_path / "responses.csv"
+    link.symlink_to(store / "responses.csv")
+    assert atomic_write_text(link, "new") == link
+    assert link.is_symlink() and (store / "responses.csv").read_text() == "new"
+    assert [p.name for p in store.iterdir()] == ["responses.csv"]  # no temporary file left
+
+
+def test_a_failed_write_names_the_file_not_its_temporary(tmp_path, monkeypatch):
+    """Errors read '.responses.csv.hbusyspo.tmp: Permission denied'."""
+    import os
+
+    from psychodrive._io import atomic_write_text
+
+    def denied(src, dst):
+        raise PermissionError(13, "Permission denied", str(src))
+
+    monkeypatch.setattr(os, "replace", denied)
+    target = tmp_path / "responses.csv"
+    with pytest.raises(PermissionError) as exc:
+        atomic_write_text(target, "x")
+    assert exc.value.filename == str(target) and ".tmp" not in str(exc.value)
+    assert list(tmp_path.iterdir()) == []

@@ -147,9 +147,16 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
     pathlib.Path
         The destination path.
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    shown = path = Path(path)
+    if path.is_symlink():
+        # write through the link (a responses.csv linked to a shared store was replaced by
+        # a plain file, leaving the store with the old data)
+        path = Path(os.path.realpath(path))
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as exc:  # name the file to be written, not a temporary one
+        raise _named(exc, shown) from None
     try:
         # mkstemp creates 0600 files; give the result the permissions a plain open() would
         os.fchmod(fd, 0o666 & ~_UMASK)
@@ -158,11 +165,20 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+        if isinstance(exc, OSError):
+            raise _named(exc, shown) from None
         raise
-    return path
+    return shown
+
+
+def _named(exc: OSError, path: Path) -> OSError:
+    """The same kind of error, naming ``path`` (not the temporary file it failed on)."""
+    if exc.errno is None:
+        return exc
+    return type(exc)(exc.errno, exc.strerror, str(path))
 
 
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> Path:
