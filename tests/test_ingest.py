@@ -222,6 +222,38 @@ def test_reingesting_a_subject_with_different_ratings_needs_replace(study_dir, t
     assert len(got) == len(df)
 
 
+@pytest.mark.parametrize("tamper", ["manifest_deleted", "responses_edited"])
+def test_provenance_the_manifest_cannot_vouch_for_is_said_and_recorded(study_dir, tmp_path, tamper):
+    """With manifest.json deleted, an ingest wrote a new manifest listing only its own file
+    and the stored ratings' sources were lost without a word; a responses.csv edited by
+    hand (SHA-256 no longer the manifest's) was re-hashed silently (bad-input audit)."""
+    import json
+
+    df = _random_table(np.random.default_rng(3), 2, 0.0)
+    ingest_dataframe(study_dir, df.iloc[: len(df) // 2], "a.csv")
+    st = load_study(study_dir)
+    if tamper == "manifest_deleted":
+        st.manifest_path.unlink()
+        expect = "was missing: their source files are not recorded"
+    else:
+        stored = pd.read_csv(st.responses_path)
+        stored.loc[0, "rating"] = 1 if stored.loc[0, "rating"] != 1 else 2  # a valid hand edit
+        stored.to_csv(st.responses_path, index=False)
+        expect = "had been changed outside psychodrive ingest"
+    f = tmp_path / "b.csv"
+    df.iloc[len(df) // 2 :].to_csv(f, index=False)
+    rep = ingest_files(study_dir, [f])
+    assert any(m.startswith("WARNING: ") and expect in m for m in rep.messages), rep.messages
+    man = json.loads(st.manifest_path.read_text())
+    assert [expect in n["note"] for n in man["notes"]] == [True]
+    # an untampered ingest adds no note
+    g = tmp_path / "c.csv"
+    _random_table(np.random.default_rng(4), 3, 0.0).query("subject == 'S3'").to_csv(g, index=False)
+    rep = ingest_files(study_dir, [g])
+    assert not any(m.startswith("WARNING: ") and "manifest" in m for m in rep.messages)
+    assert len(json.loads(st.manifest_path.read_text())["notes"]) == 1
+
+
 def test_missing_cells_are_stored_and_counted(study_dir, tmp_path):
     df = _random_table(np.random.default_rng(2), 3, 0.0)
     df.loc[[0, 5, 7], "rating"] = pd.NA

@@ -686,12 +686,31 @@ def _ingest_parsed(
             f"that no ingested file supplies ({shown}); the analyses exclude them listwise "
             "until another file supplies the cells"
         )
-    manifest["schema_version"] = MANIFEST_VERSION
-    manifest["study"] = study.name
-    manifest["responses_sha256"] = sha256_bytes(new_text.encode("utf-8"))
     old_text = (
         study.responses_path.read_text(encoding="utf-8") if study.responses_path.exists() else None
     )
+    # provenance the manifest can no longer vouch for is said, and recorded in it
+    note = None
+    if len(existing) and not study.manifest_path.exists():
+        note = (
+            f"{study.responses_path.name} held {len(existing)} ratings but {study.manifest_path.name} "
+            "was missing: their source files are not recorded"
+        )
+    elif (
+        old_text is not None
+        and manifest.get("responses_sha256")
+        and sha256_bytes(old_text.encode("utf-8")) != manifest["responses_sha256"]
+    ):
+        note = (
+            f"{study.responses_path.name} had been changed outside psychodrive ingest since the "
+            f"last ingest (its SHA-256 differed from the one in {study.manifest_path.name})"
+        )
+    if note:
+        manifest.setdefault("notes", []).append({"at": now, "note": note})
+        report.messages.append(f"WARNING: {note}; the manifest records this")
+    manifest["schema_version"] = MANIFEST_VERSION
+    manifest["study"] = study.name
+    manifest["responses_sha256"] = sha256_bytes(new_text.encode("utf-8"))
     # responses first, manifest second: after a crash between the two renames the
     # manifest simply lacks the entry, and re-ingesting the same file is a no-op merge.
     if new_text != old_text:
