@@ -635,3 +635,36 @@ def test_folder_lock_falls_back_to_a_lock_file_where_folders_cannot_be_locked(
         pass
     assert calls[0] == "dir" and "file" in calls
     assert (tmp_path / ".ingest.lock").exists()
+
+
+@pytest.mark.parametrize(
+    ("content", "pattern"),
+    [
+        (b"subject,profile,criterion,rating\rS1,1,sportiness,3\rS1,2,sportiness,4\r", None),
+        (
+            b"subject,profile,criterion,rating\nS1,1,sportiness," + b"3" * 200_000 + b"\n",
+            r"row 2, column 'rating': rating '3{40}… \(200000 characters\)' is not an integer",
+        ),
+        (
+            b"subject,profile,criterion,rating\nS1,1,sportiness,1e999\n",
+            r"'1e999' is not an integer",
+        ),
+    ],
+)
+def test_cr_only_files_and_huge_cells_are_read_or_refused_clearly(tmp_path, content, pattern):
+    """Classic-Mac line ends and a field over 131072 characters raised csv.Error tracebacks;
+    a 200 000-digit rating an OverflowError (bad-input audit)."""
+    d = tmp_path / "s1"
+    shutil.copytree(STUDIES / "study1_acc_jerk", d)
+    (d / "responses.csv").unlink()
+    (d / "manifest.json").unlink()
+    f = tmp_path / "q.csv"
+    f.write_bytes(content)
+    if pattern is None:
+        ingest_files(d, [f])
+        got = pd.read_csv(d / "responses.csv")
+        assert sorted(zip(got.profile, got.rating, strict=True)) == [(1, 3), (2, 4)]
+    else:
+        with pytest.raises(InputError, match=pattern):
+            ingest_files(d, [f])
+        assert not (d / "responses.csv").exists()

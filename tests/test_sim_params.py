@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import pytest
 from hypothesis import example, given, settings
@@ -124,6 +125,18 @@ def test_user_file_is_merged_over_defaults(tmp_path):
         ("[tire]\nmu_max = 0.5\n", "[tire] mu_max = 0.5 must exceed [tire] mu_slip"),
         ("[tire]\nmu_slip = 0.1\nslip_at_mu_max = 0.3\n", "Magic Formula curvature E"),
         ("[tire]\nslip_at_mu_max = 1e-300\n", "[tire] slip_at_mu_max"),  # was ZeroDivisionError
+        # bad-input audit: ran with -2161 rpm in 2nd gear, heat -1.4e52 J, a 300 s EMS step
+        (
+            "[transmission]\nratios_incl_final_drive = [14.7, -10.1, 5.4, 4.2, 3.2, 2.8, 2.3]\n",
+            "ratios_incl_final_drive: entries must lie in (0.0, 100.0]",
+        ),
+        (
+            "[transmission]\nratios_incl_final_drive = [14.7, 10.1, 10.1, 4.2, 3.2, 2.8, 2.3]\n",
+            "expected strictly decreasing values",
+        ),
+        ("[vehicle]\nmass_kg = 1e30\n", "[vehicle] mass_kg: value 1e+30 is not physical"),
+        ("[controller]\npenalty_exponent = 2\n", "penalty_exponent: expected an odd integer"),
+        ("[controller]\nem_candidates = 100000000\n", "em_candidates: expected at most 1001"),
     ],
 )
 def test_bad_vehicle_files_name_file_and_key(tmp_path, text, needle):
@@ -134,6 +147,28 @@ def test_bad_vehicle_files_name_file_and_key(tmp_path, text, needle):
     assert str(f) in str(err.value)
 
 
+@pytest.mark.parametrize(
+    ("data", "needle"),
+    [
+        ("# Fahrzeug für Test\n[vehicle]\nmass_kg = 1500.0\n".encode("latin-1"), "not UTF-8 text"),
+        ("[vehicle]\nmass_kg = 1500.0\n".encode("utf-16"), "(it looks like UTF-16)"),
+    ],
+)
+def test_vehicle_files_that_are_not_utf8_are_named(tmp_path, data, needle):
+    """A Latin-1 comment or a UTF-16 file raised UnicodeDecodeError (bad-input audit)."""
+    f = tmp_path / "v.toml"
+    f.write_bytes(data)
+    with pytest.raises(InputError, match=re.escape(needle)) as err:
+        load_vehicle(f)
+    assert str(f) in str(err.value)
+
+
+def test_a_byte_order_mark_before_the_vehicle_toml_is_accepted(tmp_path):
+    f = tmp_path / "v.toml"
+    f.write_bytes(b"\xef\xbb\xbf[vehicle]\nmass_kg = 1500.0\n")
+    assert load_vehicle(f).vehicle.mass_kg == 1500.0
+
+
 def test_missing_file_is_a_clear_error(tmp_path):
     with pytest.raises(InputError, match="cannot be read"):
         load_vehicle(tmp_path / "nope.toml")
@@ -142,7 +177,7 @@ def test_missing_file_is_a_clear_error(tmp_path):
 @settings(max_examples=40, deadline=None)
 @given(st.floats(allow_nan=True, allow_infinity=True, width=64))
 def test_mass_validation_property(mass):
-    if math.isfinite(mass) and mass > 0:
+    if math.isfinite(mass) and 0 < mass <= 1e5:  # a road vehicle (1e30 kg ran; audit)
         assert with_overrides(default_vehicle(), vehicle={"mass_kg": mass}).vehicle.mass_kg == mass
     else:
         with pytest.raises(InputError, match="mass_kg"):

@@ -101,7 +101,15 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "air_density_kg_m3": (0.0, 2.0, False),
     # a zero-velocity band, not a speed range (Eq. 4.8: "not chosen too large")
     "karnopp_threshold_radps": (0.0, 10.0, False),
+    # a road vehicle: 1e30 kg ran, with heat_J -1.4e52 and 7.6e49 degC (bad-input audit)
+    "mass_kg": (0.0, 1.0e5, False),
+    "ratios_incl_final_drive": (0.0, 100.0, False),
+    "penalty_exponent": (1.0, 15.0, True),
 }
+#: Integer keys with an upper bound (the EM candidate grid is searched every EMS step).
+_INTEGER_MAX = {"em_candidates": 1001, "odd_friction_surfaces": 40, "even_friction_surfaces": 40}
+_STRICTLY_DECREASING = {"ratios_incl_final_drive"}  # 1st gear has the largest ratio
+_ODD_INTEGER = {"penalty_exponent"}  # a_p of Eq. 4.43: an odd power keeps the sign
 
 _STRICTLY_INCREASING = {
     "full_load_speed_rpm",
@@ -134,9 +142,18 @@ _STRING_KEYS = {"name", "description"}
 
 def _read_toml(path: Path) -> dict[str, Any]:
     try:
-        text = path.read_text(encoding="utf-8")
+        raw = path.read_bytes()
     except OSError as exc:
         raise InputError(f"vehicle file {path}: cannot be read ({exc.strerror})") from exc
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        hint = " (it looks like UTF-16)" if raw[:2] in (b"\xff\xfe", b"\xfe\xff") else ""
+        raise InputError(
+            f"vehicle file {path}: not UTF-8 text{hint} at byte {exc.start}; TOML files are UTF-8"
+        ) from None
+    # TOML forbids a byte-order mark; editors write one: accept it rather than fail at 1:1
+    text = text.removeprefix("\ufeff")
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -174,12 +191,18 @@ def _check_value(src: str, section: str, key: str, value: Any, default: Any) -> 
                 raise InputError(f"{where}: entries must lie in {'[' if inc else '('}{lo}, {hi}]")
         if key in _STRICTLY_INCREASING and (arr.size < 2 or np.any(np.diff(arr) <= 0)):
             raise InputError(f"{where}: expected at least 2 strictly increasing values")
+        if key in _STRICTLY_DECREASING and np.any(np.diff(arr) >= 0):
+            raise InputError(
+                f"{where}: expected strictly decreasing values (1st gear has the largest ratio)"
+            )
         return tuple(map(tuple, arr.tolist())) if arr.ndim == 2 else tuple(arr.tolist())
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise InputError(f"{where}: expected a number, got {value!r}")
     if key in _INTEGER_KEYS:
-        if int(value) != value or value < 1:
+        if not math.isfinite(value) or int(value) != value or value < 1:
             raise InputError(f"{where}: expected a positive integer, got {value!r}")
+        if value > _INTEGER_MAX.get(key, math.inf):
+            raise InputError(f"{where}: expected at most {_INTEGER_MAX[key]}, got {value!r}")
         return int(value)
     v = float(value)
     if not math.isfinite(v):
@@ -191,6 +214,8 @@ def _check_value(src: str, section: str, key: str, value: Any, default: Any) -> 
         raise InputError(
             f"{where}: value {v:g} is not physical; expected a value in {lb}{lo}, {hi}]"
         )
+    if key in _ODD_INTEGER and (v != int(v) or int(v) % 2 == 0):
+        raise InputError(f"{where}: expected an odd integer, got {v:g}")
     return v
 
 

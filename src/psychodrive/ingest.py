@@ -27,6 +27,7 @@ import codecs
 import csv
 import difflib
 import io
+import math
 import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -221,12 +222,17 @@ def parse_questionnaire(raw: bytes, name: str, study: Study) -> ParsedFile:
     # (line number where the record starts, record); blank lines are skipped but
     # keep their numbers, so that "row N" is line N of the file
     records: list[tuple[int, list[str]]] = []
-    reader = csv.reader(io.StringIO(text), delimiter=delim)
+    csv.field_size_limit(max(csv.field_size_limit(), 1 << 24))
+    # newline="": CR-only (classic Mac) line ends are record ends, not a field's content
+    reader = csv.reader(io.StringIO(text, newline=""), delimiter=delim)
     start = 1
-    for r in reader:
-        if any(c.strip() for c in r):
-            records.append((start, r))
-        start = reader.line_num + 1
+    try:
+        for r in reader:
+            if any(c.strip() for c in r):
+                records.append((start, r))
+            start = reader.line_num + 1
+    except csv.Error as exc:
+        raise InputError(f"{name}, row {reader.line_num}: not readable as CSV ({exc})") from None
     if not records:  # only separators (",,,") and blank lines
         raise InputError(f"{name}: has no values (expected a header row and data rows)")
     hrow, header_cells = records[0]
@@ -378,12 +384,16 @@ def parse_questionnaire(raw: bytes, name: str, study: Study) -> ParsedFile:
             rating = None
             n_missing += 1
         else:
-            if not _NUMBER.match(num) or float(num) != int(float(num)):
+            if (
+                not _NUMBER.match(num)
+                or not math.isfinite(float(num))  # 1e999 or a 200 000-digit number
+                or float(num) != int(float(num))
+            ):
                 errors.add(
                     name,
                     row_no,
                     col,
-                    f"rating {val!r} is not an integer in {scale.min}..{scale.max}",
+                    f"rating {_short(val)!r} is not an integer in {scale.min}..{scale.max}",
                 )
                 continue
             rating = int(float(num))
@@ -596,6 +606,11 @@ def _count(n: int, noun: str) -> str:
 
 def _isna(v: object) -> bool:
     return v is None or v is pd.NA or (isinstance(v, float) and v != v)
+
+
+def _short(text: str, n: int = 40) -> str:
+    """``text`` cut to ``n`` characters for a message (a 200 000-character cell)."""
+    return text if len(text) <= n else f"{text[:n]}… ({len(text)} characters)"
 
 
 def _same(a: object, b: object) -> bool:
