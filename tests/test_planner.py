@@ -59,7 +59,11 @@ def test_parse_subjects_forms():
     assert parse_subjects("5:7") == [5, 6, 7]
 
 
-@pytest.mark.parametrize("bad", ["", "a:b", "10:5:1", "10:60:0", "2", "10:20:5:1", "x"])
+@pytest.mark.parametrize(
+    "bad",
+    # the last two ran for hours or ran out of memory (bad-input audit)
+    ["", "a:b", "10:5:1", "10:60:0", "2", "10:20:5:1", "x", "10:1000000:1", "20000"],
+)
 def test_parse_subjects_rejects(bad):
     with pytest.raises(PsychodriveError, match="--subjects"):
         parse_subjects(bad)
@@ -448,6 +452,8 @@ def test_adapt_spec_interpolates_effects_between_tested_levels(study1):
         (["max_acceleration=3,2.5"], "ascending"),
         (["max_acceleration=2.5"], "at least two"),
         (["max_acceleration=a,b"], "numbers"),
+        (["max_acceleration=2.5,nan,3.5"], "finite"),  # wrote nan effects, exit 0 (audit)
+        (["max_acceleration=2.5,inf"], "finite"),
     ],
 )
 def test_parse_levels_rejects(study1, items, match):

@@ -178,3 +178,11 @@ def test_driveoff_writes_all_or_nothing_including_traces(tmp_path):
     assert exc.value.code == 2
     assert digest() == before
     assert not [p for p in out.iterdir() if p.name.startswith(".stage-")]
+
+
+def test_a_stray_value_after_a_one_value_option_is_refused(tmp_path, capsys):
+    """cooling --app 30 40 --flow 1 ran with an oil flow of 40 l/min (bad-input audit)."""
+    out = tmp_path / "c"
+    assert run(["cooling", "--app", "30", "40", "--flow", "1", "--out", str(out)]) == 2
+    assert "unexpected value 40 after --app: --app takes one value" in capsys.readouterr().err
+    assert not out.exists()

@@ -265,9 +265,18 @@ def test_energy_table_columns(runs):
     assert len(tab) == 2 * len(runs[1])
 
 
-def test_zero_pedal_is_a_clear_error():
-    with pytest.raises(PsychodriveError, match="APP 0 % .*no drive-off to evaluate"):
-        simulate_driveoff(0.0, False, t_end=1.0)
+@pytest.mark.parametrize("app", [0.0, 1e-9, 0.5, 101.0, float("nan")])
+def test_a_pedal_outside_1_to_100_pct_is_a_clear_error(app):
+    """1e-9 % ran (duration NaN, speed 1e-43 m/s, shown as APP 0.0; bad-input audit)."""
+    with pytest.raises(PsychodriveError, match="expected a pedal position between 1 and 100 %"):
+        simulate_driveoff(app, False, t_end=1.0)
+
+
+@pytest.mark.parametrize(("kw", "needle"), [({"t_end": 1e9}, "t_end"), ({"dt": 1e-7}, "dt")])
+def test_run_length_and_step_are_bounded(kw, needle):
+    """--t-end 1e9 tried to allocate 175 TiB; --dt 1e-7 was accepted (bad-input audit)."""
+    with pytest.raises(PsychodriveError, match=needle):
+        simulate_driveoff(30.0, False, **kw)
 
 
 def test_slow_driveoff_without_lockup_has_nan_duration():

@@ -213,6 +213,7 @@ def test_spec_toml_round_trip(intercepts, sds, eff, rho, seed):
     [
         (lambda r: r.pop("synth"), "synth"),
         (lambda r: r["synth"].update(subjects=1), "synth.subjects"),
+        (lambda r: r["synth"].update(subjects=100_000_000_000), "synth.subjects"),  # OOM
         (lambda r: r["synth"].update(seed=-4), "synth.seed"),
         (lambda r: r["synth"].update(criteria=["sportiness"]), "synth.criteria"),
         (

@@ -40,6 +40,7 @@ def _numbers(
         raise PsychodriveError(
             f"unexpected argument(s) {' '.join(map(str, extra))}; values go after {option}"
         )
+    _extras_follow(option, extra)
     raw = list(first or []) + list(extra)
     if not raw:
         return list(default)
@@ -59,6 +60,30 @@ def _numbers(
         shown = " ".join(f"{v:g}" for v in dupes)
         raise PsychodriveError(f"{option} {shown}: each value once (given more than once)")
     return vals
+
+
+def _extras_follow(option: str, extra: list[str]) -> None:
+    """Each extra value must follow ``option`` on the command line: in ``cooling --app 30
+    40 --flow 1`` the stray 40 (``--app`` takes one value) became an oil flow of 40 l/min."""
+    from psychodrive import _cli
+
+    argv = _cli.LAST_ARGV
+    if not argv:
+        return
+    pos = 0
+    for tok in extra:
+        try:
+            i = argv.index(str(tok), pos)
+        except ValueError:
+            continue
+        prev = next((argv[j] for j in range(i - 1, -1, -1) if argv[j].startswith("--")), None)
+        opt = prev.split("=", 1)[0] if prev else None
+        if opt is not None and opt != option:
+            raise PsychodriveError(
+                f"unexpected value {tok} after {opt}: {opt} takes one value "
+                f"(only {option} takes several)"
+            )
+        pos = i + 1
 
 
 def _em_modes(em: str) -> list[bool]:
@@ -84,7 +109,7 @@ def driveoff_cmd(
     vehicle: Annotated[
         str | None, typer.Option(help="Vehicle TOML file (merged over the shipped one).")
     ] = None,
-    dt: Annotated[float, typer.Option(help="Step size in s (0 < dt <= 0.002).")] = 1e-3,
+    dt: Annotated[float, typer.Option(help="Step size in s (1e-5 <= dt <= 0.002).")] = 1e-3,
     out: Annotated[str, typer.Option(help="Output folder.")] = "reports/driveoff",
 ) -> None:
     """Simulate drive-offs (thesis 5.1): driveoffs.csv, energy.csv, traces/*.csv, Figs. 5.2-5.3."""
@@ -193,8 +218,10 @@ def cooling_cmd(
         list[str] | None, typer.Option(help="Oil flow rates in l/min (default: --flow 0.5 1 3 5).")
     ] = None,
     vehicle: Annotated[str | None, typer.Option(help="Vehicle TOML file.")] = None,
-    dt: Annotated[float, typer.Option(help="Step size in s (0 < dt <= 0.002).")] = 1e-3,
-    t_end: Annotated[float, typer.Option("--t-end", help="Simulated time in s.")] = 8.0,
+    dt: Annotated[float, typer.Option(help="Step size in s (1e-5 <= dt <= 0.002).")] = 1e-3,
+    t_end: Annotated[
+        float, typer.Option("--t-end", help="Simulated time in s (at most 600).")
+    ] = 8.0,
     out: Annotated[str, typer.Option(help="Output folder.")] = "reports/cooling",
 ) -> None:
     """Oil-flow cooling study (Fig. 5.5): cooling.csv, cooling_curves.csv, fig_5_5_cooling."""

@@ -130,10 +130,18 @@ def energy_balance_driveoff(
     return energy_balance(xs, x0, p, i_odd, i_even)
 
 
+#: Longest simulated time of one drive-off run [s] (its 1 ms trace is kept in memory).
+MAX_T_END_S = 600.0
+
+
 def _check_app(app_pct: float) -> float:
     a = float(app_pct)
-    if not math.isfinite(a) or a < 0.0 or a > 100.0:
-        raise PsychodriveError(f"APP {app_pct!r} %: expected a pedal position between 0 and 100 %")
+    # below 1 % the pedal does not drive off (1e-9 % ran: duration NaN, speed 1e-43 m/s)
+    if not math.isfinite(a) or a < 1.0 or a > 100.0:
+        raise PsychodriveError(
+            f"APP {app_pct!r} %: expected a pedal position between 1 and 100 % (the drive-off "
+            "maps start at 1 %)"
+        )
     return a
 
 
@@ -179,13 +187,17 @@ def simulate_driveoff(
         names the time and the state).
     """
     app = _check_app(app_pct)
-    if not (0.0 < dt <= 2e-3):
+    if not (1e-5 <= dt <= 2e-3):
         raise PsychodriveError(
-            f"step size dt = {dt!r} s: expected 0 < dt <= 0.002 s (coarser steps do not resolve "
-            "the tire/driveline dynamics)"
+            f"step size dt = {dt!r} s: expected 1e-5 <= dt <= 0.002 s (coarser steps do not "
+            "resolve the tire/driveline dynamics; finer ones only take longer)"
         )
-    if not (t_end > 0.0 and math.isfinite(t_end)):
-        raise PsychodriveError(f"t_end = {t_end!r} s: expected a positive duration")
+    if not (0.0 < t_end <= MAX_T_END_S):
+        # 1e9 s tried to allocate 175 TiB of trace (bad-input audit)
+        raise PsychodriveError(
+            f"t_end = {t_end!r} s: expected a duration in (0, {MAX_T_END_S:g}] s (a drive-off, "
+            "not a cycle: use driveoff-sim cycle for long runs)"
+        )
     after = -1.0 if app_after_pct is None else _check_app(app_after_pct)
     v = vehicle or default_vehicle()
     p, ms = _prepared(v, bool(em))

@@ -151,7 +151,7 @@ def em_modes(em: str) -> tuple[bool, ...]:
         return EM_MODES[str(em).lower()]
     except KeyError:
         raise PsychodriveError(
-            f"--em {em!r}: expected one of {', '.join(EM_MODES)} (motor available, disabled, or both)"
+            f"--em {em!r}: expected on (motor available), off (motor disabled) or both"
         ) from None
 
 

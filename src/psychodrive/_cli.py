@@ -70,6 +70,11 @@ def make_app(name: str, version: str, help: str, root_doc: str) -> typer.Typer:
     return app
 
 
+#: The arguments of the command line being run (for checks click cannot make: which
+#: option an extra value followed).
+LAST_ARGV: list[str] | None = None
+
+
 def run_app(app: typer.Typer, argv: list[str] | None = None) -> None:
     """Run a typer app, turning user errors into a one-line message and exit status 2.
 
@@ -77,6 +82,8 @@ def run_app(app: typer.Typer, argv: list[str] | None = None) -> None:
     exit 2; an OS error (unwritable or misnamed output path) → its
     file and reason, exit 2; click usage errors → click's message and its exit code; Ctrl-C → exit 1.
     """
+    global LAST_ARGV
+    LAST_ARGV = list(sys.argv[1:] if argv is None else argv)
     try:
         code = app(args=argv, standalone_mode=False)
         if isinstance(code, int) and code != 0:  # typer.Exit(n) is returned, not raised

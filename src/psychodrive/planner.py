@@ -91,6 +91,10 @@ POWER_COLUMNS = [
 
 _KIND_ORDER = ("pairwise", "edt", "familywise", "anova", "manova")
 _CHUNK = 250  # simulated studies per vectorised batch (memory ~ chunk * n * 27 doubles)
+#: Largest planned sample [subjects] and most subject counts of one plan
+#: (``--subjects 10:1000000:1`` ran for hours; bad-input audit).
+MAX_SUBJECTS = 10_000
+MAX_SUBJECT_COUNTS = 1000
 
 
 def parse_subjects(text: str) -> list[int]:
@@ -118,6 +122,11 @@ def parse_subjects(text: str) -> list[int]:
                 parts.append(1)
             if len(parts) != 3 or parts[2] <= 0 or parts[1] < parts[0]:
                 raise ValueError
+            if (parts[1] - parts[0]) // parts[2] + 1 > MAX_SUBJECT_COUNTS:
+                raise PsychodriveError(
+                    f"--subjects {text!r}: at most {MAX_SUBJECT_COUNTS} subject counts per plan "
+                    "(each is a Monte-Carlo run of --sims studies)"
+                )
             values = list(range(parts[0], parts[1] + 1, parts[2]))
         else:
             values = [int(p) for p in text.split(",") if p.strip()]
@@ -127,6 +136,13 @@ def parse_subjects(text: str) -> list[int]:
         raise PsychodriveError(msg)
     if min(values) < 3:
         raise PsychodriveError(f"--subjects {text!r}: every subject count must be at least 3")
+    if max(values) > MAX_SUBJECTS:
+        raise PsychodriveError(
+            f"--subjects {text!r}: at most {MAX_SUBJECTS} subjects (a driving-simulator study, "
+            "not a survey)"
+        )
+    if len(set(values)) > MAX_SUBJECT_COUNTS:
+        raise PsychodriveError(f"--subjects {text!r}: at most {MAX_SUBJECT_COUNTS} subject counts")
     return sorted(set(values))
 
 
@@ -357,6 +373,8 @@ def parse_levels(items: Sequence[str], study: Any) -> dict[str, tuple[float, ...
             raise PsychodriveError(
                 f"--levels {item!r}: levels must be numbers separated by commas"
             ) from exc
+        if not all(math.isfinite(v) for v in levels):  # nan slipped through the ascending test
+            raise PsychodriveError(f"--levels {item!r}: levels must be finite numbers")
         if len(levels) < 2 or any(b <= a for a, b in zip(levels, levels[1:], strict=False)):
             raise PsychodriveError(
                 f"--levels {item!r}: expected at least two strictly ascending levels"

@@ -276,8 +276,9 @@ def parse_spec(raw: Mapping[str, Any], source: str = "spec") -> SynthSpec:
     if not isinstance(syn, Mapping):
         raise _err(source, "synth", "a [synth] table")
     n = syn.get("subjects")
-    if not isinstance(n, int) or isinstance(n, bool) or n < 2:
-        raise _err(source, "synth.subjects", "an integer >= 2", n)
+    if not isinstance(n, int) or isinstance(n, bool) or not 2 <= n <= 10_000:
+        # 1e11 subjects ran out of memory (bad-input audit)
+        raise _err(source, "synth.subjects", "an integer in 2..10000", n)
     seed = syn.get("seed", 0)
     if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
         raise _err(source, "synth.seed", "a non-negative integer", seed)
