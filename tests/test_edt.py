@@ -291,3 +291,26 @@ def test_same_bound_nan_is_unbounded_and_tolerance_is_relative():
     assert same_bound(1800.0, 1800.0 + 1e-7)  # 5.6e-11 relative: rounding noise in rpm
     assert not same_bound(0.5, 0.5 + 1e-7)  # 2e-7 relative: a different bound
     assert same_bound(np.float64(0.5), 0.5)
+
+
+def test_a_pair_listed_twice_is_refused_and_missing_p_values_are_said(tmp_path, capsys):
+    """Duplicated pair rows were accepted, and NaN / empty p_bonf counted as not significant
+    without a word, changing the EDT text (bad-input audit)."""
+    from _clirun import run_cli
+
+    f = tmp_path / "pw.csv"
+    f.write_text(
+        "criterion,factor,level_a,level_b,p_bonf\n"
+        "comfort,mean_jerk,5,7,0.01\ncomfort,mean_jerk,7,9,0.2\ncomfort,mean_jerk,7,5,0.3\n"
+    )
+    assert run_cli(["edt", str(f)]) == 2
+    assert "row 3 (line 4): the pair 7 / 5 of 'mean_jerk', 'comfort' is listed twice" in (
+        capsys.readouterr().err
+    )
+    f.write_text(
+        "criterion,factor,level_a,level_b,p_bonf\n"
+        "comfort,mean_jerk,5,7,\ncomfort,mean_jerk,7,9,0.2\ncomfort,mean_jerk,5,9,<0.001\n"
+    )
+    assert run_cli(["edt", str(f)]) == 0
+    err = capsys.readouterr().err
+    assert "1 comparison(s) have no p_bonf" in err and "count as not significant" in err

@@ -111,9 +111,19 @@ def edt(
 ) -> None:
     """Print the EDT table (thesis Table 3.20 rule) of a pairwise-comparison CSV as CSV."""
     from psychodrive._io import csv_text
-    from psychodrive.edt import edt_from_csv
+    from psychodrive.edt import edt_from_csv, read_pairwise_csv
 
-    sys.stdout.write(csv_text(edt_from_csv(pairwise_csv, alpha)))
+    table = edt_from_csv(pairwise_csv, alpha)
+    raw = read_pairwise_csv(pairwise_csv)["p_bonf"]
+    n_nan = int((raw.isna() | raw.astype(str).str.strip().str.lower().isin(["", "nan"])).sum())
+    if n_nan:
+        err_console.print(
+            f"note: {pairwise_csv}: {n_nan} comparison(s) have no p_bonf (empty or NaN, "
+            "e.g. zero variance of the differences); they count as not significant",
+            highlight=False,
+            soft_wrap=True,
+        )
+    sys.stdout.write(csv_text(table))
 
 
 # === fit / validate / score (objectivation) ===

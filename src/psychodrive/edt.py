@@ -209,6 +209,18 @@ def edt_table(pairwise: pd.DataFrame, alpha: float = 0.05) -> pd.DataFrame:
     df["p_bonf"] = ps
     df["factor"] = df["factor"].astype(str)
     df["criterion"] = df["criterion"].astype(str)
+    # one row per pair: a repeated pair (either order) made one p-value decide twice
+    lo = np.minimum(df["level_a"], df["level_b"])
+    hi = np.maximum(df["level_a"], df["level_b"])
+    key = pd.DataFrame({"f": df["factor"], "c": df["criterion"], "lo": lo, "hi": hi})
+    dup = key.duplicated(keep="first").to_numpy()
+    if dup.any():
+        i = int(np.flatnonzero(dup)[0])
+        raise InputError(
+            f"pairwise table row {i + 1} (line {i + 2}): the pair {df['level_a'].iloc[i]:g} / "
+            f"{df['level_b'].iloc[i]:g} of {df['factor'].iloc[i]!r}, {df['criterion'].iloc[i]!r} "
+            "is listed twice"
+        )
     fac_rank = {f: i for i, f in enumerate(pd.unique(df["factor"]))}
     crit_rank = {c: i for i, c in enumerate(pd.unique(df["criterion"]))}
     groups = sorted(
