@@ -214,6 +214,8 @@ def test_spec_toml_round_trip(intercepts, sds, eff, rho, seed):
         (lambda r: r.pop("synth"), "synth"),
         (lambda r: r["synth"].update(subjects=1), "synth.subjects"),
         (lambda r: r["synth"].update(subjects=100_000_000_000), "synth.subjects"),  # OOM
+        (lambda r: r["synth"].update(bogus=1), "synth.bogus"),  # ignored silently (audit)
+        (lambda r: r.update(correlations={}), "correlations"),
         (lambda r: r["synth"].update(seed=-4), "synth.seed"),
         (lambda r: r["synth"].update(criteria=["sportiness"]), "synth.criteria"),
         (
@@ -442,3 +444,16 @@ def test_regenerating_with_another_seed_lists_only_that_seed(tmp_path):
     assert manifest["responses_sha256"] == sha256_file(dst / "responses.csv")
     names = sorted(p.name for p in dst.iterdir())
     assert names == ["manifest.json", "responses.csv", "study.toml"]  # no .ingest.lock
+
+
+def test_cli_synth_names_the_spec_file_when_it_does_not_fit_the_study(tmp_path, capsys):
+    """'criteria.sportiness.effects.max_acceleration: expected 3 values' named no file
+    (bad-input audit)."""
+    dst = _copy_study(tmp_path, "study1_acc_jerk")
+    raw = json.loads(json.dumps(BASE))
+    raw["criteria"]["sportiness"]["effects"]["max_acceleration"] = [0.0, 1.0]
+    spec = tmp_path / "spec.toml"
+    spec.write_text(spec_to_toml(parse_spec(raw)))
+    assert _run(["synth", str(dst), "--spec", str(spec)]) == 2
+    err = " ".join(capsys.readouterr().err.split())
+    assert f"{spec}: criteria.sportiness.effects.max_acceleration: expected 3 values" in err

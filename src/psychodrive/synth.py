@@ -275,6 +275,14 @@ def parse_spec(raw: Mapping[str, Any], source: str = "spec") -> SynthSpec:
     syn = raw.get("synth")
     if not isinstance(syn, Mapping):
         raise _err(source, "synth", "a [synth] table")
+    # an unknown key (a typo such as "subject = 30") was ignored silently
+    for where, keys, known in (
+        ("", raw, ("synth", "correlation", "criteria", "quota", "missing")),
+        ("synth.", syn, ("subjects", "seed", "subject_format", "criteria")),
+    ):
+        extra = sorted(set(keys) - set(known))
+        if extra:
+            raise _err(source, f"{where}{extra[0]}", f"a known key ({', '.join(known)})")
     n = syn.get("subjects")
     if not isinstance(n, int) or isinstance(n, bool) or not 2 <= n <= 10_000:
         # 1e11 subjects ran out of memory (bad-input audit)
@@ -877,7 +885,17 @@ def synth_study(
             f"({', '.join(collected[:3])}); synth never mixes generated with collected responses"
         )
     spec = load_spec(spec_path)
-    df = generate(study, spec, seed=seed)
+    try:
+        df = generate(study, spec, seed=seed)
+    except InputError:
+        raise
+    except PsychodriveError as exc:  # a spec that does not fit the study: name the spec file
+        msg = str(exc)
+        if not msg.startswith(str(spec_path)):
+            raise PsychodriveError(
+                f"{spec_path}: {msg} (the study is {study.path / 'study.toml'})"
+            ) from None
+        raise
     stored = study.load_responses()
     stale = sorted(set(stored["subject"]) - set(df["subject"]))
     if stale:
