@@ -148,8 +148,14 @@ def test_study_report_in_chromium(reports, browser, tmp_path, name):
         assert headings == [SECTION_TITLES[s] for s in sections]
         ids = page.eval_on_selector_all("section[data-section]", "ss => ss.map(s => s.id)")
         assert ids == sections
-        toc = page.eval_on_selector_all("nav.toc a", "as => as.map(a => a.getAttribute('href'))")
+        toc = page.eval_on_selector_all(
+            "nav.toc li:not(.up) a", "as => as.map(a => a.getAttribute('href'))"
+        )
         assert toc == [f"#{s}" for s in sections]
+        up = page.eval_on_selector_all(
+            "nav.toc li.up a", "as => as.map(a => a.getAttribute('href'))"
+        )
+        assert up == ["../index.html"]  # the pipeline's summary page
         shown = set(
             page.eval_on_selector_all("figure[data-figure]", "fs => fs.map(f => f.dataset.figure)")
         )
