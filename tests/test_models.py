@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import json
+import re
 
 import numpy as np
 import pandas as pd
@@ -261,3 +262,46 @@ def test_the_allowed_top_level_keys_are_the_ones_the_writer_emits():
 
     for kind in ("binary", "ordinal"):
         assert set(model_to_dict(_toy(kind))) == set(_TOP_KEYS)
+
+
+def test_the_allowed_predictor_and_criterion_keys_are_the_ones_the_writer_emits():
+    from psychodrive.models import _CRITERION_KEYS, _PREDICTOR_KEYS
+
+    for kind in ("binary", "ordinal"):
+        doc = model_to_dict(_toy(kind))
+        assert all(set(p) == set(_PREDICTOR_KEYS) for p in doc["predictors"])
+        assert all(set(c) == set(_CRITERION_KEYS) for c in doc["criteria"])
+
+
+@pytest.mark.parametrize(
+    ("mutate", "needle"),
+    [
+        (
+            lambda d: d["criteria"][0].update(slope_typo=1.0),
+            "criteria[0].slope_typo': expected no such key",
+        ),
+        (
+            lambda d: d["predictors"][1].update(units="m/s"),
+            "predictors[1].units': expected no such key",
+        ),
+        (
+            lambda d: d["criteria"][0].update(name="sport,iness"),
+            "criteria[0].name': expected a name",
+        ),
+        (
+            lambda d: d["criteria"][0].update(name="sport\niness"),
+            "criteria[0].name': expected a name",
+        ),
+    ],
+)
+def test_unknown_nested_keys_and_unusable_criterion_names_are_refused(tmp_path, mutate, needle):
+    """Only top-level keys were checked; a criterion name with a comma or newline wrote a
+    broken scores.csv header (bad-input audit)."""
+    import json
+
+    doc = model_to_dict(_toy())
+    mutate(doc)
+    f = tmp_path / "m.json"
+    f.write_text(json.dumps(doc))
+    with pytest.raises(InputError, match=re.escape(needle)):
+        load_model(f)

@@ -341,6 +341,22 @@ def model_to_dict(model: ModelSet) -> dict[str, Any]:
     }
 
 
+#: The keys ``model_to_dict`` writes per predictor and per criterion (read back strictly).
+_PREDICTOR_KEYS = frozenset({"name", "unit", "column", "range"})
+_CRITERION_KEYS = frozenset(
+    {"name", "terms", "coefficients", "covariance", "covariance_cluster", "cutpoints", "fit"}
+)
+_NAME_CHARS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_")
+
+
+def _known_keys(ck: Any, obj: dict, path: str, known: frozenset[str]) -> None:
+    """An unknown key of a predictor or criterion object is an error naming it (only the
+    top-level keys were checked)."""
+    extra = sorted(set(obj) - known)
+    if extra:
+        ck.fail(f"{path}{extra[0]}", f"no such key; expected only {sorted(known)}")
+
+
 class _Checker:
     """Small helper that names the file and key of every schema violation."""
 
@@ -499,6 +515,7 @@ def model_from_dict(doc: Any, *, where: str = "model", source: str = "") -> Mode
         path = f"predictors[{i}]."
         if not isinstance(p, dict):
             ck.fail(f"predictors[{i}]", "an object with name, unit, column, range", p)
+        _known_keys(ck, p, path, _PREDICTOR_KEYS)
         pname = ck.get(p, "name", path, str)
         unit = ck.get(p, "unit", path, str)
         column = ck.get(p, "column", path, str)
@@ -530,7 +547,15 @@ def model_from_dict(doc: Any, *, where: str = "model", source: str = "") -> Mode
         path = f"criteria[{i}]."
         if not isinstance(c, dict):
             ck.fail(f"criteria[{i}]", "an object", c)
+        _known_keys(ck, c, path, _CRITERION_KEYS)
         cname = ck.get(c, "name", path, str)
+        if not cname or not set(cname) <= _NAME_CHARS or cname[0].isdigit():
+            # a comma or newline in the name broke the p_<name> column of scores.csv
+            ck.fail(
+                f"{path}name",
+                "a name of letters, digits and '_' (not starting with a digit)",
+                cname,
+            )
         terms = ck.get(c, "terms", path, list)
         if terms != terms_expected:
             ck.fail(
