@@ -219,3 +219,14 @@ def test_any_metrics_csv_scores_or_fails_cleanly(tmp_path_factory, header, rows)
     else:
         assert out.exists() and len(scored) == len(pd.read_csv(out))
         assert scored[["p_sportiness", "p_jerkiness", "p_comfort"]].stack().between(0, 1).all()
+
+
+def test_an_empty_metrics_cell_is_named_as_such(tmp_path):
+    """The message read "got np.float64(nan)" for an empty cell (bad-input audit)."""
+    f = tmp_path / "m.csv"
+    f.write_text("max_acceleration_mps2,mean_jerk_mps3\n3,\n")
+    with pytest.raises(
+        InputError,
+        match=r"column 'mean_jerk_mps3': expected a finite number \[m/s\^3\], got an empty cell$",
+    ):
+        score_file(f)

@@ -60,9 +60,15 @@ def predictor_values(
             bad = ~np.isfinite(v)
             if bad.any():
                 i = int(np.flatnonzero(bad)[0])
+                cell = df[c].iloc[i]
+                shown = (
+                    "an empty cell"
+                    if pd.isna(cell)
+                    else repr(cell.item() if hasattr(cell, "item") else cell)
+                )
                 raise InputError(
                     f"{where}: row {i + 1} (line {i + 2}), column {c!r}: expected a finite number "
-                    f"[{p.unit}], got {df[c].iloc[i]!r}"
+                    f"[{p.unit}], got {shown}"
                 )
             vals.append(v)
         if len(vals) == 2 and not np.allclose(vals[0], vals[1], rtol=1e-9, atol=1e-12):
