@@ -113,6 +113,10 @@ BASE = (STUDIES / "study1_acc_jerk" / "study.toml").read_text()
             lambda t: t.replace("missing_codes = [", "missing_codes = [[1], "),
             "'ingest.missing_codes': expected a list of strings or integers",
         ),
+        (  # a path was accepted as the sibling's name (bad-input audit)
+            lambda t: t.replace('validation = "study1_validation"', 'validation = "../../etc"'),
+            r"study.validation.*is not a folder name",
+        ),
     ],
 )
 def test_schema_errors_name_the_key(tmp_path, edit, message):
@@ -126,6 +130,19 @@ def test_schema_errors_name_the_key(tmp_path, edit, message):
 def test_missing_file(tmp_path):
     with pytest.raises(StudyDefinitionError, match="no study definition"):
         load_study(tmp_path)
+
+
+def test_a_file_or_a_missing_folder_given_as_the_study_is_named(tmp_path):
+    """`ingest answers.csv ...` (a file where the study folder belongs) said
+    "answers.csv/study.toml: no study definition found" (bad-input audit)."""
+    f = tmp_path / "answers.csv"
+    f.write_text("subject,profile,criterion,rating\n")
+    with pytest.raises(
+        StudyDefinitionError, match="answers.csv: is a file; expected a study folder"
+    ):
+        load_study(f)
+    with pytest.raises(StudyDefinitionError, match="nope: no such study folder"):
+        load_study(tmp_path / "nope")
 
 
 def test_natural_sort():

@@ -205,7 +205,8 @@ def run_pipeline(
     studies_dir = Path(studies_dir)
     out = Path(out_dir)
     if not studies_dir.is_dir():
-        raise PsychodriveError(f"studies folder {studies_dir} does not exist")
+        what = "is a file, not a folder" if studies_dir.exists() else "does not exist"
+        raise PsychodriveError(f"studies folder {studies_dir} {what}")
     dirs = find_studies(studies_dir)
     if not dirs:
         raise PsychodriveError(

@@ -392,6 +392,13 @@ def load_study(path: str | Path) -> Study:
         names the file and the key.
     """
     path = Path(path)
+    if path.is_file() and path.suffix != ".toml":
+        # e.g. a questionnaire given where the study folder belongs (ingest FILE ...)
+        raise StudyDefinitionError(
+            f"{path}: is a file; expected a study folder (one holding a study.toml)"
+        )
+    if not path.exists():
+        raise StudyDefinitionError(f"{path}: no such study folder")
     file = path if path.suffix == ".toml" else path / "study.toml"
     ctx = _Ctx(file)
     if not file.is_file():
@@ -418,6 +425,18 @@ def load_study(path: str | Path) -> Study:
     if design not in ("factorial", "profiles"):
         raise ctx.fail("study.design", f"expected 'factorial' or 'profiles', got {design!r}")
     validation = _get(ctx, st, "validation", "study", str, required=False, default=None)
+    if validation is not None and (
+        not validation.strip()
+        or "/" in validation
+        or "\\" in validation
+        or validation in (".", "..")
+    ):
+        # a sibling folder's name, not a path ("../../etc" was accepted)
+        raise ctx.fail(
+            "study.validation",
+            f"{validation!r} is not a folder name (the validation study is a sibling folder "
+            "of this study, named without a path)",
+        )
     extra = set(st) - {"name", "title", "description", "synthetic", "alpha", "design", "validation"}
     if extra:
         raise ctx.fail(f"study.{sorted(extra)[0]}", "unknown key")
