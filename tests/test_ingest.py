@@ -668,3 +668,18 @@ def test_cr_only_files_and_huge_cells_are_read_or_refused_clearly(tmp_path, cont
         with pytest.raises(InputError, match=pattern):
             ingest_files(d, [f])
         assert not (d / "responses.csv").exists()
+
+
+def test_the_study_s_own_files_and_ids_with_line_breaks_are_refused(tmp_path):
+    """`ingest s3 s3/responses.csv` added a manifest entry for the study's own file; a quoted
+    subject ID holding a newline was stored (bad-input audit)."""
+    d = tmp_path / "s1"
+    shutil.copytree(STUDIES / "study1_acc_jerk", d)
+    before = _snapshot(d)
+    with pytest.raises(InputError, match="is the study's own stored file"):
+        ingest_files(d, [d / "responses.csv"])
+    f = tmp_path / "q.csv"
+    f.write_text('subject,profile,criterion,rating\n"S9\nX",1,sportiness,3\n')
+    with pytest.raises(InputError, match="holds a line break or control character"):
+        ingest_files(d, [f])
+    assert _snapshot(d) == before

@@ -375,6 +375,15 @@ def parse_questionnaire(raw: bytes, name: str, study: Study) -> ParsedFile:
         if not subj:
             errors.add(name, row_no, subj_col, "empty subject ID")
             continue
+        if any(ch in subj for ch in "\r\n\t") or not subj.isprintable():
+            # a quoted ID with a line break was stored and broke every table printed later
+            errors.add(
+                name,
+                row_no,
+                subj_col,
+                f"subject ID {subj!r} holds a line break or control character",
+            )
+            continue
         pid = _parse_profile(ptxt, name, row_no, "profile", profiles, _Errors())
         if pid is None or crit is None:
             continue  # already reported
@@ -770,7 +779,12 @@ def ingest_files(
     with dir_lock(study.path):
         parsed = []
         errs = _Errors()
+        own = {study.responses_path.resolve(), study.manifest_path.resolve()}
         for f in files:
+            if f.exists() and f.resolve() in own:
+                # its own store re-ingested only added a manifest entry for itself
+                errs.add(str(f), None, None, "is the study's own stored file, not a questionnaire")
+                continue
             try:
                 raw = f.read_bytes()
             except OSError as exc:
