@@ -162,3 +162,38 @@ def test_a_failed_write_names_the_file_not_its_temporary(tmp_path, monkeypatch):
         atomic_write_text(target, "x")
     assert exc.value.filename == str(target) and ".tmp" not in str(exc.value)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_command_does_not_write_over_another_command_s_outputs(study, tmp_path, capsys):
+    """driveoff --out CYCLE_FOLDER rewrote the cycle's driveoffs.csv (another layout) beside
+    its summary.json; score and analyze share index.html (bad-input audit)."""
+    s1, _ = study
+    cyc = tmp_path / "cyc"
+    (cyc).mkdir()
+    (cyc / "shifts.csv").write_text("time_s\n")
+    (cyc / "driveoffs.csv").write_text("cycle's\n")
+    assert _sim(["driveoff", "--app", "30", "--em", "off", "--out", str(cyc)]) == 2
+    err = " ".join(capsys.readouterr().err.split())
+    assert "holds the outputs of `driveoff-sim cycle` (shifts.csv)" in err
+    assert "would replace its driveoffs.csv" in err
+    assert (cyc / "driveoffs.csv").read_text() == "cycle's\n"
+
+    do = tmp_path / "do"
+    do.mkdir()
+    (do / "energy.csv").write_text("x\n")
+    assert _sim(["cycle", "urban", "--no-compare", "--out", str(do)]) == 2
+    assert "`driveoff-sim driveoff`" in capsys.readouterr().err
+
+    rep = tmp_path / "rep"
+    assert run_cli(["analyze", str(s1), "--out", str(rep)]) == 0
+    before = _digest(rep)
+    assert _sim(["score", "--app", "30", "--em", "off", "--quiet", "--out", str(rep)]) == 2
+    assert "`psychodrive analyze` (results.json)" in capsys.readouterr().err
+    assert _digest(rep) == before
+    sc = tmp_path / "sc"
+    sc.mkdir()
+    (sc / "scores.csv").write_text("x\n")
+    assert run_cli(["analyze", str(s1), "--out", str(sc)]) == 2
+    assert "`driveoff-sim score` (scores.csv)" in capsys.readouterr().err
+    # the same command into its own folder is a re-run, as before
+    assert run_cli(["analyze", str(s1), "--out", str(rep)]) == 0

@@ -121,7 +121,7 @@ def driveoff_cmd(
     from psychodrive._io import atomic_write_bytes, atomic_write_csv
 
     apps = _numbers(app_pct, ctx.args, "--app", (10.0, 20.0, 30.0, 40.0, 50.0))
-    _check_out_dir(out)
+    _check_out_dir(out, inputs=(vehicle,), command="driveoff-sim driveoff")
     veh = load_vehicle(vehicle)
     table, results = sweep(apps, _em_modes(em), veh, dt, progress=True, keep_traces=True)
     files: dict[str, object] = {"driveoffs.csv": table, "energy.csv": energy_table(results)}
@@ -376,12 +376,15 @@ CYCLE_OUTPUTS = (
 )
 
 
-def _check_out_dir(out_dir, owned: tuple[str, ...] = (), inputs=()) -> None:
+def _check_out_dir(out_dir, owned: tuple[str, ...] = (), inputs=(), command=None) -> None:
     """Fail before any work if ``--out`` cannot be a folder, a file it will hold is a folder,
-    or one is an input of the command (``inputs``) or a study's stored file."""
-    from psychodrive._io import check_out_outputs
+    one is an input of the command (``inputs``) or a study's stored file, or the folder holds
+    another command's outputs that ``command`` would overwrite."""
+    from psychodrive._io import check_foreign_outputs, check_out_outputs
 
     check_out_outputs(out_dir, owned, tuple(i for i in inputs if i is not None))
+    if command is not None:
+        check_foreign_outputs(out_dir, command)
 
 
 def _staged(out_dir, owned: tuple[str, ...], owned_patterns: tuple[str, ...] = ()):
@@ -444,7 +447,7 @@ def cycle_cmd(
     from psychodrive._io import atomic_write_csv, atomic_write_json
 
     out_dir = Path(out)
-    _check_out_dir(out_dir, CYCLE_OUTPUTS, inputs=(cycle, vehicle))
+    _check_out_dir(out_dir, CYCLE_OUTPUTS, inputs=(cycle, vehicle), command="driveoff-sim cycle")
     cyc = get_cycle(cycle)
     veh = _cycle_vehicle(vehicle)
     opt = cycle_sim.CycleOptions(
@@ -716,7 +719,9 @@ def score_cmd(
     apps = _score_apps(app_pct, list(ctx.args))
     m = load_model(model)
     out_dir = Path(out) if out is not None else Path("reports") / "scoring" / m.name
-    _check_out_dir(out_dir, ("scores.csv", "index.html"))  # before the simulations
+    _check_out_dir(
+        out_dir, ("scores.csv", "index.html"), inputs=(vehicle,), command="driveoff-sim score"
+    )  # before the simulations
     scores = score_driveoffs(
         m,
         out_dir,

@@ -33,6 +33,7 @@ __all__ = [
     "check_out_file",
     "check_out_outputs",
     "check_not_input",
+    "check_foreign_outputs",
     "check_writable_folders",
     "StagedOutputs",
     "read_csv_table",
@@ -306,6 +307,41 @@ def check_writable_folders(
                 raise InputError(f"cannot write into {q}: it is a file, expected a folder")
             if not os.access(q, os.W_OK | os.X_OK):
                 raise InputError(f"cannot write into {q}: permission denied")
+
+
+#: Output folders of the commands that share file names: command → (a file only that
+#: command writes there, the names it shares with others). Writing into a folder holding
+#: another command's outputs replaced them (driveoff-sim driveoff into a cycle folder
+#: rewrote the cycle's driveoffs.csv beside its summary.json).
+OUTPUT_SIGNATURES: dict[str, tuple[str, frozenset[str]]] = {
+    "driveoff-sim cycle": ("shifts.csv", frozenset({"driveoffs.csv", "summary.json"})),
+    "driveoff-sim driveoff": ("energy.csv", frozenset({"driveoffs.csv"})),
+    "driveoff-sim score": ("scores.csv", frozenset({"index.html"})),
+    "psychodrive analyze": ("results.json", frozenset({"index.html"})),
+    "psychodrive pipeline": ("summary/edt.csv", frozenset({"index.html", "summary.json"})),
+}
+
+
+def check_foreign_outputs(out_dir: str | os.PathLike[str], command: str) -> None:
+    """Fail if ``out_dir`` holds the outputs of another command whose file names
+    ``command`` would overwrite (see :data:`OUTPUT_SIGNATURES`).
+
+    Raises
+    ------
+    InputError
+        Naming the folder, the other command and the file that would be replaced.
+    """
+    from psychodrive.errors import InputError
+
+    base = Path(out_dir)
+    mine = OUTPUT_SIGNATURES[command][1]
+    for other, (sig, shared) in OUTPUT_SIGNATURES.items():
+        both = sorted(mine & shared)
+        if other != command and both and (base / sig).is_file():
+            raise InputError(
+                f"--out {base}: holds the outputs of `{other}` ({sig}); `{command}` would "
+                f"replace its {', '.join(both)}: choose another folder"
+            )
 
 
 def check_out_outputs(

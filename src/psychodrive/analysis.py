@@ -321,12 +321,13 @@ def run_analyze(
     AnalysisResult
         Including any tables added by the hooks below.
     """
-    from psychodrive._io import check_out_folder, check_writable_folders
+    from psychodrive._io import check_foreign_outputs, check_out_folder, check_writable_folders
     from psychodrive.study import load_study
 
     study = load_study(study_dir)
     out = Path(out_dir) if out_dir is not None else default_out_dir(study)
     check_out_folder(out, option or "output folder")
+    check_foreign_outputs(out, "psychodrive analyze")
     # a figures/ that is a file (or read-only) failed after tables/ and results.json had
     # been replaced: every folder is checked before any work
     check_writable_folders(out, ("tables", "figures"))

@@ -403,10 +403,11 @@ def pipeline(
 ) -> None:
     """Analyse every study, fit and validate the objectivation models, score drive-offs and
     write OUT/index.html linking every study report (exit 1 if any step failed)."""
-    from psychodrive._io import check_out_folder
+    from psychodrive._io import check_foreign_outputs, check_out_folder
     from psychodrive.pipeline import run_pipeline
 
     check_out_folder(out)
+    check_foreign_outputs(out, "psychodrive pipeline")
 
     res = run_pipeline(
         studies, out, progress=not quiet, console=err_console, jobs=jobs, scoring=not skip_scoring
