@@ -341,6 +341,9 @@ def model_to_dict(model: ModelSet) -> dict[str, Any]:
     }
 
 
+#: Largest magnitude of a logistic coefficient a model file may hold (per predictor unit).
+MAX_COEFFICIENT = 1e6
+
 #: The keys ``model_to_dict`` writes per predictor and per criterion (read back strictly).
 _PREDICTOR_KEYS = frozenset({"name", "unit", "column", "range"})
 _CRITERION_KEYS = frozenset(
@@ -565,6 +568,13 @@ def model_from_dict(doc: Any, *, where: str = "model", source: str = "") -> Mode
         if len(coefs) != k:
             ck.fail(f"{path}coefficients", f"{k} numbers (one per term {terms_expected})", coefs)
         coefs = [ck.number(v, f"{path}coefficients[{j}]") for j, v in enumerate(coefs)]
+        for j, v in enumerate(coefs):
+            if abs(v) > MAX_COEFFICIENT:  # 1e308 overflowed the linear predictor to inf - inf
+                ck.fail(
+                    f"{path}coefficients[{j}]",
+                    f"a logistic coefficient within ±{MAX_COEFFICIENT:g}",
+                    v,
+                )
         for key in ("covariance", "covariance_cluster"):
             if key not in c:
                 ck.fail(f"{path}{key}", "to be present (null if unknown)")
