@@ -292,6 +292,10 @@ def test_the_allowed_predictor_and_criterion_keys_are_the_ones_the_writer_emits(
             lambda d: d["criteria"][0].update(name="sport\niness"),
             "criteria[0].name': expected a name",
         ),
+        (  # overflowed the linear predictor (RuntimeWarning, inf - inf)
+            lambda d: d["criteria"][0].update(coefficients=[1e308, 1e308, 1e308]),
+            "criteria[0].coefficients[0]': expected a logistic coefficient within ±1e+06",
+        ),
     ],
 )
 def test_unknown_nested_keys_and_unusable_criterion_names_are_refused(tmp_path, mutate, needle):

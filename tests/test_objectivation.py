@@ -366,6 +366,9 @@ def test_cli_fit_writes_valid_model_file(tmp_path, capsys):
 
 def test_cli_fit_bad_study_exits_2(tmp_path, capsys):
     assert run_cli(["fit", str(tmp_path / "nope")]) == 2
+    assert "nope: no such study folder" in capsys.readouterr().err
+    (tmp_path / "empty").mkdir()
+    assert run_cli(["fit", str(tmp_path / "empty")]) == 2
     assert "study.toml" in capsys.readouterr().err
 
 
