@@ -180,9 +180,49 @@ def test_driveoff_writes_all_or_nothing_including_traces(tmp_path):
     assert not [p for p in out.iterdir() if p.name.startswith(".stage-")]
 
 
-def test_a_stray_value_after_a_one_value_option_is_refused(tmp_path, capsys):
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (
+            ["cooling", "--app", "30", "40", "--flow", "1"],
+            "unexpected value 40 after --app: --app takes one value",
+        ),
+        (["cooling", "40", "--app", "30", "--flow", "1"], "unexpected value 40 before any option"),
+        (
+            ["fuel-improvement", "--start-stop", "10", "--app", "20"],
+            "after --start-stop: --start-stop takes no value",
+        ),
+    ],
+)
+def test_a_stray_value_after_a_one_value_option_is_refused(tmp_path, capsys, argv, message):
     """cooling --app 30 40 --flow 1 ran with an oil flow of 40 l/min (bad-input audit)."""
     out = tmp_path / "c"
-    assert run(["cooling", "--app", "30", "40", "--flow", "1", "--out", str(out)]) == 2
-    assert "unexpected value 40 after --app: --app takes one value" in capsys.readouterr().err
+    assert run([*argv, "--out", str(out)]) == 2
+    assert message in capsys.readouterr().err
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        # values repeated elsewhere on the line were taken for strays (review finding)
+        ["cooling", "--t-end", "1", "--flow", "0.5", "1", "3"],
+        ["cooling", "--app", "30", "--t-end", "1", "--flow", "1", "30"],
+        ["driveoff", "--em", "off", "--app", "10", "20"],
+        ["driveoff", "--app=10", "20", "--em", "off"],
+    ],
+)
+def test_list_values_anywhere_on_the_line_are_accepted(tmp_path, argv):
+    assert (
+        run(
+            [*argv, "--dt", "0.002", "--out", str(tmp_path / "o")]
+            if argv[0] == "driveoff"
+            else [*argv, "--out", str(tmp_path / "o")]
+        )
+        == 0
+    )
+
+
+def test_an_unknown_option_is_named_as_such(capsys):
+    assert run(["driveoff", "--app", "10", "--em", "off", "--bogus"]) == 2
+    assert "no such option '--bogus'" in capsys.readouterr().err

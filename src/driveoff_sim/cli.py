@@ -63,27 +63,70 @@ def _numbers(
 
 
 def _extras_follow(option: str, extra: list[str]) -> None:
-    """Each extra value must follow ``option`` on the command line: in ``cooling --app 30
-    40 --flow 1`` the stray 40 (``--app`` takes one value) became an oil flow of 40 l/min."""
+    """Every extra value must be a value of ``option`` on the command line.
+
+    click hands the values after the first of ``--app 10 20 30`` on as extra arguments,
+    without saying which option they followed: in ``cooling --app 30 40 --flow 1`` the
+    stray 40 (``--app`` takes one value there) became an oil flow of 40 l/min. The command
+    line is walked by position with each option's arity (flags take none, the others one,
+    ``option`` any number); a value no option takes is an error naming where it stands.
+    Unknown options are left to :func:`_numbers` ("no such option").
+    """
+    try:  # typer >= 0.23 vendors click as typer._click
+        from typer._click.globals import get_current_context
+    except ImportError:  # pragma: no cover - older typer on top of click
+        from click import get_current_context
+
     from psychodrive import _cli
 
     argv = _cli.LAST_ARGV
-    if not argv:
+    ctx = get_current_context(silent=True)
+    if ctx is None or not argv or not extra or ctx.info_name not in argv:
         return
-    pos = 0
-    for tok in extra:
-        try:
-            i = argv.index(str(tok), pos)
-        except ValueError:
+    arity: dict[str, int] = {}
+    for prm in ctx.command.params:
+        if getattr(prm, "param_type_name", "") == "option":
+            flag = bool(getattr(prm, "is_flag", False) or getattr(prm, "count", False))
+            n = 0 if flag else max(int(prm.nargs), 1)
+            for name in (*prm.opts, *prm.secondary_opts):
+                arity[name] = n
+    toks = argv[argv.index(ctx.info_name) + 1 :]
+    k, in_list, prev = 0, False, None
+    while k < len(toks):
+        t = toks[k]
+        if t == "--":
+            break
+        if t.startswith("-") and t not in ("-",) and not _is_number(t):
+            name, eq, _ = t.partition("=")
+            if name == option:
+                in_list, prev = True, name
+                k += 1
+                continue
+            in_list = False
+            n = arity.get(name)
+            if n is None:  # unknown option: reported by _numbers
+                return
+            prev = name
+            k += 1 + (0 if eq else n)
             continue
-        prev = next((argv[j] for j in range(i - 1, -1, -1) if argv[j].startswith("--")), None)
-        opt = prev.split("=", 1)[0] if prev else None
-        if opt is not None and opt != option:
-            raise PsychodriveError(
-                f"unexpected value {tok} after {opt}: {opt} takes one value "
-                f"(only {option} takes several)"
+        if not in_list:
+            where = (
+                f"after {prev}: {prev} takes {'no value' if arity.get(prev) == 0 else 'one value'}"
+                if prev
+                else "before any option"
             )
-        pos = i + 1
+            raise PsychodriveError(
+                f"unexpected value {t} {where} (only {option} takes several values)"
+            )
+        k += 1
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
 
 
 def _em_modes(em: str) -> list[bool]:

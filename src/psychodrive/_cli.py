@@ -85,6 +85,13 @@ def run_app(app: typer.Typer, argv: list[str] | None = None) -> None:
     global LAST_ARGV
     LAST_ARGV = list(sys.argv[1:] if argv is None else argv)
     try:
+        return _run(app, argv)
+    finally:
+        LAST_ARGV = None  # never stale for a later in-process call (CliRunner)
+
+
+def _run(app: typer.Typer, argv: list[str] | None) -> None:
+    try:
         code = app(args=argv, standalone_mode=False)
         if isinstance(code, int) and code != 0:  # typer.Exit(n) is returned, not raised
             sys.exit(code)
