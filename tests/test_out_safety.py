@@ -197,3 +197,34 @@ def test_a_command_does_not_write_over_another_command_s_outputs(study, tmp_path
     assert "`driveoff-sim score` (scores.csv)" in capsys.readouterr().err
     # the same command into its own folder is a re-run, as before
     assert run_cli(["analyze", str(s1), "--out", str(rep)]) == 0
+
+
+def test_plan_refuses_to_overwrite_its_effects_spec(study, tmp_path, capsys):
+    """plan --effects OUT/effects.toml --out OUT rewrote the user's spec (its comments, or
+    the spec itself with --levels; review finding)."""
+    s1, _ = study
+    out = tmp_path / "pln"
+    argv = ["plan", str(s1), "--subjects", "10", "--sims", "5", "--out", str(out)]
+    assert run_cli(argv) == 0
+    spec = out / "effects.toml"
+    spec.write_text("# my notes\n" + spec.read_text())
+    before = spec.read_bytes()
+    assert run_cli([*argv, "--effects", str(spec)]) == 2
+    assert "is the input file" in capsys.readouterr().err
+    assert spec.read_bytes() == before
+    # the same spec from elsewhere is fine
+    other = tmp_path / "mine.toml"
+    other.write_bytes(before)
+    assert run_cli([*argv, "--effects", str(other)]) == 0
+
+
+def test_a_hard_link_to_the_input_counts_as_the_input(tmp_path, capsys):
+    import os
+
+    m = tmp_path / "d.csv"
+    m.write_text("max_acceleration_mps2,mean_jerk_mps3\n3,7\n")
+    link = tmp_path / "link.csv"
+    os.link(m, link)
+    assert run_cli(["score", str(m), "--out", str(link)]) == 2
+    assert "is the input file" in capsys.readouterr().err
+    assert m.read_text() == "max_acceleration_mps2,mean_jerk_mps3\n3,7\n"

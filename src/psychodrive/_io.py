@@ -89,12 +89,16 @@ def check_not_input(
     p = Path(path)
     target = p.resolve()
     for i in inputs:
-        if Path(i).exists() and Path(i).resolve() == target:
+        same = Path(i).resolve() == target
+        if not same and p.exists() and Path(i).exists():
+            same = os.path.samefile(p, i)  # a hard link, or another spelling of the path
+        if Path(i).exists() and same:
             raise InputError(
                 f"{option} {p}: is the input file {i}; writing it would replace the input "
                 "(choose another output)"
             )
-    if target.name in STUDY_FILES and (target.parent / "study.toml").is_file():
+    # case-insensitive file systems (macOS): Responses.csv is responses.csv
+    if target.name.casefold() in STUDY_FILES and (target.parent / "study.toml").is_file():
         raise InputError(
             f"{option} {p}: would overwrite the {target.name} of the study in {target.parent} "
             "(choose another output)"

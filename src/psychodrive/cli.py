@@ -331,7 +331,7 @@ def plan(
     """Monte-Carlo power of the study's analysis vs. number of subjects (power.csv + figure)."""
     from rich.progress import MofNCompleteColumn, Progress, TimeRemainingColumn
 
-    from psychodrive._io import check_out_folder
+    from psychodrive._io import check_not_input, check_out_folder
     from psychodrive.planner import (
         adapt_spec,
         candidate_study,
@@ -346,10 +346,13 @@ def plan(
 
     counts = parse_subjects(subjects)
     study = load_study(study_dir)
-    check_out_folder(
-        out if out is not None else Path("reports") / study.name / "plan",
-        "--out" if out is not None else "output folder",
-    )
+    plan_dir = out if out is not None else Path("reports") / study.name / "plan"
+    check_out_folder(plan_dir, "--out" if out is not None else "output folder")
+    if effects not in (None, "fitted"):
+        # --effects out/effects.toml was rewritten by the run (comments, or the user's
+        # spec replaced by its --levels interpolation)
+        for name in ("effects.toml", "power.csv", "plan.json", "power.png", "edt.png"):
+            check_not_input(plan_dir / name, (effects,), "--out")
     spec, source = load_effects(study, effects)
     design, reference = study, "auto"
     if levels:
