@@ -835,6 +835,9 @@ def test_a_long_idling_stop_charges_at_standstill_and_keeps_the_soc_window(strat
     assert tr.soc_pct.min() > veh_min - 0.05
     charging = tr[(tr.time_s < 3600.0) & (tr.v_mps == 0.0) & (tr.em_torque_Nm < 0.0)]
     assert len(charging) > 0
+    # its own phase code, so the ICE operating-point figures show these load points
+    assert (charging.phase == cycle_sim.PH_CHARGE).all()
+    assert (tr.phase == cycle_sim.PH_CHARGE).sum() == len(charging)
     # the charging engine runs above its idle torque at idle speed; the car stands still
     assert (charging.engine_torque_Nm > 0.0).all()
     assert np.allclose(charging.engine_speed_rpm, tr.engine_speed_rpm.iloc[0])

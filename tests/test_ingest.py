@@ -683,3 +683,7 @@ def test_the_study_s_own_files_and_ids_with_line_breaks_are_refused(tmp_path):
     with pytest.raises(InputError, match="holds a line break or control character"):
         ingest_files(d, [f])
     assert _snapshot(d) == before
+    # a no-break space (common from spreadsheets) is an ordinary character of an ID
+    f.write_text("subject,profile,criterion,rating\nV\u00a09,1,sportiness,3\n", encoding="utf-8")
+    ingest_files(d, [f])
+    assert "V\u00a09" in set(pd.read_csv(d / "responses.csv", dtype=str)["subject"])

@@ -19,6 +19,9 @@ from psychodrive.errors import InputError
     [
         (b"a,b\n3,7,9\n2.5,5,1\n", r"row 2: 3 fields, but the header \(row 1\) names 2 columns"),
         (b"a,b\n3,7\n2.5\n", r"row 3: 1 fields"),
+        # rows are file lines: a quoted field spanning two lines shifts the count (review)
+        (b'a,b\n"x\ny",7\n1,2,3\n', r"row 4: 3 fields"),
+        (b"a,b\n3,7\n,,,\n", r"row 3: 4 fields"),  # pandas' tokenizer message before
         (b"a,a\n1,2\n", r"row 1: duplicate column\(s\) a"),
         ("a,b\n1,2\n".encode("utf-16"), r"not UTF-8 text \(it looks like UTF-16\)"),
         ("a,b\n# für\n".encode("latin-1"), r"not UTF-8 text at byte"),

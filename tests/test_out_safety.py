@@ -228,3 +228,19 @@ def test_a_hard_link_to_the_input_counts_as_the_input(tmp_path, capsys):
     assert run_cli(["score", str(m), "--out", str(link)]) == 2
     assert "is the input file" in capsys.readouterr().err
     assert m.read_text() == "max_acceleration_mps2,mean_jerk_mps3\n3,7\n"
+
+
+def test_staged_outputs_write_through_a_symbolic_link(tmp_path):
+    """A staged move replaced a symlinked output by a plain file, unlike atomic_write_bytes
+    (review finding)."""
+    from psychodrive._io import StagedOutputs
+
+    store = tmp_path / "store"
+    store.mkdir()
+    (store / "a.csv").write_text("old")
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "a.csv").symlink_to(store / "a.csv")
+    with StagedOutputs(out, ("a.csv",)) as stage:
+        (stage / "a.csv").write_text("new")
+    assert (out / "a.csv").is_symlink() and (store / "a.csv").read_text() == "new"

@@ -164,7 +164,9 @@ def driveoff_cmd(
     from psychodrive._io import atomic_write_bytes, atomic_write_csv
 
     apps = _numbers(app_pct, ctx.args, "--app", (10.0, 20.0, 30.0, 40.0, 50.0))
-    _check_out_dir(out, inputs=(vehicle,), command="driveoff-sim driveoff")
+    _check_out_dir(
+        out, ("driveoffs.csv", "energy.csv"), inputs=(vehicle,), command="driveoff-sim driveoff"
+    )
     veh = load_vehicle(vehicle)
     table, results = sweep(apps, _em_modes(em), veh, dt, progress=True, keep_traces=True)
     files: dict[str, object] = {"driveoffs.csv": table, "energy.csv": energy_table(results)}
@@ -600,8 +602,8 @@ def fuel_improvement_cmd(
 
     apps = _score_apps(app_pct, list(ctx.args))
     for a in apps:
-        if not (0.0 < a <= 100.0):
-            raise PsychodriveError(f"--app {a:g}: expected a pedal position in (0, 100] %")
+        if not (1.0 <= a <= 100.0):
+            raise PsychodriveError(f"--app {a:g}: expected a pedal position in [1, 100] %")
     out_dir = Path(out)
     _check_out_dir(out_dir)
     veh = _cycle_vehicle(vehicle)
@@ -763,7 +765,10 @@ def score_cmd(
     m = load_model(model)
     out_dir = Path(out) if out is not None else Path("reports") / "scoring" / m.name
     _check_out_dir(
-        out_dir, ("scores.csv", "index.html"), inputs=(vehicle,), command="driveoff-sim score"
+        out_dir,
+        ("scores.csv", "index.html"),
+        inputs=(vehicle, model if Path(model).is_file() else None),
+        command="driveoff-sim score",
     )  # before the simulations
     scores = score_driveoffs(
         m,

@@ -352,7 +352,7 @@ TRACE_COLUMNS = (
     "clutch_torque_Nm",
 )
 N_TR = len(TRACE_COLUMNS)
-PH_COARSE, PH_LAUNCH, PH_SHIFT, PH_DECOUPLED = 0.0, 1.0, 2.0, 3.0
+PH_COARSE, PH_LAUNCH, PH_SHIFT, PH_DECOUPLED, PH_CHARGE = 0.0, 1.0, 2.0, 3.0, 4.0
 
 #: Floor of the adaptive equivalence factor as a fraction of λ0 [-] (our addition).
 LAMBDA_MIN_FRACTION = 0.1
@@ -1050,7 +1050,7 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
         row[2] = v_des_end
         row[3] = v_new
         row[4] = gear if mode != MODE_OPEN else 0.0
-        row[5] = PH_COARSE if locked else PH_DECOUPLED
+        row[5] = PH_COARSE if locked else (PH_CHARGE if charging else PH_DECOUPLED)
         row[6] = w_e_mid / RPM
         row[7] = t_ice
         row[8] = w_em_mid / RPM
@@ -1781,9 +1781,9 @@ class CycleOptions:
             raise PsychodriveError(
                 f"{name('dt_fine_s')}: expected 0.0001..0.01 s (0.1..10 ms), got {self.dt_fine_s} s"
             )
-        if self.driveoff_app_pct is not None and not (0.0 < self.driveoff_app_pct <= 100.0):
+        if self.driveoff_app_pct is not None and not (1.0 <= self.driveoff_app_pct <= 100.0):
             raise PsychodriveError(
-                f"{name('driveoff_app_pct')}: expected 0 < APP <= 100 %, got {self.driveoff_app_pct}"
+                f"{name('driveoff_app_pct')}: expected 1 <= APP <= 100 % (the drive-off maps start at 1 %), got {self.driveoff_app_pct}"
             )
         if self.clutch_health is not None and not (0.0 <= self.clutch_health <= 1.2):
             raise PsychodriveError(

@@ -468,8 +468,11 @@ class StagedOutputs:
             order = [n for n in names if n not in self.last]
             order += [n for n in self.last if n in names]
             for n in order:
-                (self.out_dir / n).parent.mkdir(parents=True, exist_ok=True)
-                os.replace(self.stage / n, self.out_dir / n)
+                dest = self.out_dir / n
+                if dest.is_symlink():  # as atomic_write_bytes: write through the link
+                    dest = Path(os.path.realpath(dest))
+                dest.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(self.stage / n, dest)
             produced = set(names)
             for n in self.owned:
                 if n not in produced and (self.out_dir / n).is_file():
@@ -547,11 +550,19 @@ def read_csv_table(
             f"{p}: not UTF-8 text{hint} at byte {exc.start}; save the {what} as UTF-8 CSV"
         ) from None
     csv.field_size_limit(max(csv.field_size_limit(), 1 << 24))
+    # (file line where the record starts, record): a quoted field may span lines
+    lines: list[tuple[int, list[str]]] = []
+    reader = csv.reader(io.StringIO(text, newline=""))
+    start = 1
     try:
-        rows = list(csv.reader(io.StringIO(text, newline="")))
+        for r in reader:
+            if r:  # a blank line is no record; ",,," is one (all fields empty)
+                lines.append((start, r))
+            start = reader.line_num + 1
     except csv.Error as exc:
-        raise InputError(f"{p}: not a readable CSV ({exc})") from None
-    lines = [(i + 1, r) for i, r in enumerate(rows) if any(f.strip() for f in r)]
+        raise InputError(f"{p}: row {reader.line_num}: not a readable CSV ({exc})") from None
+    while lines and not any(f.strip() for f in lines[0][1]):
+        lines.pop(0)  # empty rows above the header
     if not lines:
         raise InputError(f"{p}: empty {what} (no header row)")
     hline, header = lines[0]

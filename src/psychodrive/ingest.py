@@ -29,6 +29,7 @@ import difflib
 import io
 import math
 import re
+import unicodedata
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -375,7 +376,7 @@ def parse_questionnaire(raw: bytes, name: str, study: Study) -> ParsedFile:
         if not subj:
             errors.add(name, row_no, subj_col, "empty subject ID")
             continue
-        if any(ch in subj for ch in "\r\n\t") or not subj.isprintable():
+        if any(unicodedata.category(ch) in ("Cc", "Cf", "Zl", "Zp") for ch in subj):
             # a quoted ID with a line break was stored and broke every table printed later
             errors.add(
                 name,
