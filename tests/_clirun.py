@@ -12,3 +12,14 @@ def run_cli(argv: list[str]) -> int:
     except SystemExit as exc:
         return int(exc.code or 0)
     return 0
+
+
+def run_sim(argv: list[str]) -> int:
+    """Exit status of ``driveoff-sim ARGV``."""
+    from driveoff_sim.cli import main
+
+    try:
+        main(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    return 0

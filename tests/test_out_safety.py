@@ -13,18 +13,10 @@ import shutil
 
 import pytest
 
-from _clirun import run_cli
+from _clirun import run_cli, run_sim
 from _paths import STUDIES
 
-
-def _sim(argv):
-    from driveoff_sim.cli import main
-
-    try:
-        main(argv)
-    except SystemExit as exc:
-        return int(exc.code or 0)
-    return 0
+_sim = run_sim  # driveoff-sim ARGV -> exit status
 
 
 def _digest(folder):

@@ -6,17 +6,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from _clirun import run_sim
 from driveoff_sim.metrics import METRIC_NAMES
 
-
-def run(argv):
-    from driveoff_sim.cli import main
-
-    try:
-        main(argv)
-    except SystemExit as exc:
-        return int(exc.code or 0)
-    return 0
+run = run_sim  # driveoff-sim ARGV -> exit status
 
 
 def test_driveoff_writes_table_traces_and_figures(tmp_path):

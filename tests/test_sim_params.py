@@ -170,7 +170,7 @@ def test_a_byte_order_mark_before_the_vehicle_toml_is_accepted(tmp_path):
 
 
 def test_missing_file_is_a_clear_error(tmp_path):
-    with pytest.raises(InputError, match="cannot be read"):
+    with pytest.raises(InputError, match="vehicle file .*nope.toml: file not found"):
         load_vehicle(tmp_path / "nope.toml")
 
 

@@ -141,19 +141,10 @@ _STRING_KEYS = {"name", "description"}
 
 
 def _read_toml(path: Path) -> dict[str, Any]:
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise InputError(f"vehicle file {path}: cannot be read ({exc.strerror})") from exc
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        hint = " (it looks like UTF-16)" if raw[:2] in (b"\xff\xfe", b"\xfe\xff") else ""
-        raise InputError(
-            f"vehicle file {path}: not UTF-8 text{hint} at byte {exc.start}; TOML files are UTF-8"
-        ) from None
-    # TOML forbids a byte-order mark; editors write one: accept it rather than fail at 1:1
-    text = text.removeprefix("\ufeff")
+    from psychodrive._io import read_utf8_text
+
+    # (TOML forbids a byte-order mark, editors write one: it is dropped, not an error at 1:1)
+    text = read_utf8_text(path, f"vehicle file {path}", "file", "TOML files are UTF-8")
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -37,6 +37,7 @@ __all__ = [
     "check_writable_folders",
     "StagedOutputs",
     "read_csv_table",
+    "read_utf8_text",
     "sha256_bytes",
     "sha256_file",
 ]
@@ -500,6 +501,40 @@ class StagedOutputs:
                         break
 
 
+def read_utf8_text(path: str | os.PathLike[str], label: str, what: str, advice: str) -> str:
+    """The text of a UTF-8 file (a byte-order mark is dropped), with errors that name it.
+
+    Parameters
+    ----------
+    path : path-like
+        The file.
+    label : str
+        How messages name the file (``"vehicle file v.toml"``).
+    what : str
+        What the file is (``"trace file"``).
+    advice : str
+        What to do about text that is not UTF-8.
+
+    Raises
+    ------
+    InputError
+        The file is missing or unreadable, or not UTF-8 (UTF-16 is named as such).
+    """
+    from psychodrive.errors import InputError
+
+    try:
+        raw = Path(path).read_bytes()
+    except FileNotFoundError:
+        raise InputError(f"{label}: {what} not found") from None
+    except OSError as exc:
+        raise InputError(f"{label}: cannot read the {what} ({exc.strerror or exc})") from None
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        hint = " (it looks like UTF-16)" if raw[:2] in (b"\xff\xfe", b"\xfe\xff") else ""
+        raise InputError(f"{label}: not UTF-8 text{hint} at byte {exc.start}; {advice}") from None
+
+
 def read_csv_table(
     path: str | os.PathLike[str], what: str = "CSV file", **kwargs: Any
 ) -> pd.DataFrame:
@@ -536,19 +571,7 @@ def read_csv_table(
     p = Path(path)
     if p.is_dir():
         raise InputError(f"{p}: is a folder; expected a {what}")
-    try:
-        raw = p.read_bytes()
-    except FileNotFoundError:
-        raise InputError(f"{p}: {what} not found") from None
-    except OSError as exc:
-        raise InputError(f"{p}: cannot read the {what} ({exc.strerror or exc})") from None
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        hint = " (it looks like UTF-16)" if raw[:2] in (b"\xff\xfe", b"\xfe\xff") else ""
-        raise InputError(
-            f"{p}: not UTF-8 text{hint} at byte {exc.start}; save the {what} as UTF-8 CSV"
-        ) from None
+    text = read_utf8_text(p, f"{p}", what, f"save the {what} as UTF-8 CSV")
     csv.field_size_limit(max(csv.field_size_limit(), 1 << 24))
     # (file line where the record starts, record): a quoted field may span lines
     lines: list[tuple[int, list[str]]] = []
