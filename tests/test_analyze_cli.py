@@ -251,7 +251,7 @@ def test_bad_responses_exit_2_and_write_nothing(tmp_path, capsys):
     out = tmp_path / "out"
     assert run_cli(["analyze", str(study), "--out", str(out)]) == 2
     err = capsys.readouterr().err
-    assert "duplicate rating" in err and f"{study / 'responses.csv'}: " in err
+    assert "is stored more than once" in err and f"{study / 'responses.csv'}: " in err
     assert not out.exists()
     # too few complete subjects: the file is named too
     resp = pd.read_csv(REF / "synth_3x3x3.csv", dtype={"subject": str})

@@ -236,3 +236,49 @@ def test_staged_outputs_write_through_a_symbolic_link(tmp_path):
     with StagedOutputs(out, ("a.csv",)) as stage:
         (stage / "a.csv").write_text("new")
     assert (out / "a.csv").is_symlink() and (store / "a.csv").read_text() == "new"
+
+
+def test_fit_refuses_to_overwrite_the_study_s_generator_spec(study, capsys):
+    s1, _ = study
+    before = (s1 / "synth.toml").read_bytes()
+    assert run_cli(["fit", str(s1), "--out", str(s1 / "synth.toml")]) == 2
+    assert "would overwrite the synth.toml of the study" in capsys.readouterr().err
+    assert (s1 / "synth.toml").read_bytes() == before
+
+
+def test_driveoff_never_prunes_its_own_vehicle_file(tmp_path):
+    """A vehicle file named like a trace in --out/traces was deleted by the clean-up of the
+    run that had just read it (re-check finding)."""
+    from driveoff_sim.params import default_vehicle
+
+    out = tmp_path / "o"
+    (out / "traces").mkdir(parents=True)
+    veh = out / "traces" / "app10_with_em.csv"
+    veh.write_text("[vehicle]\nmass_kg = 1620.0\n")
+    assert default_vehicle().vehicle.mass_kg == 1620.0
+    assert (
+        _sim(["driveoff", "--app", "20", "--em", "off", "--vehicle", str(veh), "--out", str(out)])
+        == 0
+    )
+    assert veh.is_file()
+
+
+def test_staging_in_a_folder_that_cannot_be_written_names_the_folder(tmp_path, monkeypatch):
+    """'RO/.stage-ixlqcejn: Permission denied' named the staging folder (re-check finding)."""
+    import tempfile
+
+    from psychodrive._io import StagedOutputs
+    from psychodrive.errors import PsychodriveError
+
+    def denied(**kw):
+        raise PermissionError(13, "Permission denied", str(kw.get("dir")) + "/.stage-x")
+
+    monkeypatch.setattr(tempfile, "mkdtemp", denied)
+    out = tmp_path / "ro"
+    out.mkdir()
+    with pytest.raises(
+        PsychodriveError, match=rf"cannot write into {out}: Permission denied"
+    ) as exc:
+        with StagedOutputs(out, ("a.csv",)):
+            pass
+    assert ".stage" not in str(exc.value)

@@ -272,7 +272,10 @@ def test_a_pedal_outside_1_to_100_pct_is_a_clear_error(app):
         simulate_driveoff(app, False, t_end=1.0)
 
 
-@pytest.mark.parametrize(("kw", "needle"), [({"t_end": 1e9}, "t_end"), ({"dt": 1e-7}, "dt")])
+@pytest.mark.parametrize(
+    ("kw", "needle"),
+    [({"t_end": 1e9}, "t_end"), ({"dt": 1e-7}, "dt"), ({"t_end": 600.0, "dt": 1e-5}, "steps")],
+)
 def test_run_length_and_step_are_bounded(kw, needle):
     """--t-end 1e9 tried to allocate 175 TiB; --dt 1e-7 was accepted (bad-input audit)."""
     with pytest.raises(PsychodriveError, match=needle):

@@ -137,6 +137,8 @@ def test_user_file_is_merged_over_defaults(tmp_path):
         ("[vehicle]\nmass_kg = 1e30\n", "[vehicle] mass_kg: value 1e+30 is not physical"),
         ("[controller]\npenalty_exponent = 2\n", "penalty_exponent: expected an odd integer"),
         ("[controller]\nem_candidates = 100000000\n", "em_candidates: expected at most 1001"),
+        ("[controller]\nem_candidates = 1\n", "em_candidates: expected at least 2"),  # ZeroDivision
+        ("[vehicle]\nmass_kg = 1e-30\n", "[vehicle] mass_kg: value 1e-30 is not physical"),
     ],
 )
 def test_bad_vehicle_files_name_file_and_key(tmp_path, text, needle):
@@ -177,7 +179,7 @@ def test_missing_file_is_a_clear_error(tmp_path):
 @settings(max_examples=40, deadline=None)
 @given(st.floats(allow_nan=True, allow_infinity=True, width=64))
 def test_mass_validation_property(mass):
-    if math.isfinite(mass) and 0 < mass <= 1e5:  # a road vehicle (1e30 kg ran; audit)
+    if math.isfinite(mass) and 100 <= mass <= 1e5:  # a road vehicle (1e30 / 1e-30 kg ran)
         assert with_overrides(default_vehicle(), vehicle={"mass_kg": mass}).vehicle.mass_kg == mass
     else:
         with pytest.raises(InputError, match="mass_kg"):

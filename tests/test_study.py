@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from _paths import PUBLISHED, STUDIES
-from psychodrive.errors import StudyDefinitionError
+from psychodrive.errors import InputError, StudyDefinitionError
 from psychodrive.study import find_studies, load_study, natural_key
 
 
@@ -276,3 +276,24 @@ def test_mutated_study_files_load_or_name_file_and_key(
         load_study(d)
     except StudyDefinitionError as exc:
         assert str(d / "study.toml") in str(exc)
+
+
+def test_a_cell_stored_twice_is_refused_by_every_reader(tmp_path):
+    """A responses.csv edited to hold one cell twice: ingest kept one rating silently and fit
+    used 207 of 208 rows, while analyze refused it (re-check finding)."""
+    import shutil
+
+    from _paths import STUDIES
+
+    d = tmp_path / "s1"
+    shutil.copytree(STUDIES / "study1_acc_jerk", d)
+    lines = (d / "responses.csv").read_text().splitlines(keepends=True)
+    first = lines[1].split(",")
+    first[3] = "1" if first[3] != "1" else "2"
+    lines.insert(8, ",".join(first))
+    (d / "responses.csv").write_text("".join(lines))
+    with pytest.raises(
+        InputError,
+        match=r"rows 2, 9: subject 'S01', profile 1, criterion 'sportiness' is stored more than once",
+    ):
+        load_study(d).load_responses()

@@ -191,7 +191,7 @@ def driveoff_cmd(
     )
     # traces/app<APP>_<with|without>_em.csv of an earlier run; other files there are kept
     trace_names = r"traces/app[0-9]+(\.[0-9]+)?_(with|without)_em\.csv"
-    with _staged(root, owned, owned_patterns=(trace_names,)) as stage:
+    with _staged(root, owned, owned_patterns=(trace_names,), keep=(vehicle,)) as stage:
         for name, df in files.items():
             atomic_write_csv(stage / name, df)
         for stem, blobs in figs.items():
@@ -432,11 +432,12 @@ def _check_out_dir(out_dir, owned: tuple[str, ...] = (), inputs=(), command=None
         check_foreign_outputs(out_dir, command)
 
 
-def _staged(out_dir, owned: tuple[str, ...], owned_patterns: tuple[str, ...] = ()):
+def _staged(out_dir, owned: tuple[str, ...], owned_patterns: tuple[str, ...] = (), keep=()):
     """The command's outputs, written all-or-nothing (:class:`psychodrive._io.StagedOutputs`)."""
     from psychodrive._io import StagedOutputs
 
-    return StagedOutputs(out_dir, owned, owned_patterns, last=("summary.json",))
+    keep = tuple(k for k in keep if k is not None)
+    return StagedOutputs(out_dir, owned, owned_patterns, last=("summary.json",), keep=keep)
 
 
 def _cycle_vehicle(vehicle: str | None):

@@ -132,6 +132,9 @@ def energy_balance_driveoff(
 
 #: Longest simulated time of one drive-off run [s] (its 1 ms trace is kept in memory).
 MAX_T_END_S = 600.0
+#: Most steps of one drive-off run (its trace is kept in memory: ~60 bytes per step and
+#: column group).
+MAX_STEPS = 2_000_000
 
 
 def _check_app(app_pct: float) -> float:
@@ -197,6 +200,12 @@ def simulate_driveoff(
         raise PsychodriveError(
             f"t_end = {t_end!r} s: expected a duration in (0, {MAX_T_END_S:g}] s (a drive-off, "
             "not a cycle: use driveoff-sim cycle for long runs)"
+        )
+    if t_end / dt > MAX_STEPS:
+        # --t-end 600 --dt 1e-5 (60 M steps) took 23.6 GB of trace (audit)
+        raise PsychodriveError(
+            f"t_end / dt = {t_end:g} s / {dt:g} s = {t_end / dt:.3g} steps: at most "
+            f"{MAX_STEPS:.0e} steps per run (shorten --t-end or use a coarser --dt)"
         )
     after = -1.0 if app_after_pct is None else _check_app(app_after_pct)
     v = vehicle or default_vehicle()

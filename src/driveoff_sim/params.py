@@ -102,12 +102,14 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     # a zero-velocity band, not a speed range (Eq. 4.8: "not chosen too large")
     "karnopp_threshold_radps": (0.0, 10.0, False),
     # a road vehicle: 1e30 kg ran, with heat_J -1.4e52 and 7.6e49 degC (bad-input audit)
-    "mass_kg": (0.0, 1.0e5, False),
+    "mass_kg": (100.0, 1.0e5, True),  # 1e-30 kg ran a nonsense drive-off (audit)
     "ratios_incl_final_drive": (0.0, 100.0, False),
     "penalty_exponent": (1.0, 15.0, True),
 }
 #: Integer keys with an upper bound (the EM candidate grid is searched every EMS step).
 _INTEGER_MAX = {"em_candidates": 1001, "odd_friction_surfaces": 40, "even_friction_surfaces": 40}
+#: ... and a lower bound above 1 (a one-point EM torque grid divided by zero).
+_INTEGER_MIN = {"em_candidates": 2}
 _STRICTLY_DECREASING = {"ratios_incl_final_drive"}  # 1st gear has the largest ratio
 _ODD_INTEGER = {"penalty_exponent"}  # a_p of Eq. 4.43: an odd power keeps the sign
 
@@ -194,6 +196,8 @@ def _check_value(src: str, section: str, key: str, value: Any, default: Any) -> 
             raise InputError(f"{where}: expected a positive integer, got {value!r}")
         if value > _INTEGER_MAX.get(key, math.inf):
             raise InputError(f"{where}: expected at most {_INTEGER_MAX[key]}, got {value!r}")
+        if value < _INTEGER_MIN.get(key, 1):
+            raise InputError(f"{where}: expected at least {_INTEGER_MIN[key]}, got {value!r}")
         return int(value)
     v = float(value)
     if not math.isfinite(v):

@@ -69,7 +69,7 @@ def check_out_folder(
 
 
 #: Files of a study folder (beside its ``study.toml``) that no output may overwrite.
-STUDY_FILES = ("study.toml", "responses.csv", "manifest.json")
+STUDY_FILES = ("study.toml", "responses.csv", "manifest.json", "synth.toml")
 
 
 def check_not_input(
@@ -407,6 +407,8 @@ class StagedOutputs:
         Regular expressions of further relative paths the command may write.
     last : tuple of str
         Relative paths moved in after all others.
+    keep : tuple of path-like
+        Files never pruned (the command's inputs, e.g. a vehicle file named like a trace).
     """
 
     def __init__(
@@ -415,6 +417,7 @@ class StagedOutputs:
         owned: tuple[str, ...],
         owned_patterns: tuple[str, ...] = (),
         last: tuple[str, ...] = (),
+        keep: tuple[str | os.PathLike[str], ...] = (),
     ) -> None:
         import re
 
@@ -422,6 +425,7 @@ class StagedOutputs:
         self.owned = owned
         self.owned_patterns = tuple(re.compile(p) for p in owned_patterns)
         self.last = last
+        self.keep = tuple(keep)
 
     def __enter__(self) -> Path:
         check_out_outputs(self.out_dir, self.owned)
@@ -433,8 +437,20 @@ class StagedOutputs:
                 break
             q = q.parent
         self.created = missing  # deepest first
-        self.out_dir.mkdir(parents=True, exist_ok=True)
-        self.stage = Path(tempfile.mkdtemp(prefix=".stage-", dir=self.out_dir))
+        try:
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+            self.stage = Path(tempfile.mkdtemp(prefix=".stage-", dir=self.out_dir))
+        except OSError as exc:  # name the output folder, not the staging folder
+            from psychodrive.errors import PsychodriveError
+
+            for d in self.created:
+                try:
+                    d.rmdir()
+                except OSError:
+                    break
+            raise PsychodriveError(
+                f"cannot write into {self.out_dir}: {exc.strerror or exc} (nothing was changed)"
+            ) from None
         return self.stage
 
     def __exit__(self, exc_type, exc, tb) -> bool:
@@ -487,7 +503,9 @@ class StagedOutputs:
                 for q in sorted(base.rglob("*")):
                     rel = q.relative_to(self.out_dir).as_posix()
                     if q.is_file() and not q.is_symlink() and rel not in produced:
-                        if rx.fullmatch(rel):
+                        if rx.fullmatch(rel) and not any(
+                            Path(k).exists() and os.path.samefile(q, k) for k in self.keep
+                        ):
                             q.unlink()
             ok = True
             return False

@@ -310,7 +310,7 @@ def plan(
         str, typer.Option("--subjects", help="Subject counts START:STOP:STEP, a list 10,20 or N.")
     ] = "10:60:5",
     sims: Annotated[
-        int, typer.Option("--sims", help="Simulated studies per subject count.", min=1)
+        int, typer.Option("--sims", help="Simulated studies per subject count.", min=1, max=100_000)
     ] = 1000,
     effects: Annotated[
         str,

@@ -291,6 +291,17 @@ def _check_stored(raw: pd.DataFrame, study: Study) -> None:
         problems.append(
             f"row {i + 2}, column 'criterion': unknown criterion '{raw['criterion'].iat[i]}'"
         )
+    # one rating per (subject, profile, criterion): a repeated cell was dropped silently by
+    # ingest and fit (analyze refused it)
+    key = raw[["subject", "profile", "criterion"]].astype(str)
+    dup = key.duplicated(keep=False).to_numpy()
+    if dup.any():
+        first = key[dup].iloc[0]
+        same = np.flatnonzero((key == first).all(axis=1).to_numpy())
+        problems.append(
+            f"rows {', '.join(str(i + 2) for i in same)}: subject {first['subject']!r}, profile "
+            f"{first['profile']}, criterion {first['criterion']!r} is stored more than once"
+        )
     if problems:
         raise InputError(
             f"{file}: does not match {study.path / 'study.toml'} (edited by hand? re-ingest the "
