@@ -89,3 +89,10 @@ def test_a_cycle_row_with_an_extra_field_is_refused(tmp_path):
     f.write_text("time_s,speed_kmh\n0,0.0,0\n1,5.0,0\n2,10.0,0\n")
     with pytest.raises(InputError, match=r"row 2: 3 fields, but the header names 2 columns"):
         load_cycle_csv(f)
+
+
+def test_a_utf16_cycle_file_is_named_as_such(tmp_path):
+    f = tmp_path / "c.csv"
+    f.write_bytes("time_s,speed_kmh\n0,0\n1,5\n".encode("utf-16"))
+    with pytest.raises(InputError, match=r"not UTF-8 text \(it looks like UTF-16\)"):
+        load_cycle_csv(f)

@@ -76,7 +76,10 @@ def test_metrics_command_on_a_written_trace(tmp_path, capsys):
         (["driveoff", "--app", "ten"], "--app: expected numbers"),
         (["driveoff", "--app", "30", "30,30"], "--app 30: each value once"),
         (["cooling", "--flow", "1", "5", "1"], "--flow 1: each value once"),
-        (["driveoff", "--em", "maybe"], "--em: expected on, off or both"),
+        (
+            ["driveoff", "--em", "maybe"],
+            "--em 'maybe': expected on (motor available), off (motor disabled) or both",
+        ),
         (["cooling", "--flow", "0"], "oil flow 0"),
         (["cooling", "--flow", "1", "0.01"], "oil flow 0.01 l/min: outside what the clutch"),
         (["driveoff", "--app", "10", "--bogus"], "no such option '--bogus'"),

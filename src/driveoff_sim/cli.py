@@ -132,7 +132,9 @@ def _is_number(text: str) -> bool:
 def _em_modes(em: str) -> list[bool]:
     table = {"on": [True], "off": [False], "both": [False, True]}
     if em not in table:
-        raise PsychodriveError(f"--em: expected on, off or both, got {em!r}")
+        raise PsychodriveError(
+            f"--em {em!r}: expected on (motor available), off (motor disabled) or both"
+        )
     return table[em]
 
 

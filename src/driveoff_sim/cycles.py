@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from psychodrive._io import read_utf8_text
 from psychodrive.errors import InputError
 
 __all__ = [
@@ -250,7 +251,7 @@ def load_cycle_csv(path: str | Path) -> Cycle:
     try:
         # read once: pandas parses the text, the csv module sees the header unmangled
         # (pandas renames a repeated column to "name.1")
-        text = path.read_text(encoding="utf-8")
+        text = read_utf8_text(path, f"{path}", "cycle file", "save the cycle as UTF-8 CSV")
         # blank lines above the header: skipped, but counted for the line numbers
         lead = 0
         body = text.lstrip("\ufeff")
@@ -270,10 +271,6 @@ def load_cycle_csv(path: str | Path) -> Cycle:
                 skip_blank_lines=False,
                 index_col=False,
             )
-    except UnicodeDecodeError as exc:
-        raise InputError(
-            f"{path}: not UTF-8 text at byte {exc.start}; save the cycle as UTF-8 CSV"
-        ) from None
     except (pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
         msg = " ".join(str(exc).split())
         raise InputError(f"{path}: not a readable CSV file ({msg})") from None
