@@ -139,22 +139,19 @@ def _missing_cells(used: pd.DataFrame, study: Any) -> dict[str, str]:
         Subject ID → which profiles lack which criteria, e.g. ``"profile 1: all criteria;
         profile 2: comfort"``, in natural subject order.
     """
-    from psychodrive.study import natural_key
+    from psychodrive.study import absent_cells
 
     crits = list(study.criterion_names)
-    have: dict[str, set[tuple[int, str]]] = {}
-    for s_, p_, c_ in used[["subject", "profile", "criterion"]].itertuples(index=False, name=None):
-        have.setdefault(str(s_), set()).add((int(p_), str(c_)))
     out: dict[str, str] = {}
-    for subj in sorted(have, key=natural_key):
+    for subj, absent in absent_cells(used, study).items():
+        cells = set(absent)
         parts = []
         for pid in study.profile_ids:
-            miss = [c for c in crits if (pid, c) not in have[subj]]
+            miss = [c for c in crits if (pid, c) in cells]
             if miss:
                 what = "all criteria" if len(miss) == len(crits) else ", ".join(miss)
                 parts.append(f"profile {pid}: {what}")
-        if parts:
-            out[subj] = "no rating of " + "; ".join(parts)
+        out[subj] = "no rating of " + "; ".join(parts)
     return out
 
 

@@ -544,22 +544,10 @@ def _incomplete_subjects(
 ) -> list[tuple[str, list[tuple[int, str]]]]:
     """Subjects of ``parsed`` whose merged data lack design cells (no row at all: neither
     a rating nor a missing answer), with the absent (profile, criterion) cells."""
-    design = [(p.id, c) for p in study.profiles for c in study.criterion_names]
-    subjects = sorted(
-        {str(s) for pf in parsed for s in pd.unique(pf.data["subject"])}, key=natural_key
-    )
-    have: dict[str, set[tuple[int, str]]] = {}
-    for s_, p_, c_ in merged[["subject", "profile", "criterion"]].itertuples(
-        index=False, name=None
-    ):
-        have.setdefault(str(s_), set()).add((int(p_), str(c_)))
-    out = []
-    for subj in subjects:
-        got = have.get(subj, set())
-        absent = [cell for cell in design if cell not in got]
-        if absent:
-            out.append((subj, absent))
-    return out
+    from psychodrive.study import absent_cells
+
+    subjects = sorted({str(s) for pf in parsed for s in pd.unique(pf.data["subject"])})
+    return list(absent_cells(merged, study, subjects).items())
 
 
 def _merge(

@@ -259,6 +259,39 @@ class Study:
         return rm.Y, rm.subjects, dict(rm.exclusion_reasons)
 
 
+def absent_cells(
+    rows: pd.DataFrame, study: Study, subjects: list[str] | None = None
+) -> dict[str, list[tuple[int, str]]]:
+    """Design cells (profile, criterion) that ``rows`` hold for none of a subject's rows.
+
+    Parameters
+    ----------
+    rows : pandas.DataFrame
+        At least ``subject, profile, criterion``.
+    study : Study
+        The design (profiles × criteria).
+    subjects : list of str, optional
+        The subjects to check (default: those in ``rows``).
+
+    Returns
+    -------
+    dict
+        Subject → its absent cells in design order, for subjects lacking any (natural
+        subject order).
+    """
+    design = [(p.id, c) for p in study.profiles for c in study.criterion_names]
+    have: dict[str, set[tuple[int, str]]] = {}
+    for s_, p_, c_ in rows[["subject", "profile", "criterion"]].itertuples(index=False, name=None):
+        have.setdefault(str(s_), set()).add((int(p_), str(c_)))
+    out: dict[str, list[tuple[int, str]]] = {}
+    for subj in sorted(have if subjects is None else subjects, key=natural_key):
+        got = have.get(subj, set())
+        absent = [cell for cell in design if cell not in got]
+        if absent:
+            out[subj] = absent
+    return out
+
+
 def natural_key(text: str) -> tuple:
     """Sort key that orders ``s2`` before ``s10`` (digit runs compared as numbers)."""
     parts = []
