@@ -443,11 +443,7 @@ class StagedOutputs:
         except OSError as exc:  # name the output folder, not the staging folder
             from psychodrive.errors import PsychodriveError
 
-            for d in self.created:
-                try:
-                    d.rmdir()
-                except OSError:
-                    break
+            self._remove_created()
             raise PsychodriveError(
                 f"cannot write into {self.out_dir}: {exc.strerror or exc} (nothing was changed)"
             ) from None
@@ -466,6 +462,7 @@ class StagedOutputs:
             names = sorted(
                 q.relative_to(self.stage).as_posix() for q in self.stage.rglob("*") if q.is_file()
             )
+            folders = {self.out_dir}
             for n in names:
                 target = self.out_dir / n
                 parts = Path(n).parts
@@ -475,13 +472,14 @@ class StagedOutputs:
                     raise PsychodriveError(
                         f"cannot write {target}: something is in the way (nothing was changed)"
                     )
-                # every existing folder a file moves into must take it: a read-only
-                # traces/ failed after the top-level files had been replaced
-                for d in (self.out_dir, *sub):
-                    if d.is_dir() and not os.access(d, os.W_OK | os.X_OK):
-                        raise PsychodriveError(
-                            f"cannot write into {d}: permission denied (nothing was changed)"
-                        )
+                folders.update(sub)
+            # every existing folder a file moves into must take it: a read-only traces/
+            # failed after the top-level files had been replaced
+            for d in sorted(folders):
+                if d.is_dir() and not os.access(d, os.W_OK | os.X_OK):
+                    raise PsychodriveError(
+                        f"cannot write into {d}: permission denied (nothing was changed)"
+                    )
             order = [n for n in names if n not in self.last]
             order += [n for n in self.last if n in names]
             for n in order:
@@ -512,11 +510,15 @@ class StagedOutputs:
         finally:
             shutil.rmtree(self.stage, ignore_errors=True)
             if not ok:
-                for d in self.created:  # deepest first; only if still empty
-                    try:
-                        d.rmdir()
-                    except OSError:
-                        break
+                self._remove_created()
+
+    def _remove_created(self) -> None:
+        """Remove the folders this run created, deepest first, as long as they are empty."""
+        for d in self.created:
+            try:
+                d.rmdir()
+            except OSError:
+                break
 
 
 def read_utf8_text(path: str | os.PathLike[str], label: str, what: str, advice: str) -> str:

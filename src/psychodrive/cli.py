@@ -113,8 +113,9 @@ def edt(
     from psychodrive._io import csv_text
     from psychodrive.edt import edt_from_csv, read_pairwise_csv
 
-    table = edt_from_csv(pairwise_csv, alpha)
-    raw = read_pairwise_csv(pairwise_csv)["p_bonf"]
+    pw = read_pairwise_csv(pairwise_csv)  # read once: for the table and the note
+    table = edt_from_csv(pairwise_csv, alpha, pairwise=pw)
+    raw = pw["p_bonf"]
     n_nan = int((raw.isna() | raw.astype(str).str.strip().str.lower().isin(["", "nan"])).sum())
     if n_nan:
         err_console.print(

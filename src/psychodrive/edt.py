@@ -260,9 +260,15 @@ def read_pairwise_csv(path: str | Path) -> pd.DataFrame:
     return df
 
 
-def edt_from_csv(path: str | Path, alpha: float = 0.05) -> pd.DataFrame:
-    """:func:`edt_table` of a pairwise CSV file; errors name the file."""
-    df = read_pairwise_csv(path)
+def edt_from_csv(
+    path: str | Path, alpha: float = 0.05, pairwise: pd.DataFrame | None = None
+) -> pd.DataFrame:
+    """:func:`edt_table` of a pairwise CSV file; errors name the file.
+
+    ``pairwise`` is the file's table when the caller has already read it
+    (:func:`read_pairwise_csv`).
+    """
+    df = read_pairwise_csv(path) if pairwise is None else pairwise
     try:
         return edt_table(df, alpha)
     except InputError as exc:
