@@ -687,3 +687,23 @@ def test_the_study_s_own_files_and_ids_with_line_breaks_are_refused(tmp_path):
     f.write_text("subject,profile,criterion,rating\nV\u00a09,1,sportiness,3\n", encoding="utf-8")
     ingest_files(d, [f])
     assert "V\u00a09" in set(pd.read_csv(d / "responses.csv", dtype=str)["subject"])
+
+
+def test_a_read_only_responses_file_is_not_replaced(study_dir, tmp_path, capsys):
+    """A chmod 444 responses.csv was replaced by a writable file holding the new ratings
+    (re-check finding); the write bits are checked, so the test holds for root too."""
+    ingest_dataframe(study_dir, _random_table(np.random.default_rng(3), 1, 0.0), "a.csv")
+    resp = study_dir / "responses.csv"
+    resp.chmod(0o444)
+    before = _snapshot(study_dir)
+    good = tmp_path / "b.csv"
+    _random_table(np.random.default_rng(4), 2, 0.0).assign(
+        subject=lambda d: d.subject + "x"
+    ).to_csv(good, index=False)
+    with pytest.raises(SystemExit) as e:
+        main(["ingest", str(study_dir), str(good)])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert f"cannot replace {resp}: the file is read-only" in err
+    assert _snapshot(study_dir) == before
+    assert resp.stat().st_mode & 0o777 == 0o444

@@ -98,6 +98,16 @@ def test_analyze_with_a_file_in_place_of_figures_changes_nothing(study, tmp_path
     assert run_cli(["analyze", str(s1), "--out", str(out)]) == 2
     assert "it is a file, expected a folder" in capsys.readouterr().err
     assert _digest(out) == before
+    # a read-only figure is refused before results.json and tables/ are replaced
+    (out / "figures").unlink()
+    assert run_cli(["analyze", str(s1), "--out", str(out)]) == 0
+    fig = sorted((out / "figures").iterdir())[0]
+    fig.chmod(0o444)
+    (out / "results.json").write_text("{}")
+    before = _digest(out)
+    assert run_cli(["analyze", str(s1), "--out", str(out)]) == 2
+    assert f"cannot replace {fig}: the file is read-only" in capsys.readouterr().err
+    assert _digest(out) == before
 
 
 def test_staged_outputs_check_every_target_folder_before_moving(tmp_path, monkeypatch):
@@ -282,3 +292,37 @@ def test_staging_in_a_folder_that_cannot_be_written_names_the_folder(tmp_path, m
         with StagedOutputs(out, ("a.csv",)):
             pass
     assert ".stage" not in str(exc.value)
+
+
+def test_read_only_outputs_are_not_replaced(study, tmp_path, capsys):
+    """An output file its owner made read-only (chmod 444) was replaced silently; now the
+    file-output commands refuse before any work, staged folders before the first move, and
+    the atomic writer as open() would (write bits checked, so this holds for root)."""
+    from psychodrive._io import StagedOutputs, atomic_write_text
+    from psychodrive.errors import PsychodriveError
+
+    s1, _ = study
+    model = tmp_path / "model.json"
+    model.write_text("{}")
+    model.chmod(0o444)
+    assert run_cli(["fit", str(s1), "--out", str(model)]) == 2
+    assert "the file is read-only" in capsys.readouterr().err
+    assert model.read_text() == "{}"
+
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "a.csv").write_text("old a")
+    (out / "b.csv").write_text("old b")
+    (out / "b.csv").chmod(0o444)
+    with pytest.raises(PsychodriveError, match=r"cannot replace .*b\.csv: the file is read-only"):
+        with StagedOutputs(out, ("a.csv", "b.csv")) as stage:
+            (stage / "a.csv").write_text("new a")
+            (stage / "b.csv").write_text("new b")
+    assert (out / "a.csv").read_text() == "old a"  # nothing moved before the refusal
+    assert sorted(p.name for p in out.iterdir()) == ["a.csv", "b.csv"]
+
+    with pytest.raises(PermissionError) as exc:
+        atomic_write_text(out / "b.csv", "x")
+    assert exc.value.filename == str(out / "b.csv")
+    assert (out / "b.csv").read_text() == "old b"
+    assert sorted(p.name for p in out.iterdir()) == ["a.csv", "b.csv"]

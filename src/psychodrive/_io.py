@@ -35,6 +35,8 @@ __all__ = [
     "check_not_input",
     "check_foreign_outputs",
     "check_writable_folders",
+    "check_replaceable",
+    "read_only_file",
     "StagedOutputs",
     "read_csv_table",
     "read_utf8_text",
@@ -127,6 +129,40 @@ def check_out_file(
         raise InputError(f"{option} {p}: is a folder; expected a file name")
     check_out_folder(p.parent, option, shown=str(p))
     check_not_input(p, inputs, option)
+    if read_only_file(p) is not None:
+        raise InputError(f"{option} {p}: the file is read-only (nothing was changed)")
+
+
+def read_only_file(path: str | os.PathLike[str]) -> Path | None:
+    """The file (through symbolic links) that ``path`` would replace if it exists and its
+    owner made it read-only, else ``None``. Outputs never replace a read-only file: a
+    ``chmod 444 responses.csv`` was silently replaced by a writable file."""
+    q = Path(os.path.realpath(path))
+    if not q.is_file():
+        return None
+    # no write bit at all marks a read-only file even for root, whom os.access lets write
+    if not (q.stat().st_mode & 0o222) or not os.access(q, os.W_OK):
+        return q
+    return None
+
+
+def check_replaceable(paths: tuple[str | os.PathLike[str], ...] | list[Any]) -> None:
+    """Fail before any write if one of ``paths`` is an existing read-only file.
+
+    Raises
+    ------
+    InputError
+        Naming the file.
+    """
+    from psychodrive.errors import InputError
+
+    for path in paths:
+        q = read_only_file(path)
+        if q is not None:
+            raise InputError(
+                f"cannot replace {path}: the file is read-only (make it writable, e.g. "
+                "chmod u+w, to let this command replace it; nothing was changed)"
+            )
 
 
 def _current_umask() -> int:
@@ -154,6 +190,8 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
         The destination path.
     """
     shown = path = Path(path)
+    if read_only_file(path) is not None:  # as open(): a read-only file is not replaced
+        raise PermissionError(13, "Permission denied (the file is read-only)", str(shown))
     if path.is_symlink():
         # write through the link (a responses.csv linked to a shared store was replaced by
         # a plain file, leaving the store with the old data)
@@ -293,10 +331,14 @@ def sha256_file(path: str | os.PathLike[str]) -> str:
 
 
 def check_writable_folders(
-    out_dir: str | os.PathLike[str], subfolders: tuple[str, ...] = ()
+    out_dir: str | os.PathLike[str],
+    subfolders: tuple[str, ...] = (),
+    files: tuple[str, ...] = (),
 ) -> None:
     """Fail before the first write if ``out_dir`` or one of its ``subfolders`` that exists
-    is a file or cannot be written (a failed write half-way left a folder of two runs).
+    is a file or cannot be written (a failed write half-way left a folder of two runs), or
+    if one of the named ``files`` or a file in the ``subfolders`` (the command's own) is
+    read-only (:func:`read_only_file`).
 
     Raises
     ------
@@ -312,6 +354,9 @@ def check_writable_folders(
                 raise InputError(f"cannot write into {q}: it is a file, expected a folder")
             if not os.access(q, os.W_OK | os.X_OK):
                 raise InputError(f"cannot write into {q}: permission denied")
+    own = [base / f for f in files]
+    own += [f for s in subfolders if (base / s).is_dir() for f in sorted((base / s).rglob("*"))]
+    check_replaceable(own)
 
 
 #: Output folders of the commands that share file names: command → (a file only that
@@ -472,6 +517,10 @@ class StagedOutputs:
                     raise PsychodriveError(
                         f"cannot write {target}: something is in the way (nothing was changed)"
                     )
+                if read_only_file(target) is not None:
+                    raise PsychodriveError(
+                        f"cannot replace {target}: the file is read-only (nothing was changed)"
+                    )
                 folders.update(sub)
             # every existing folder a file moves into must take it: a read-only traces/
             # failed after the top-level files had been replaced
@@ -490,8 +539,9 @@ class StagedOutputs:
                 os.replace(self.stage / n, dest)
             produced = set(names)
             for n in self.owned:
-                if n not in produced and (self.out_dir / n).is_file():
-                    (self.out_dir / n).unlink()
+                stale = self.out_dir / n
+                if n not in produced and stale.is_file() and read_only_file(stale) is None:
+                    stale.unlink()
             for rx in self.owned_patterns:
                 # only the sub-folder a pattern names is searched, never through a symlink
                 top = rx.pattern.split("/")[0] if "/" in rx.pattern else ""
@@ -500,7 +550,12 @@ class StagedOutputs:
                     continue
                 for q in sorted(base.rglob("*")):
                     rel = q.relative_to(self.out_dir).as_posix()
-                    if q.is_file() and not q.is_symlink() and rel not in produced:
+                    if (
+                        q.is_file()
+                        and not q.is_symlink()
+                        and rel not in produced
+                        and read_only_file(q) is None
+                    ):
                         if rx.fullmatch(rel) and not any(
                             Path(k).exists() and os.path.samefile(q, k) for k in self.keep
                         ):

@@ -327,7 +327,7 @@ def run_analyze(
     check_foreign_outputs(out, "psychodrive analyze")
     # a figures/ that is a file (or read-only) failed after tables/ and results.json had
     # been replaced: every folder is checked before any work
-    check_writable_folders(out, ("tables", "figures"))
+    check_writable_folders(out, ("tables", "figures", "models"), ("results.json", "index.html"))
     result = analyze_study(study)
 
     # --- hooks: other modules add to the result here, before anything is written ---

@@ -37,7 +37,14 @@ from pathlib import Path
 
 import pandas as pd
 
-from psychodrive._io import atomic_write_bytes, csv_text, dir_lock, json_text, sha256_bytes
+from psychodrive._io import (
+    atomic_write_bytes,
+    check_replaceable,
+    csv_text,
+    dir_lock,
+    json_text,
+    sha256_bytes,
+)
 from psychodrive.errors import InputError
 from psychodrive.study import RESPONSE_COLUMNS, Study, load_study, natural_key
 
@@ -724,6 +731,7 @@ def _ingest_parsed(
     manifest["schema_version"] = MANIFEST_VERSION
     manifest["study"] = study.name
     manifest["responses_sha256"] = sha256_bytes(new_text.encode("utf-8"))
+    check_replaceable((study.responses_path, study.manifest_path))
     # responses first, manifest second: after a crash between the two renames the
     # manifest simply lacks the entry, and re-ingesting the same file is a no-op merge.
     if new_text != old_text:
