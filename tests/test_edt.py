@@ -314,3 +314,16 @@ def test_a_pair_listed_twice_is_refused_and_missing_p_values_are_said(tmp_path, 
     assert run_cli(["edt", str(f)]) == 0
     err = capsys.readouterr().err
     assert "1 comparison(s) have no p_bonf" in err and "count as not significant" in err
+
+
+def test_a_huge_cell_is_shown_cut_in_the_error(tmp_path, capsys):
+    """The error echoed a 140 kB level cell in full (re-check finding)."""
+    f = tmp_path / "pw.csv"
+    f.write_text(
+        "factor,criterion,level_a,level_b,p_bonf\n"
+        f"acc,sportiness,{'9' * 20}x{'9' * 140000},3,0.01\n"
+    )
+    assert run_cli(["edt", str(f)]) == 2
+    err = capsys.readouterr().err
+    assert "column 'level_a' = '99999" in err and "… (140021 characters) is not a numeric" in err
+    assert len(err) < 400

@@ -643,7 +643,7 @@ def test_folder_lock_falls_back_to_a_lock_file_where_folders_cannot_be_locked(
         (b"subject,profile,criterion,rating\rS1,1,sportiness,3\rS1,2,sportiness,4\r", None),
         (
             b"subject,profile,criterion,rating\nS1,1,sportiness," + b"3" * 200_000 + b"\n",
-            r"row 2, column 'rating': rating '3{40}… \(200000 characters\)' is not an integer",
+            r"row 2, column 'rating': rating '3{40}'… \(200000 characters\) is not an integer",
         ),
         (
             b"subject,profile,criterion,rating\nS1,1,sportiness,1e999\n",

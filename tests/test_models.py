@@ -131,6 +131,15 @@ def test_save_load_round_trip(tmp_path, kind):
     doc = json.loads(path.read_text())
     assert doc["schema_version"] == SCHEMA_VERSION
     assert doc["criteria"][0]["terms"] == ["intercept", "app", "response_time"]
+    # a file re-saved by an editor that adds a byte-order mark (Notepad) still loads;
+    # it was refused as "not a valid JSON model file" (re-check finding)
+    bom = tmp_path / "bom.json"
+    bom.write_bytes(b"\xef\xbb\xbf" + path.read_bytes())
+    assert load_model(bom).criterion_names == m.criterion_names
+    utf16 = tmp_path / "utf16.json"
+    utf16.write_bytes(path.read_text().encode("utf-16"))
+    with pytest.raises(InputError, match="utf16.json: not UTF-8 text .it looks like UTF-16"):
+        load_model(utf16)
 
 
 def _expect_error(doc, *fragments):

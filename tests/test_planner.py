@@ -454,6 +454,7 @@ def test_adapt_spec_interpolates_effects_between_tested_levels(study1):
         (["max_acceleration=a,b"], "numbers"),
         (["max_acceleration=2.5,nan,3.5"], "finite"),  # wrote nan effects, exit 0 (audit)
         (["max_acceleration=2.5,inf"], "finite"),
+        (["mean_jerk=5,9", "mean_jerk=6,8"], "given twice"),  # last-wins (re-check)
     ],
 )
 def test_parse_levels_rejects(study1, items, match):

@@ -230,3 +230,12 @@ def test_an_empty_metrics_cell_is_named_as_such(tmp_path):
         match=r"column 'mean_jerk_mps3': expected a finite number \[m/s\^3\], got an empty cell$",
     ):
         score_file(f)
+    # a literal nan / NA is quoted as written (it read "got an empty cell"); other columns'
+    # empty cells pass through as empty
+    f.write_text("max_acceleration_mps2,mean_jerk_mps3\n3,NA\n")
+    with pytest.raises(InputError, match=r"\[m/s\^3\], got 'NA'$"):
+        score_file(f)
+    f.write_text("max_acceleration_mps2,mean_jerk_mps3,note\n3,7,\n")
+    out = tmp_path / "s.csv"
+    score_file(f, "published", out)
+    assert out.read_text().splitlines()[1].startswith("3,7,,0.41")

@@ -117,6 +117,10 @@ BASE = (STUDIES / "study1_acc_jerk" / "study.toml").read_text()
             lambda t: t.replace('validation = "study1_validation"', 'validation = "../../etc"'),
             r"study.validation.*is not a folder name",
         ),
+        (  # the study named itself as its validation (re-check finding)
+            lambda t: t.replace('validation = "study1_validation"', 'validation = "s"'),
+            r"study.validation.*is this study's own folder",
+        ),
     ],
 )
 def test_schema_errors_name_the_key(tmp_path, edit, message):

@@ -241,6 +241,8 @@ def test_spec_toml_round_trip(intercepts, sds, eff, rho, seed):
             lambda r: r.update(missing=[{"subjects": ["X1"], "profiles": [1]}]),
             "missing[0].subjects",
         ),
+        # a line break in the pattern gave one ingest error per generated row (re-check)
+        (lambda r: r["synth"].update(subject_format="S\n{:02d}"), "synth.subject_format"),
     ],
 )
 def test_bad_spec_names_the_key(mutate, key):

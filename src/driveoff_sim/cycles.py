@@ -24,6 +24,7 @@ import pandas as pd
 
 from psychodrive._io import read_utf8_text
 from psychodrive.errors import InputError
+from psychodrive.errors import shown as shown_value
 
 __all__ = [
     "Cycle",
@@ -248,38 +249,19 @@ def load_cycle_csv(path: str | Path) -> Cycle:
         raise InputError(f"{path}: is a folder; expected a cycle CSV file")
     if not path.is_file():
         raise InputError(f"{path}: cycle file not found")
-    try:
-        # read once: pandas parses the text, the csv module sees the header unmangled
-        # (pandas renames a repeated column to "name.1")
-        text = read_utf8_text(path, f"{path}", "cycle file", "save the cycle as UTF-8 CSV")
-        # blank lines above the header: skipped, but counted for the line numbers
-        lead = 0
-        body = text.lstrip("\ufeff")
-        while True:
-            nl = body.find("\n")
-            if nl < 0 or body[:nl].strip():
-                break
-            body = body[nl + 1 :]
-            lead += 1
-        text = body
-        with warnings.catch_warnings():  # a ragged row is refused below, naming it
-            warnings.simplefilter("ignore", pd.errors.ParserWarning)
-            df = pd.read_csv(
-                io.StringIO(text),
-                dtype=str,
-                keep_default_na=False,
-                skip_blank_lines=False,
-                index_col=False,
-            )
-    except (pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
-        msg = " ".join(str(exc).split())
-        raise InputError(f"{path}: not a readable CSV file ({msg})") from None
-    cols = [c.strip() for c in df.columns]
-    df.columns = cols
-    # blank lines are skipped, but rows keep their line numbers (header = row 1)
-    keep = ~(df.apply(lambda c: c.str.strip()).eq("").all(axis=1)).to_numpy()
-    lines = np.arange(2 + lead, 2 + lead + len(df))[keep]
-    df = df[keep].reset_index(drop=True)
+    # read once: pandas parses the text, the csv module sees the header unmangled
+    # (pandas renames a repeated column to "name.1")
+    text = read_utf8_text(path, f"{path}", "cycle file", "save the cycle as UTF-8 CSV")
+    # blank lines above the header: skipped, but counted for the line numbers
+    lead = 0
+    body = text.lstrip("\ufeff")
+    while True:
+        nl = body.find("\n")
+        if nl < 0 or body[:nl].strip():
+            break
+        body = body[nl + 1 :]
+        lead += 1
+    text = body
     try:
         rows = list(csv.reader(io.StringIO(text, newline="")))
     except csv.Error as exc:
@@ -301,6 +283,25 @@ def load_cycle_csv(path: str | Path) -> Cycle:
                 f"{path}: row {i + 2 + lead}: {len(r)} fields, but the header names "
                 f"{len(header)} columns"
             )
+    try:
+        with warnings.catch_warnings():  # ragged rows were refused above
+            warnings.simplefilter("ignore", pd.errors.ParserWarning)
+            df = pd.read_csv(
+                io.StringIO(text),
+                dtype=str,
+                keep_default_na=False,
+                skip_blank_lines=False,
+                index_col=False,
+            )
+    except (pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
+        msg = " ".join(str(exc).split())
+        raise InputError(f"{path}: not a readable CSV file ({msg})") from None
+    cols = [c.strip() for c in df.columns]
+    df.columns = cols
+    # blank lines are skipped, but rows keep their line numbers (header = row 1)
+    keep = ~(df.apply(lambda c: c.str.strip()).eq("").all(axis=1)).to_numpy()
+    lines = np.arange(2 + lead, 2 + lead + len(df))[keep]
+    df = df[keep].reset_index(drop=True)
     if "time_s" not in cols:
         raise InputError(
             f"{path}: missing column time_s (columns found: {', '.join(cols) or 'none'})"
@@ -321,7 +322,7 @@ def load_cycle_csv(path: str | Path) -> Cycle:
         if bad.size:
             r = int(bad[0])
             shown = raw.iloc[r]
-            what = "an empty cell" if shown == "" else f"{shown!r}"
+            what = "an empty cell" if shown == "" else shown_value(shown)
             raise InputError(
                 f"{path}: row {int(lines[r])}, column {col}: expected a number, got {what}"
             )

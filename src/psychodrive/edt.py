@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from psychodrive.errors import InputError
+from psychodrive.errors import InputError, shown
 
 __all__ = [
     "EDT_COLUMNS",
@@ -192,7 +192,7 @@ def edt_table(pairwise: pd.DataFrame, alpha: float = 0.05) -> pd.DataFrame:
             i = int(np.flatnonzero(vals.isna().to_numpy())[0])
             raise InputError(
                 f"pairwise table row {i + 1} (line {i + 2}): column {col!r} = "
-                f"{df[col].iloc[i]!r} is not a numeric level"
+                f"{shown(df[col].iloc[i])} is not a numeric level"
             )
         df[col] = vals.astype(float)
     ps = []
@@ -203,7 +203,7 @@ def edt_table(pairwise: pd.DataFrame, alpha: float = 0.05) -> pd.DataFrame:
             )
         except ValueError as exc:
             raise InputError(
-                f"pairwise table row {i + 1} (line {i + 2}): column 'p_bonf' = {v!r} is not "
+                f"pairwise table row {i + 1} (line {i + 2}): column 'p_bonf' = {shown(v)} is not "
                 "a p-value (a number in [0, 1] or '<0.001')"
             ) from exc
     df["p_bonf"] = ps

@@ -8,7 +8,7 @@ exit with status 2; nothing is written.
 
 from __future__ import annotations
 
-__all__ = ["PsychodriveError", "InputError", "StudyDefinitionError"]
+__all__ = ["PsychodriveError", "InputError", "StudyDefinitionError", "shown"]
 
 
 class PsychodriveError(Exception):
@@ -21,3 +21,12 @@ class InputError(PsychodriveError):
 
 class StudyDefinitionError(PsychodriveError):
     """A ``study.toml`` does not follow the schema."""
+
+
+def shown(value: object, n: int = 40) -> str:
+    """``repr(value)`` for a message, cut to about ``n`` characters (a 140 kB cell was
+    echoed in full): ``'xxxx…' (140000 characters)``."""
+    text = value if isinstance(value, str) else repr(value)
+    if len(text) <= n:
+        return repr(value)
+    return f"{text[:n]!r}… ({len(text)} characters)"

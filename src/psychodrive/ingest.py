@@ -45,7 +45,7 @@ from psychodrive._io import (
     json_text,
     sha256_bytes,
 )
-from psychodrive.errors import InputError
+from psychodrive.errors import InputError, shown
 from psychodrive.study import RESPONSE_COLUMNS, Study, load_study, natural_key
 
 __all__ = [
@@ -410,7 +410,7 @@ def parse_questionnaire(raw: bytes, name: str, study: Study) -> ParsedFile:
                     name,
                     row_no,
                     col,
-                    f"rating {_short(val)!r} is not an integer in {scale.min}..{scale.max}",
+                    f"rating {shown(val)} is not an integer in {scale.min}..{scale.max}",
                 )
                 continue
             rating = int(float(num))
@@ -611,11 +611,6 @@ def _count(n: int, noun: str) -> str:
 
 def _isna(v: object) -> bool:
     return v is None or v is pd.NA or (isinstance(v, float) and v != v)
-
-
-def _short(text: str, n: int = 40) -> str:
-    """``text`` cut to ``n`` characters for a message (a 200 000-character cell)."""
-    return text if len(text) <= n else f"{text[:n]}… ({len(text)} characters)"
 
 
 def _same(a: object, b: object) -> bool:

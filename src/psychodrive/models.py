@@ -663,9 +663,14 @@ def load_model(spec: str | os.PathLike[str] | ModelSet) -> ModelSet:
         raise InputError(
             f"model file {path} does not exist (give a model JSON file or a built-in model: {builtin})"
         )
+    from psychodrive._io import read_utf8_text
+
+    text = read_utf8_text(
+        path, str(path), "model file", "save it as UTF-8 (psychodrive fit writes UTF-8)"
+    )
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        doc = json.loads(text)
+    except json.JSONDecodeError as exc:
         raise InputError(f"{path}: not a valid JSON model file ({exc})") from None
     return model_from_dict(doc, where=str(path), source=str(path))
 

@@ -367,6 +367,10 @@ def parse_levels(items: Sequence[str], study: Any) -> dict[str, tuple[float, ...
             raise PsychodriveError(
                 f"--levels {item!r}: expected FACTOR=L1,L2,... with FACTOR one of {list(study.factor_names)}"
             )
+        if name in out:  # the later one silently won
+            raise PsychodriveError(
+                f"--levels {item!r}: the levels of {name} are given twice (give each factor once)"
+            )
         try:
             levels = tuple(float(v) for v in vals.split(","))
         except ValueError as exc:

@@ -19,6 +19,7 @@ import pandas as pd
 
 from psychodrive._io import atomic_write_csv
 from psychodrive.errors import InputError
+from psychodrive.errors import shown as shown_value
 from psychodrive.models import ModelSet, load_model
 from psychodrive.regions import classify
 
@@ -63,8 +64,8 @@ def predictor_values(
                 cell = df[c].iloc[i]
                 shown = (
                     "an empty cell"
-                    if pd.isna(cell)
-                    else repr(cell.item() if hasattr(cell, "item") else cell)
+                    if pd.isna(cell) or (isinstance(cell, str) and not cell.strip())
+                    else shown_value(cell.item() if hasattr(cell, "item") else cell)
                 )
                 raise InputError(
                     f"{where}: row {i + 1} (line {i + 2}), column {c!r}: expected a finite number "
@@ -129,7 +130,9 @@ def score_file(
     if out is not None:
         models = (model,) if isinstance(model, str | os.PathLike) and Path(model).exists() else ()
         check_out_file(out, "--out", inputs=(path, *models))
-    df = read_csv_table(path, "metrics file")
+    # literal "nan"/"NA" cells are kept as text, so that errors quote them (they read as
+    # "an empty cell"); pd.to_numeric below still parses every number
+    df = read_csv_table(path, "metrics file", keep_default_na=False)
     if df.empty:
         raise InputError(f"{path}: no drive-offs (the table has no data rows)")
     if len(df.columns) == 1 and ";" in str(df.columns[0]):

@@ -481,6 +481,12 @@ def load_study(path: str | Path) -> Study:
             f"{validation!r} is not a folder name (the validation study is a sibling folder "
             "of this study, named without a path)",
         )
+    if validation is not None and validation == file.resolve().parent.name:
+        raise ctx.fail(
+            "study.validation",
+            f"{validation!r} is this study's own folder (a validation study is another study, "
+            "a sibling folder, whose subjects did not enter the fit)",
+        )
     extra = set(st) - {"name", "title", "description", "synthetic", "alpha", "design", "validation"}
     if extra:
         raise ctx.fail(f"study.{sorted(extra)[0]}", "unknown key")

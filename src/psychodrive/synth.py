@@ -80,6 +80,7 @@ Spec file (TOML)
 from __future__ import annotations
 
 import tomllib
+import unicodedata
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -299,6 +300,17 @@ def parse_spec(raw: Mapping[str, Any], source: str = "spec") -> SynthSpec:
         ) from exc
     if len(set(ids)) != n:
         raise _err(source, "synth.subject_format", "a pattern giving distinct IDs", fmt)
+    if any(
+        not i.strip() or any(unicodedata.category(ch) in ("Cc", "Cf", "Zl", "Zp") for ch in i)
+        for i in ids
+    ):
+        # a newline in the pattern gave one ingest error per generated row (re-check)
+        raise _err(
+            source,
+            "synth.subject_format",
+            "a pattern giving non-empty IDs without line breaks or control characters",
+            fmt,
+        )
     crits_raw = raw.get("criteria")
     if not isinstance(crits_raw, Mapping) or not crits_raw:
         raise _err(source, "criteria", "one [criteria.<name>] table per criterion")
