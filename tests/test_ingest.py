@@ -707,3 +707,20 @@ def test_a_read_only_responses_file_is_not_replaced(study_dir, tmp_path, capsys)
     assert f"cannot replace {resp}: the file is read-only" in err
     assert _snapshot(study_dir) == before
     assert resp.stat().st_mode & 0o777 == 0o444
+
+
+def test_a_file_given_twice_in_one_command_is_named_as_a_copy(study_dir, tmp_path):
+    """The second copy was reported "already ingested" before the line that ingested the
+    first (cosmetic finding)."""
+    a = tmp_path / "a.csv"
+    _random_table(np.random.default_rng(5), 1, 0.0).to_csv(a, index=False)
+    b = tmp_path / "b.csv"
+    b.write_bytes(a.read_bytes())
+    rep = ingest_files(study_dir, [a, b])
+    assert rep.added == ["a.csv"] and rep.skipped == ["b.csv"]
+    assert any(
+        m.startswith("b.csv: same content as a.csv given earlier in this command")
+        for m in rep.messages
+    )
+    rep = ingest_files(study_dir, [b])
+    assert rep.messages[0] == "b.csv: already ingested (same sha256); nothing to do"

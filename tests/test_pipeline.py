@@ -30,7 +30,7 @@ def _files(root):
     }
 
 
-def test_failing_study_is_reported_and_others_still_run(tmp_path):
+def test_failing_study_is_reported_and_others_still_run(tmp_path, capsys):
     studies = _copy(["study3_engine_speed", "study2_response_time"], tmp_path / "studies")
     # break study2: its responses file lacks the rating column
     path = studies / "study2_response_time" / "responses.csv"
@@ -66,6 +66,7 @@ def test_failing_study_is_reported_and_others_still_run(tmp_path):
 
     # the CLI exits non-zero at the end (and still writes everything)
     out2 = tmp_path / "reports_cli"
+    capsys.readouterr()
     with pytest.raises(SystemExit) as exc:
         main(
             [
@@ -83,6 +84,10 @@ def test_failing_study_is_reported_and_others_still_run(tmp_path):
     assert exc.value.code == 1
     assert (out2 / "study3_engine_speed" / "index.html").is_file()
     assert (out2 / "index.html").is_file()
+    # each failure's reason is printed once, on stderr; stdout lists the studies
+    cap = capsys.readouterr()
+    assert cap.err.count("not valid TOML") == 1 and "not valid TOML" not in cap.out
+    assert "zz_broken: analyze failed (reason on stderr)" in cap.out
 
 
 def test_missing_studies_folder_is_a_user_error(tmp_path):

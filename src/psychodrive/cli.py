@@ -422,8 +422,12 @@ def pipeline(
             where = escape(str(oc.out_dir / "index.html"))
             console.print(f"[green]✓[/] {escape(oc.name)}{n}: {where}", highlight=False)
         else:
+            # the reason was printed on stderr as the step failed; printing it here again
+            # showed every failure twice in a terminal
+            steps = ", ".join(s.step for s in res.failures if s.study == oc.name) or "a step"
             console.print(
-                f"[red]✗[/] {escape(oc.name)}: {escape(oc.error or 'failed')}", highlight=False
+                f"[red]✗[/] {escape(oc.name)}: {escape(steps)} failed (reason on stderr)",
+                highlight=False,
             )
     if res.scoring.get("status") != "done":
         console.print(

@@ -641,9 +641,17 @@ def _ingest_parsed(
     known = {entry.get("sha256") for entry in manifest["files"]}
     fresh: list[ParsedFile] = []
     for pf in parsed:
-        if pf.sha256 in known or any(pf.sha256 == f.sha256 for f in fresh):
+        twin = next((f for f in fresh if f.sha256 == pf.sha256), None)
+        if pf.sha256 in known:
             report.skipped.append(pf.name)
             report.messages.append(f"{pf.name}: already ingested (same sha256); nothing to do")
+        elif twin is not None:
+            # said "already ingested" before the line that ingested its first copy
+            report.skipped.append(pf.name)
+            report.messages.append(
+                f"{pf.name}: same content as {twin.name} given earlier in this command "
+                "(same sha256); ingested once"
+            )
         else:
             fresh.append(pf)
     if not fresh:
