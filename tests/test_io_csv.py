@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from _clirun import run_cli
 from driveoff_sim.cycles import load_cycle_csv
-from psychodrive._io import read_csv_table
+from psychodrive._read import read_csv_table
 from psychodrive.errors import InputError
 
 

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from psychodrive._io import read_utf8_text
+from psychodrive._read import read_utf8_text
 from psychodrive.errors import InputError
 from psychodrive.errors import shown as shown_value
 

@@ -379,6 +379,6 @@ def driveoff_metrics(
 
 def read_trace_csv(path: str) -> pd.DataFrame:
     """Read a measured drive-off trace CSV with a clear error when it cannot be parsed."""
-    from psychodrive._io import read_csv_table
+    from psychodrive._read import read_csv_table
 
     return read_csv_table(path, "trace file")

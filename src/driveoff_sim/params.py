@@ -143,7 +143,7 @@ _STRING_KEYS = {"name", "description"}
 
 
 def _read_toml(path: Path) -> dict[str, Any]:
-    from psychodrive._io import read_utf8_text
+    from psychodrive._read import read_utf8_text
 
     # (TOML forbids a byte-order mark, editors write one: it is dropped, not an error at 1:1)
     text = read_utf8_text(path, f"vehicle file {path}", "file", "TOML files are UTF-8")

@@ -1,4 +1,7 @@
-"""Atomic file writes, locking and hashing: the one place outputs are written.
+"""Outputs: atomic file writes, the checks that an output replaces nothing it must not
+(a command's input, a study's files, another command's outputs, a read-only file),
+staged multi-file outputs, locking and hashing. Input files are read by
+:mod:`psychodrive._read`.
 
 Files are written to a temporary file in the destination folder, flushed and
 fsynced, then renamed over the destination (``os.replace`` is atomic on POSIX),
@@ -38,8 +41,6 @@ __all__ = [
     "check_replaceable",
     "read_only_file",
     "StagedOutputs",
-    "read_csv_table",
-    "read_utf8_text",
     "sha256_bytes",
     "sha256_file",
 ]
@@ -574,114 +575,3 @@ class StagedOutputs:
                 d.rmdir()
             except OSError:
                 break
-
-
-def read_utf8_text(path: str | os.PathLike[str], label: str, what: str, advice: str) -> str:
-    """The text of a UTF-8 file (a byte-order mark is dropped), with errors that name it.
-
-    Parameters
-    ----------
-    path : path-like
-        The file.
-    label : str
-        How messages name the file (``"vehicle file v.toml"``).
-    what : str
-        What the file is (``"trace file"``).
-    advice : str
-        What to do about text that is not UTF-8.
-
-    Raises
-    ------
-    InputError
-        The file is missing or unreadable, or not UTF-8 (UTF-16 is named as such).
-    """
-    from psychodrive.errors import InputError
-
-    try:
-        raw = Path(path).read_bytes()
-    except FileNotFoundError:
-        raise InputError(f"{label}: {what} not found") from None
-    except OSError as exc:
-        raise InputError(f"{label}: cannot read the {what} ({exc.strerror or exc})") from None
-    try:
-        return raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        hint = " (it looks like UTF-16)" if raw[:2] in (b"\xff\xfe", b"\xfe\xff") else ""
-        raise InputError(f"{label}: not UTF-8 text{hint} at byte {exc.start}; {advice}") from None
-
-
-def read_csv_table(
-    path: str | os.PathLike[str], what: str = "CSV file", **kwargs: Any
-) -> pd.DataFrame:
-    """Read a comma-separated table with a clear error for what pandas would misread.
-
-    Every row must have as many fields as the header (a row with one field more made
-    pandas take the first column as the index and shift the others silently), the header
-    names must be unique (pandas renames a repeated one to ``name.1``), the text must be
-    UTF-8 (a BOM is allowed) and the file must not be ``;``-separated.
-
-    Parameters
-    ----------
-    path : path-like
-        The CSV file.
-    what : str
-        What the file is, for the messages (``"trace file"``).
-    **kwargs
-        Passed to :func:`pandas.read_csv` (``dtype``, ``keep_default_na``, ...).
-
-    Returns
-    -------
-    pandas.DataFrame
-
-    Raises
-    ------
-    InputError
-        Naming the file and, where there is one, the row (header = row 1).
-    """
-    import csv
-    import io
-
-    from psychodrive.errors import InputError
-
-    p = Path(path)
-    if p.is_dir():
-        raise InputError(f"{p}: is a folder; expected a {what}")
-    text = read_utf8_text(p, f"{p}", what, f"save the {what} as UTF-8 CSV")
-    csv.field_size_limit(max(csv.field_size_limit(), 1 << 24))
-    # (file line where the record starts, record): a quoted field may span lines
-    lines: list[tuple[int, list[str]]] = []
-    reader = csv.reader(io.StringIO(text, newline=""))
-    start = 1
-    try:
-        for r in reader:
-            if r:  # a blank line is no record; ",,," is one (all fields empty)
-                lines.append((start, r))
-            start = reader.line_num + 1
-    except csv.Error as exc:
-        raise InputError(f"{p}: row {reader.line_num}: not a readable CSV ({exc})") from None
-    while lines and not any(f.strip() for f in lines[0][1]):
-        lines.pop(0)  # empty rows above the header
-    if not lines:
-        raise InputError(f"{p}: empty {what} (no header row)")
-    hline, header = lines[0]
-    names = [h.strip() for h in header]
-    if len(names) == 1 and (";" in names[0] or "\t" in names[0]):
-        raise InputError(
-            f"{p}: one column {names[0]!r}; the file looks semicolon- or tab-separated, "
-            "expected a comma-separated CSV"
-        )
-    dupes = sorted({h for h in names if names.count(h) > 1})
-    if dupes:
-        raise InputError(f"{p}: row {hline}: duplicate column(s) {', '.join(dupes)}")
-    for line, r in lines[1:]:
-        if len(r) != len(names):
-            raise InputError(
-                f"{p}: row {line}: {len(r)} fields, but the header (row {hline}) names "
-                f"{len(names)} columns"
-            )
-    try:
-        df = pd.read_csv(io.StringIO(text), index_col=False, **kwargs)
-    except (pd.errors.ParserError, pd.errors.EmptyDataError, ValueError) as exc:
-        raise InputError(f"{p}: cannot be read as CSV ({' '.join(str(exc).split())})") from None
-    df.columns = [str(c).strip() for c in df.columns]
-    return df

@@ -247,7 +247,7 @@ def read_pairwise_csv(path: str | Path) -> pd.DataFrame:
     if not path.is_file():
         what = "is a directory" if path.is_dir() else "no such file"
         raise InputError(f"{path}: {what} (expected a pairwise-comparison CSV file)")
-    from psychodrive._io import read_csv_table
+    from psychodrive._read import read_csv_table
 
     df = read_csv_table(
         path, "pairwise-comparison CSV", dtype={"p_bonf": str, "criterion": str, "factor": str}

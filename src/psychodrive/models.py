@@ -663,7 +663,7 @@ def load_model(spec: str | os.PathLike[str] | ModelSet) -> ModelSet:
         raise InputError(
             f"model file {path} does not exist (give a model JSON file or a built-in model: {builtin})"
         )
-    from psychodrive._io import read_utf8_text
+    from psychodrive._read import read_utf8_text
 
     text = read_utf8_text(
         path, str(path), "model file", "save it as UTF-8 (psychodrive fit writes UTF-8)"

@@ -122,7 +122,8 @@ def score_file(
     out: str | os.PathLike[str] | None = None,
 ) -> pd.DataFrame:
     """Score a CSV table of drive-offs; write the result atomically to ``out`` if given."""
-    from psychodrive._io import check_out_file, read_csv_table
+    from psychodrive._io import check_out_file
+    from psychodrive._read import read_csv_table
 
     path = Path(metrics_csv)
     if not path.exists():
