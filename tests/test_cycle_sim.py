@@ -87,6 +87,12 @@ def test_cli_cycle_writes_outputs(tmp_path):
     tr = pd.read_csv(tmp_path / "trace.csv")
     assert list(tr.columns) == list(cycle_sim.TRACE_COLUMNS)
     assert (tmp_path / "ice_operating_points_conventional.png").exists()
+    assert s["start_stop"] is False and s["engine_restarts"] == 0
+    main(["cycle", "urban", "--start-stop", "--no-compare", "--out", str(tmp_path / "ss")])
+    s2 = json.loads((tmp_path / "ss" / "summary.json").read_text())
+    assert s2["start_stop"] is True and s2["engine_restarts"] >= 1 and s2["engine_off_s"] > 0
+    tr2 = pd.read_csv(tmp_path / "ss" / "trace.csv")
+    assert (tr2.phase == cycle_sim.PH_ENGINE_OFF).any()
 
 
 def test_cli_cycle_bad_csv_exits_2(tmp_path):
@@ -857,3 +863,82 @@ def test_a_long_idling_stop_charges_at_standstill_and_keeps_the_soc_window(strat
     drive = tr[tr.time_s > 3600.0]
     assert drive.soc_pct.max() < 50.5
     assert drive.soc_pct.iloc[-1] > drive.soc_pct.iloc[0] + 3.0
+
+
+@pytest.fixture(scope="module")
+def wltc_start_stop():
+    w = cycles.wltc3b()
+    runs = {}
+    for mode in ("conventional", "hybrid"):
+        for ss in (False, True):
+            o = cycle_sim.CycleOptions(mode=mode, start_stop=ss)
+            runs[mode, ss] = cycle_sim.simulate(w, options=o)
+    return runs
+
+
+def test_start_stop_saves_exactly_the_idle_fuel_less_the_restarts(wltc_start_stop):
+    """Conventional WLTC 3b: with the engine off at stops the drive itself is unchanged, so
+    the fuel difference is the idle fuel rate (read from the run without start-stop) times
+    the engine-off time, less the restarts — each the restart energy of fuel-improvement's
+    credit (crankshaft to idle at 300 rad/s², kinetic energy + drag work) at 30 %."""
+    from driveoff_sim import fuel
+    from driveoff_sim.params import default_vehicle
+
+    off, on = wltc_start_stop["conventional", False], wltc_start_stop["conventional", True]
+    s = on.summary
+    tr0 = off.trace
+    idle = tr0[(tr0.phase == cycle_sim.PH_DECOUPLED) & (tr0.v_mps <= 0.01)].fuel_rate_gps
+    assert idle.std() < 1e-12  # one idle operating point
+    veh = default_vehicle()
+    per_restart = fuel.restart_energy_J(veh.ice.idle_speed_rpm * np.pi / 30, veh) / (
+        fuel.RESTART_EFFICIENCY * veh.ice.fuel_lhv_J_per_g
+    )
+    assert s["engine_restarts"] == s["drive_offs_from_standstill"] == 8
+    assert s["restart_fuel_g"] == pytest.approx(8 * per_restart, rel=1e-9)
+    assert 0.03 < per_restart < 0.2  # g: ~0.8 kJ at 30 %
+    saved = off.summary["fuel_g"] - s["fuel_g"]
+    assert saved == pytest.approx(idle.iloc[0] * s["engine_off_s"] - s["restart_fuel_g"], rel=1e-6)
+    # engine-off time: most of the cycle's standstill (restart one coarse step early)
+    w = cycles.wltc3b()
+    stand = float(np.sum(np.diff(w.time_s)[(w.speed_mps[:-1] == 0) & (w.speed_mps[1:] == 0)]))
+    assert 0.85 * stand < s["engine_off_s"] < stand
+    # the drive is unchanged
+    assert s["dv_aca_mps"] == pytest.approx(off.summary["dv_aca_mps"], rel=1e-9)
+    assert s["clutch_heat_J"] == pytest.approx(off.summary["clutch_heat_J"], rel=1e-9)
+    assert off.summary["engine_restarts"] == 0 and off.summary["engine_off_s"] == 0
+
+
+@pytest.mark.parametrize("mode", ["conventional", "hybrid"])
+def test_start_stop_trace_and_energy_balance(wltc_start_stop, mode):
+    r = wltc_start_stop[mode, True]
+    tr = r.trace
+    eo = tr[tr.phase == cycle_sim.PH_ENGINE_OFF]
+    assert len(eo) and (eo.engine_speed_rpm == 0).all() and (eo.fuel_rate_gps == 0).all()
+    assert (eo.v_mps <= 0.01).all() and (eo.v_des_mps == 0).all()
+    assert eo.dt_s.sum() == pytest.approx(r.summary["engine_off_s"], rel=1e-9)
+    # the restart fuel is logged with the step it happens in
+    assert (tr.fuel_rate_gps * tr.dt_s).sum() == pytest.approx(r.summary["fuel_g"], rel=0.002)
+    assert abs(r.energy["energy_balance_residual_pct"]) < 1e-6
+    base = wltc_start_stop[mode, False]
+    assert r.summary["fuel_g"] < base.summary["fuel_g"] - 10.0
+    if mode == "hybrid":  # the battery does not notice: no EM use at standstill either way
+        assert r.summary["soc_end_pct"] == pytest.approx(base.summary["soc_end_pct"], abs=0.01)
+
+
+def test_start_stop_keeps_standstill_charging():
+    """Below the SOC limit the engine must run at a stop to charge the battery through C2
+    (the hour-long stop above): start-stop restarts it for that, and stops it again."""
+    t = np.concatenate([np.arange(0.0, 3600.0, 5.0), 3600.0 + np.arange(0.0, 1201.0)])
+    v = np.interp(t, [0, 3605, 3615, 4700, 4710, 4721], [0, 0, 10, 10, 0, 0])
+    opt = cycle_sim.CycleOptions(soc_start_pct=33.0, start_stop=True)
+    r = cycle_sim.simulate(cycles.cycle_from_arrays("stop", t, v), options=opt)
+    tr = r.trace
+    assert tr.soc_pct.min() > 30.0 - 0.05
+    stop = tr[tr.time_s < 3600.0]
+    assert (stop.phase == cycle_sim.PH_ENGINE_OFF).any()
+    assert (stop.phase == cycle_sim.PH_CHARGE).any()
+    # every charging spell began with a restart: restarts = drive-offs + charging spells
+    chg = (tr.phase == cycle_sim.PH_CHARGE).to_numpy()
+    spells = int(np.sum(chg[1:] & ~chg[:-1]) + chg[0])
+    assert r.summary["engine_restarts"] == spells + r.summary["drive_offs_from_standstill"]
+    assert abs(r.energy["energy_balance_residual_pct"]) < 1e-6

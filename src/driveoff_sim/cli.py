@@ -482,6 +482,14 @@ def cycle_cmd(
             help="Also run the other mode and strategy for Figs. 4.22 and 4.24.",
         ),
     ] = True,
+    start_stop: Annotated[
+        bool,
+        typer.Option(
+            "--start-stop",
+            help="Engine off while the car stands with the cycle, restarted before it moves "
+            "(every run, comparisons included).",
+        ),
+    ] = False,
     out: Annotated[str, typer.Option(help="Output folder.")] = "reports/cycle",
 ) -> None:
     """Drive a cycle with the hybrid forward/backward approach: OUT/summary.json, OUT/trace.csv,
@@ -504,6 +512,7 @@ def cycle_cmd(
         dt_coarse_s=dt_coarse,
         dt_fine_s=dt_fine,
         clutch_health=clutch_health,
+        start_stop=start_stop,
     )
     opt.validate(
         names={
@@ -572,6 +581,12 @@ def cycle_cmd(
         f"{s['shooting_iterations']} shooting runs, {s['compute_time_s'] * 1e3:.0f} ms",
         highlight=False,
     )
+    if start_stop:
+        console.print(
+            f"start-stop: engine off {s['engine_off_s']:.0f} s, {s['engine_restarts']} restarts "
+            f"({s['restart_fuel_g']:.2f} g)",
+            highlight=False,
+        )
     console.print(f"wrote {out_dir / 'summary.json'}", highlight=False)
 
 

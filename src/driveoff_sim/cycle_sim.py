@@ -34,6 +34,9 @@ Phases and step sizes (multi-rate)
   Inside a cycle the pedal follows the backward model: the APP is the one whose desired
   ICE torque equals the ICE-equivalent of the wheel-torque request (a fixed APP can be
   given instead, as in the drive-off studies).
+* Start-stop (``CycleOptions.start_stop``, ours): while the car stands with the cycle the
+  engine is off (no standstill charging), restarted one coarse step before the cycle moves
+  at the restart fuel of :func:`_restart_fuel_g` (trace ``phase`` 5).
 * In the coarse phase the EMS may also drive purely electrically with both clutches open
   and the engine idling ("EM drive", above first-gear lock-up speed, 2 s dwell per mode).
 * **Upshift phase** (forward, 1 ms) for upshifts under traction: preparation
@@ -320,8 +323,11 @@ RPM = math.pi / 30.0
     A_T_FINE,
     A_FUEL_ENGINE_ELEC_DO,
     A_E_FUEL_POS,
+    A_N_RESTART,
+    A_FUEL_RESTART,
+    A_T_ENGINE_OFF,
     N_A,
-) = range(30)
+) = range(33)
 
 #: Speeds of the expected-recuperation table appended to the cycle parameters (0..N_REC-1 m/s).
 N_REC = 71
@@ -352,7 +358,14 @@ TRACE_COLUMNS = (
     "clutch_torque_Nm",
 )
 N_TR = len(TRACE_COLUMNS)
-PH_COARSE, PH_LAUNCH, PH_SHIFT, PH_DECOUPLED, PH_CHARGE = 0.0, 1.0, 2.0, 3.0, 4.0
+PH_COARSE, PH_LAUNCH, PH_SHIFT, PH_DECOUPLED, PH_CHARGE, PH_ENGINE_OFF = (
+    0.0,
+    1.0,
+    2.0,
+    3.0,
+    4.0,
+    5.0,
+)
 
 #: Floor of the adaptive equivalence factor as a fraction of λ0 [-] (our addition).
 LAMBDA_MIN_FRACTION = 0.1
@@ -771,6 +784,29 @@ def _engine_to_idle(S: np.ndarray, A: np.ndarray, p: np.ndarray) -> None:
     S[S_WE] = p[P_W_IDLE]
 
 
+@nb.njit(cache=True)
+def _engine_stop(S: np.ndarray, A: np.ndarray, p: np.ndarray) -> None:
+    """Start-stop: the engine is switched off; its kinetic energy is lost in the engine."""
+    A[A_L_ICE] += 0.5 * p[P_J_E] * S[S_WE] ** 2
+    S[S_WE] = 0.0
+
+
+@nb.njit(cache=True)
+def _engine_restart(S: np.ndarray, A: np.ndarray, p: np.ndarray, f_restart: float) -> float:
+    """Start-stop: the engine is restarted and spun up to idle on ``f_restart`` grams of
+    fuel (the restart energy of :func:`driveoff_sim.fuel.restart_energy_J` at the restart
+    efficiency); the part not stored as the crankshaft's kinetic energy is an engine loss.
+    Returns the fuel [g]."""
+    e = f_restart * p[P_LHV]
+    A[A_FUEL_G] += f_restart
+    A[A_E_FUEL] += e
+    A[A_L_ICE] += e - 0.5 * p[P_J_E] * p[P_W_IDLE] ** 2
+    A[A_FUEL_RESTART] += f_restart
+    A[A_N_RESTART] += 1.0
+    S[S_WE] = p[P_W_IDLE]
+    return f_restart
+
+
 # ---------------------------------------------------------------- impulsive synchronisation
 @nb.njit(cache=True)
 def _impulsive_sync(
@@ -854,6 +890,7 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
     row = np.zeros(N_TR)
     n_cand = int(cp[C_N_CAND])
     fuel_idle = interp2(maps, moff[M_FUEL], w_idle, 0.0)
+    f_restart = cp[C_START_STOP]  # start-stop: restart fuel [g]; 0 = the engine idles at stops
     while S[S_T] < t_end - 1e-9:
         h = min(dt, t_end - S[S_T])
         gear = int(S[S_GEAR])
@@ -873,6 +910,10 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
             # up to 1.5 m/s short of the cycle)
             behind = v < v_des - LAG_RELAUNCH_MPS
             if t_req > 0.0 and v_des_next > 0.0 and (v_des_next >= v_des or behind):
+                if S[S_WE] <= 0.0:
+                    # start-stop: normally restarted one step ahead (below); a drive-off the
+                    # look-ahead did not see restarts here
+                    _engine_restart(S, A, p, f_restart)
                 if v * _ratio(p, 1) / r < LOCK_MIN_FRACTION * w_idle:
                     S[S_DVIR] = dvir0
                     S[S_AFILT] = afilt0
@@ -935,6 +976,7 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
         lam = _lambda(S, cp, p)
         soc_ref = _soc_ref(S, cp, p)
         charging = False
+        engine_off = False
         if mode == MODE_OPEN:
             t_ice, t_em, brake, _c = select_split(
                 t_req, v_des, i_g, i_em, w_idle, w_em, S[S_SOC], lam, S[S_TICE], em_on, False,
@@ -950,6 +992,18 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
                 w_em = w_idle * p[P_I_EM]
                 # the engine turns the motor through C2 and the gear mesh of the motor
                 t_ice = -t_em * p[P_I_EM] / p[P_ETA_DCT]
+            if f_restart > 0.0 and not charging:
+                # start-stop: off while the car stands and the cycle stands through the
+                # next step's drive-off check, so that it restarts one step ahead
+                v_des_2, _ = _cycle_at(ct, cv, cg, S[S_T] + 2.0 * h)
+                engine_off = (
+                    v <= STANDSTILL_MPS and v_des <= 0.0 and v_des_next <= 0.0 and v_des_2 <= 0.0
+                )
+            if engine_off:
+                if S[S_WE] > 0.0:
+                    _engine_stop(S, A, p)
+            elif S[S_WE] <= 0.0:
+                fuel_lump += _engine_restart(S, A, p, f_restart)
         else:
             w_g = w_wh * i_g
             ti1, te1, br1, c_cpl = select_split(
@@ -1013,6 +1067,12 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
             fuel = interp2(maps, moff[M_FUEL], w_idle, t_ice)
             p_e = t_ice * w_idle
             A[A_L_TR] += p_e * h + t_em * w_em * h  # the mesh loss (t_em < 0)
+        elif engine_off:
+            w_e_mid = 0.0
+            t_ice = 0.0
+            fuel = 0.0
+            p_e = 0.0
+            A[A_T_ENGINE_OFF] += h
         else:
             w_e_mid = w_idle
             t_ice = 0.0
@@ -1050,7 +1110,11 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
         row[2] = v_des_end
         row[3] = v_new
         row[4] = gear if mode != MODE_OPEN else 0.0
-        row[5] = PH_COARSE if locked else (PH_CHARGE if charging else PH_DECOUPLED)
+        row[5] = (
+            PH_COARSE
+            if locked
+            else (PH_CHARGE if charging else (PH_ENGINE_OFF if engine_off else PH_DECOUPLED))
+        )
         row[6] = w_e_mid / RPM
         row[7] = t_ice
         row[8] = w_em_mid / RPM
@@ -1716,6 +1780,10 @@ class CycleOptions:
         Size of the EM-torque candidate grid of the coarse-phase EMS [-]. The drive-off
         EMS keeps the vehicle file's ``[controller] em_candidates`` (17), as the drive-off
         simulator does, so that a cycle's drive-offs are those of ``driveoff``.
+    start_stop : bool
+        Switch the engine off while the car stands with the cycle (clutches open, no
+        standstill charging) and restart it one coarse step before the cycle moves, at the
+        fuel of :func:`_restart_fuel_g`; ``False``: the engine idles at stops.
     """
 
     mode: str = "hybrid"
@@ -1750,6 +1818,7 @@ class CycleOptions:
     regen_decel_mps2: float = 1.0
     regen_efficiency: float = 0.8
     em_drive: bool = True
+    start_stop: bool = False
 
     def validate(self, names: dict[str, str] | None = None) -> None:
         """Raise :class:`PsychodriveError` for an invalid option.
@@ -1850,7 +1919,7 @@ def expected_recuperation_J(
     return efficiency * np.interp(v_mps, u, e)
 
 
-def _cycle_params(opt: CycleOptions, p: np.ndarray) -> np.ndarray:
+def _cycle_params(opt: CycleOptions, p: np.ndarray, restart_fuel_g: float = 0.0) -> np.ndarray:
     cp = np.zeros(N_C + N_REC)
     cp[N_C:] = expected_recuperation_J(
         np.arange(N_REC, dtype=float), p, opt.regen_decel_mps2, opt.regen_efficiency
@@ -1883,6 +1952,7 @@ def _cycle_params(opt: CycleOptions, p: np.ndarray) -> np.ndarray:
     cp[C_KECAP] = opt.recuperation_cap_pct / 100.0
     cp[C_EMDRIVE] = 1.0 if opt.em_drive else 0.0
     cp[C_EBATT] = p[P_Q_BATT_AS] * 48.0
+    cp[C_START_STOP] = restart_fuel_g if opt.start_stop else 0.0
     return cp
 
 
@@ -1954,7 +2024,7 @@ def simulate(
         p_soc0 = opt.soc_start_pct / 100.0
     else:
         p_soc0 = veh.battery.initial_soc_pct / 100.0
-    cp = _cycle_params(opt, p)
+    cp = _cycle_params(opt, p, _restart_fuel_g(veh) if opt.start_stop else 0.0)
     gm, vg, ag = _shift_map(veh, p, maps, moff, opt)
     ct = np.ascontiguousarray(cycle.time_s, dtype=float)
     cv = np.ascontiguousarray(cycle.speed_mps, dtype=float)
@@ -2066,6 +2136,17 @@ def simulate(
     )
 
 
+def _restart_fuel_g(vehicle: Vehicle) -> float:
+    """Fuel of one start-stop restart [g]: the crankshaft spun up to idle at
+    :data:`driveoff_sim.fuel.RESTART_ACCEL_RAD_S2` (thesis 5.1.2), kinetic energy plus drag
+    work, at :data:`driveoff_sim.fuel.RESTART_EFFICIENCY` (the credit of
+    ``fuel-improvement --start-stop`` uses the same)."""
+    from driveoff_sim.fuel import RESTART_EFFICIENCY, restart_energy_J
+
+    w_idle = vehicle.ice.idle_speed_rpm * RPM
+    return restart_energy_J(w_idle, vehicle) / (RESTART_EFFICIENCY * vehicle.ice.fuel_lhv_J_per_g)
+
+
 def _room(buf: np.ndarray, used: int, need: int) -> np.ndarray:
     """``buf`` with at least ``need`` free rows after ``used`` (grown geometrically)."""
     if buf.shape[0] - used >= need:
@@ -2162,6 +2243,10 @@ def _collect(cycle, opt, p, S, A, TR, SH, DO, soc0, ke0, compute_s, t_start, x0)
         "fine_step_time_s": A[A_T_FINE],
         "compute_time_s": compute_s,
         "engine_fuel_in_electric_driveoffs_g": A[A_FUEL_ENGINE_ELEC_DO],
+        "start_stop": bool(opt.start_stop),
+        "engine_restarts": int(A[A_N_RESTART]),
+        "engine_off_s": A[A_T_ENGINE_OFF],
+        "restart_fuel_g": A[A_FUEL_RESTART],
     }
     return CycleResult(summary, trace, shifts, driveoffs, energy, opt, cycle)
 
@@ -2226,7 +2311,7 @@ def plot_cycle_figures(results: dict, out_dir, vehicle: Vehicle | None = None) -
         if label not in results:
             continue
         tr = results[label].trace
-        on = tr[(tr.engine_torque_Nm > 0) & (tr.phase != PH_DECOUPLED)]
+        on = tr[(tr.engine_torque_Nm > 0) & ~tr.phase.isin((PH_DECOUPLED, PH_ENGINE_OFF))]
         fig, ax = plt.subplots(figsize=(7, 5))
         cs = ax.contourf(n, t, eff, levels=np.arange(0, 40, 2.5), cmap="viridis", alpha=0.8)
         fig.colorbar(cs, ax=ax, label="ICE efficiency [%]")
@@ -2241,7 +2326,7 @@ def plot_cycle_figures(results: dict, out_dir, vehicle: Vehicle | None = None) -
             alpha=0.9,
         )
         fig.colorbar(img, ax=ax, label="time at the operating point [s]", pad=0.01)
-        neg = tr[(tr.engine_torque_Nm < 0) & (tr.phase != PH_DECOUPLED)]
+        neg = tr[(tr.engine_torque_Nm < 0) & ~tr.phase.isin((PH_DECOUPLED, PH_ENGINE_OFF))]
         ax.scatter(neg.engine_speed_rpm, neg.engine_torque_Nm, s=2, c="0.4", label="overrun (drag)")
         ax.set_xlabel("engine speed [rpm]")
         ax.set_ylabel("engine torque [N·m]")
@@ -2255,7 +2340,7 @@ def plot_cycle_figures(results: dict, out_dir, vehicle: Vehicle | None = None) -
         fig, ax = plt.subplots(1, 2, figsize=(11, 4))
         for label, color in (("conventional", "C0"), ("hybrid", "C3")):
             tr = results[label].trace
-            on = tr[tr.phase != PH_DECOUPLED]
+            on = tr[~tr.phase.isin((PH_DECOUPLED, PH_ENGINE_OFF))]
             ax[0].hist(
                 on.engine_torque_Nm,
                 bins=np.arange(-60, 360, 10),
