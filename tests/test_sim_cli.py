@@ -12,9 +12,15 @@ from driveoff_sim.metrics import METRIC_NAMES
 run = run_sim  # driveoff-sim ARGV -> exit status
 
 
-def test_driveoff_writes_table_traces_and_figures(tmp_path):
+def test_driveoff_writes_table_traces_and_figures(tmp_path, capsys):
     out = tmp_path / "o"
     assert run(["driveoff", "--app", "20", "40", "--em", "both", "--out", str(out)]) == 0
+    # the message names every file written (it left out energy.csv; README audit)
+    said = " ".join(capsys.readouterr().out.split())
+    assert (
+        f"wrote {out}/: driveoffs.csv, energy.csv, fig_5_2_driveoffs.png/.svg, "
+        "fig_5_3_driveoffs.png/.svg, traces/ (4 files)"
+    ) in said
     table = pd.read_csv(out / "driveoffs.csv")
     assert list(table.columns) == ["app_pct", "em", *METRIC_NAMES]
     assert len(table) == 4

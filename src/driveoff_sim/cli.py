@@ -9,6 +9,7 @@ from rich.console import Console
 
 from driveoff_sim import __version__
 from psychodrive._cli import make_app, run_app
+from psychodrive._io import written_summary
 from psychodrive.errors import PsychodriveError
 
 app = make_app(
@@ -193,7 +194,8 @@ def driveoff_cmd(
     )
     # traces/app<APP>_<with|without>_em.csv of an earlier run; other files there are kept
     trace_names = r"traces/app[0-9]+(\.[0-9]+)?_(with|without)_em\.csv"
-    with _staged(root, owned, owned_patterns=(trace_names,), keep=(vehicle,)) as stage:
+    staged = _staged(root, owned, owned_patterns=(trace_names,), keep=(vehicle,))
+    with staged as stage:
         for name, df in files.items():
             atomic_write_csv(stage / name, df)
         for stem, blobs in figs.items():
@@ -209,9 +211,7 @@ def driveoff_cmd(
         "fuel_g",
     ]
     console.print(table[cols].round(3).to_string(index=False))
-    console.print(
-        f"wrote {root / 'driveoffs.csv'}, {len(results)} traces and {len(figs)} figure(s)"
-    )
+    console.print(written_summary(root, staged.written), highlight=False)
 
 
 @app.command("metrics")
@@ -285,13 +285,14 @@ def cooling_cmd(
     fig = cooling_figure(curves, app_pct)
     root = Path(out)
     owned = ("cooling.csv", "cooling_curves.csv", "fig_5_5_cooling.png", "fig_5_5_cooling.svg")
-    with _staged(root, owned) as stage:
+    staged = _staged(root, owned)
+    with staged as stage:
         atomic_write_csv(stage / "cooling.csv", summary)
         atomic_write_csv(stage / "cooling_curves.csv", curves)
         for fmt, data in fig.items():
             atomic_write_bytes(stage / f"fig_5_5_cooling.{fmt}", data)
     console.print(summary.round(3).to_string(index=False))
-    console.print(f"wrote {root / 'cooling.csv'} and fig_5_5_cooling.png/.svg")
+    console.print(written_summary(root, staged.written), highlight=False)
 
 
 # === cycle / fuel-improvement / upshift / clutch-life (cycles) ===
@@ -402,10 +403,11 @@ def clutch_life_cmd(
         from pathlib import Path
 
         out_dir = Path(out)
-        with _staged(out_dir, ("clutch_life.json", "clutch_cof_degradation.png")) as stage:
+        staged = _staged(out_dir, ("clutch_life.json", "clutch_cof_degradation.png"))
+        with staged as stage:
             atomic_write_json(stage / "clutch_life.json", result)
             cl.plot_degradation(stage / "clutch_cof_degradation.png")
-        console.print(f"wrote {out_dir / 'clutch_life.json'}")
+        console.print(written_summary(out_dir, staged.written), highlight=False)
 
 
 #: Every file ``driveoff-sim cycle`` may write (a run removes the ones it did not produce,
@@ -557,7 +559,8 @@ def cycle_cmd(
         }
     if notes:
         summary["comparison_notes"] = notes
-    with _staged(out_dir, CYCLE_OUTPUTS) as stage:
+    staged = _staged(out_dir, CYCLE_OUTPUTS)
+    with staged as stage:
         atomic_write_csv(stage / "trace.csv", main_res.trace)
         atomic_write_csv(stage / "shifts.csv", main_res.shifts)
         atomic_write_csv(stage / "driveoffs.csv", main_res.driveoffs)
@@ -587,7 +590,7 @@ def cycle_cmd(
             f"({s['restart_fuel_g']:.2f} g)",
             highlight=False,
         )
-    console.print(f"wrote {out_dir / 'summary.json'}", highlight=False)
+    console.print(written_summary(out_dir, staged.written), highlight=False)
 
 
 @app.command(
@@ -641,7 +644,8 @@ def fuel_improvement_cmd(
         "fuel_improvement.png",
         "driveoff_energy_flows.png",
     )
-    with _staged(out_dir, owned) as stage:
+    staged = _staged(out_dir, owned)
+    with staged as stage:
         atomic_write_csv(stage / "fuel_improvement.csv", table[[*fuel.FUEL_COLUMNS, *ss_cols]])
         atomic_write_csv(stage / "fuel_improvement_details.csv", table)
         fuel.plot_fuel_improvement(table, res.details, stage)
@@ -658,7 +662,7 @@ def fuel_improvement_cmd(
         if start_stop:
             line += f"; with start-stop {r.effective_fuel_saving_start_stop_g:+6.2f} g"
         console.print(line, highlight=False)
-    console.print(f"wrote {out_dir / 'fuel_improvement.csv'}", highlight=False)
+    console.print(written_summary(out_dir, staged.written), highlight=False)
 
 
 @app.command("upshift")
@@ -702,7 +706,8 @@ def upshift_cmd(
     with console.status("simulating upshift runs"):
         tab, res = upshift_study(acc, vehicle=veh, soc_start_pct=soc_start)
         lpu, _ = upshift_study(lpu_acc, vehicle=veh, soc_start_pct=lpu_soc_start)
-    with _staged(out_dir, ("upshifts.csv", "load_point_upshift.csv")) as stage:
+    staged = _staged(out_dir, ("upshifts.csv", "load_point_upshift.csv"))
+    with staged as stage:
         atomic_write_csv(stage / "upshifts.csv", tab)
         atomic_write_csv(stage / "load_point_upshift.csv", lpu)
     for _, r in tab.iterrows():
@@ -720,10 +725,7 @@ def upshift_cmd(
             f"{r.heat_with_em_J:7.1f} J with EM",
             highlight=False,
         )
-    console.print(
-        f"wrote {out_dir / 'upshifts.csv'} and {out_dir / 'load_point_upshift.csv'}",
-        highlight=False,
-    )
+    console.print(written_summary(out_dir, staged.written), highlight=False)
 
 
 # === score (subjective + ecological scoring) ===
@@ -801,7 +803,10 @@ def score_cmd(
     if not quiet:
         for table in rich_scores_tables(scores, f"Scored drive-offs ({m.name} model)"):
             console.print(table)
-    console.print(f"wrote {out_dir / 'scores.csv'} and {out_dir / 'index.html'}", highlight=False)
+    console.print(
+        f"wrote {out_dir / 'scores.csv'}, {out_dir / 'index.html'} and its figures/",
+        highlight=False,
+    )
 
 
 def main(argv: list[str] | None = None) -> None:

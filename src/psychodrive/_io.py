@@ -40,6 +40,7 @@ __all__ = [
     "check_writable_folders",
     "check_replaceable",
     "read_only_file",
+    "written_summary",
     "StagedOutputs",
     "sha256_bytes",
     "sha256_file",
@@ -131,7 +132,7 @@ def check_out_file(
     check_out_folder(p.parent, option, shown=str(p))
     check_not_input(p, inputs, option)
     if read_only_file(p) is not None:
-        raise InputError(f"{option} {p}: the file is read-only (nothing was changed)")
+        raise InputError(f"{option}: {read_only_message(p)}")
 
 
 def read_only_file(path: str | os.PathLike[str]) -> Path | None:
@@ -147,6 +148,14 @@ def read_only_file(path: str | os.PathLike[str]) -> Path | None:
     return None
 
 
+def read_only_message(path: str | os.PathLike[str]) -> str:
+    """The one wording of the refusal to replace a read-only file."""
+    return (
+        f"cannot replace {path}: the file is read-only (make it writable, e.g. chmod u+w, "
+        "to let this command replace it; nothing was changed)"
+    )
+
+
 def check_replaceable(paths: tuple[str | os.PathLike[str], ...] | list[Any]) -> None:
     """Fail before any write if one of ``paths`` is an existing read-only file.
 
@@ -160,10 +169,27 @@ def check_replaceable(paths: tuple[str | os.PathLike[str], ...] | list[Any]) -> 
     for path in paths:
         q = read_only_file(path)
         if q is not None:
-            raise InputError(
-                f"cannot replace {path}: the file is read-only (make it writable, e.g. "
-                "chmod u+w, to let this command replace it; nothing was changed)"
-            )
+            raise InputError(read_only_message(path))
+
+
+def written_summary(out_dir: str | os.PathLike[str], names: list[str]) -> str:
+    """One line naming every file a command wrote, e.g. ``wrote out/: a.csv, b.csv,
+    fig.png/.svg, traces/ (10 files)`` (a message named one file of five)."""
+    top: dict[str, list[str]] = {}
+    sub: dict[str, int] = {}
+    for n in names:
+        head, _, rest = n.partition("/")
+        if rest:
+            sub[head] = sub.get(head, 0) + 1
+        else:
+            stem, dot, ext = n.rpartition(".")
+            top.setdefault(stem if dot else n, []).append(ext if dot else "")
+    parts = []
+    for stem, exts in top.items():
+        exts = [e for e in exts if e]
+        parts.append(f"{stem}.{'/.'.join(exts)}" if exts else stem)
+    parts += [f"{d}/ ({k} file{'s' if k != 1 else ''})" for d, k in sub.items()]
+    return f"wrote {Path(out_dir)}/: " + ", ".join(parts)
 
 
 def _current_umask() -> int:
@@ -472,6 +498,8 @@ class StagedOutputs:
         self.owned_patterns = tuple(re.compile(p) for p in owned_patterns)
         self.last = last
         self.keep = tuple(keep)
+        #: relative paths of the files the run wrote (set when the block succeeded)
+        self.written: list[str] = []
 
     def __enter__(self) -> Path:
         check_out_outputs(self.out_dir, self.owned)
@@ -519,9 +547,7 @@ class StagedOutputs:
                         f"cannot write {target}: something is in the way (nothing was changed)"
                     )
                 if read_only_file(target) is not None:
-                    raise PsychodriveError(
-                        f"cannot replace {target}: the file is read-only (nothing was changed)"
-                    )
+                    raise PsychodriveError(read_only_message(target))
                 folders.update(sub)
             # every existing folder a file moves into must take it: a read-only traces/
             # failed after the top-level files had been replaced
@@ -539,6 +565,7 @@ class StagedOutputs:
                 dest.parent.mkdir(parents=True, exist_ok=True)
                 os.replace(self.stage / n, dest)
             produced = set(names)
+            self.written = order
             for n in self.owned:
                 stale = self.out_dir / n
                 if n not in produced and stale.is_file() and read_only_file(stale) is None:
