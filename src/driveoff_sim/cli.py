@@ -475,8 +475,12 @@ def cycle_cmd(
         float | None,
         typer.Option(help="Clutch health state E/E_life for the CoF (default: fresh-clutch map)."),
     ] = None,
-    dt_coarse: Annotated[float, typer.Option(help="Step of the locked phases [s].")] = 0.5,
-    dt_fine: Annotated[float, typer.Option(help="Step while a clutch slips [s].")] = 1e-3,
+    dt_coarse: Annotated[
+        float, typer.Option(help="Step of the locked phases [s] (0.01..1).")
+    ] = 0.5,
+    dt_fine: Annotated[
+        float, typer.Option(help="Step while a clutch slips [s] (0.0001..0.01).")
+    ] = 1e-3,
     compare: Annotated[
         bool,
         typer.Option(
@@ -770,7 +774,7 @@ def score_cmd(
             help="Output folder for scores.csv and index.html (default: reports/scoring/MODEL-NAME)."
         ),
     ] = None,
-    dt: Annotated[float, typer.Option(help="Simulation step in s.")] = 1e-3,
+    dt: Annotated[float, typer.Option(help="Simulation step in s (1e-5 <= dt <= 0.002).")] = 1e-3,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress bar and no table.")] = False,
 ) -> None:
     """Simulate drive-offs and score them subjectively (objectivation model) and
