@@ -238,3 +238,33 @@ def test_external_resource_would_be_caught(browser, tmp_path):
         assert not all(i["ok"] for i in _images_ok(page))
     finally:
         ctx.close()
+
+
+def test_cycle_page_in_chromium(browser, tmp_path):
+    """driveoff-sim cycle's index.html: sections, the five figures load from data URIs,
+    nothing is fetched, and printed at A4 every table keeps its columns."""
+    from _clirun import run_sim
+
+    out = tmp_path / "cycle"
+    assert run_sim(["cycle", "urban", "--out", str(out)]) == 0
+    ctx, page, requests, blocked, errors = _open(browser, out / "index.html", tmp_path)
+    try:
+        ids = page.eval_on_selector_all("section[data-section]", "ss => ss.map(s => s.id)")
+        assert ids == ["summary", "energy", "driveoffs", "shifts", "figures", "files"]
+        imgs = _images_ok(page)
+        assert len(imgs) == 5 and all(i["ok"] for i in imgs), imgs
+        assert all(i["src"].startswith("data:image/png") for i in imgs)
+        assert all(i["shown"] > 200 for i in imgs), imgs
+        assert not blocked and all(u.startswith(("file://", "data:")) for u in requests)
+        assert not errors, errors
+        assert page.locator("table[data-table=key_figures] thead th").count() == 4
+        page.emulate_media(media="print")
+        page.set_viewport_size({"width": 794, "height": 1123})
+        over = page.evaluate(
+            """() => [...document.querySelectorAll('table')].filter(t =>
+                   t.getBoundingClientRect().right > document.documentElement.clientWidth + 1
+                   || t.parentElement.scrollWidth > t.parentElement.clientWidth + 1).length"""
+        )
+        assert over == 0
+    finally:
+        ctx.close()

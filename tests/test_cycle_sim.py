@@ -95,6 +95,42 @@ def test_cli_cycle_writes_outputs(tmp_path):
     assert (tr2.phase == cycle_sim.PH_ENGINE_OFF).any()
 
 
+def test_cli_cycle_page_shows_the_summary_numbers(tmp_path):
+    """index.html: the key-figure cells carry the exact summary values (data-v), the drive-off
+    table one row per drive-off, the figures embedded as PNG data URIs (no file fetched)."""
+    import json
+    import re
+
+    from driveoff_sim.cli import main
+
+    out = tmp_path / "c"
+    main(["cycle", "urban", "--start-stop", "--out", str(out)])
+    html = (out / "index.html").read_text(encoding="utf-8")
+    s = json.loads((out / "summary.json").read_text())
+    comp = s["comparison"]
+
+    def row(label):
+        m = re.search(re.escape(label) + r"</td>(.*?)</tr>", html, re.S)
+        assert m, label
+        return [float(v) for v in re.findall(r'data-v="([^"]+)"', m.group(1))]
+
+    assert row("fuel [g]") == pytest.approx(
+        [s["fuel_g"], comp["conventional"]["fuel_g"], comp["ecms"]["fuel_g"]], rel=1e-9
+    )
+    assert row("SOC end [%]")[0] == pytest.approx(s["soc_end_pct"], rel=1e-9)
+    assert row("engine off by start-stop [s]")[0] == pytest.approx(s["engine_off_s"], rel=1e-9)
+    table = html.split('data-table="driveoffs"')[1].split("</table>")[0]
+    assert table.count("<tr") - 1 == s["drive_offs"]
+    imgs = re.findall(r'<img src="([^"]{0,30})', html)
+    assert len(imgs) == 5 and all(i.startswith("data:image/png;base64,") for i in imgs)
+    assert "Start-stop" in html and "Reconstructed simulator maps" in html
+    assert "thesis" not in html.split('data-table="key_figures"')[1].split("</table>")[0].lower()
+    # the cycle's folder is its own: score would replace its index.html
+    from _clirun import run_sim
+
+    assert run_sim(["score", "--app", "20", "--em", "off", "--out", str(out)]) == 2
+
+
 def test_cli_cycle_bad_csv_exits_2(tmp_path):
     from driveoff_sim.cli import main
 

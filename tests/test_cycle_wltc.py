@@ -154,3 +154,27 @@ def test_clutch_heat_per_km_is_of_the_endurance_order(runs):
     assert ref / 3 < conv < 2 * ref
     # the EM lowers the lifetime heat (electric drive-offs, EM-supported shifts, EM drive)
     assert runs["a-ecms"].summary["clutch_heat_per_km_kJ"] < conv
+
+
+def test_cycle_page_constants_are_the_published_tables():
+    from driveoff_sim.cycle_report import THESIS_WLTC3B
+
+    t42 = PUBLISHED["table_4_2_velocity_error_wltc3b"]
+    t43 = PUBLISHED["table_4_3_soc_wltc3b"]
+    eff = PUBLISHED["section_4_5_4_mean_efficiency_wltc3b"]
+    a, e, c = (
+        THESIS_WLTC3B["hybrid, A-ECMS"],
+        THESIS_WLTC3B["hybrid, ECMS"],
+        THESIS_WLTC3B["conventional"],
+    )
+    assert a["dv_aca_mps"] == e["dv_aca_mps"] == t42["hev_mps"]
+    assert c["dv_aca_mps"] == t42["conventional_mps"]
+    assert (
+        a["soc_end_pct"] == t43["a_ecms"]["end_pct"] and e["soc_end_pct"] == t43["ecms"]["end_pct"]
+    )
+    assert a["soc_max_deviation_pct"] == t43["a_ecms"]["max_delta_pct"]
+    assert e["soc_max_deviation_pct"] == t43["ecms"]["max_delta_pct"]
+    assert (
+        a["ice_mean_efficiency_pct"] == eff["ice_pct"]
+        and a["em_mean_efficiency_pct"] == eff["em_pct"]
+    )

@@ -414,6 +414,7 @@ def clutch_life_cmd(
 #: so that a folder never mixes two runs).
 CYCLE_OUTPUTS = (
     "summary.json",
+    "index.html",
     "trace.csv",
     "shifts.csv",
     "driveoffs.csv",
@@ -441,7 +442,20 @@ def _staged(out_dir, owned: tuple[str, ...], owned_patterns: tuple[str, ...] = (
     from psychodrive._io import StagedOutputs
 
     keep = tuple(k for k in keep if k is not None)
-    return StagedOutputs(out_dir, owned, owned_patterns, last=("summary.json",), keep=keep)
+    return StagedOutputs(
+        out_dir, owned, owned_patterns, last=("index.html", "summary.json"), keep=keep
+    )
+
+
+def _vehicle_label(vehicle: str | None) -> str:
+    """How a page names the simulated vehicle."""
+    from pathlib import Path
+
+    return (
+        "shipped vehicle (mini_clubman_p25.toml)"
+        if vehicle is None
+        else f"vehicle {Path(vehicle).name}"
+    )
 
 
 def _cycle_vehicle(vehicle: str | None):
@@ -504,9 +518,10 @@ def cycle_cmd(
     from pathlib import Path
 
     from driveoff_sim import cycle_sim
+    from driveoff_sim.cycle_report import build_cycle_page
     from driveoff_sim.cycles import get_cycle
     from driveoff_sim.fuel import soc_neutral as shoot
-    from psychodrive._io import atomic_write_csv, atomic_write_json
+    from psychodrive._io import atomic_write_csv, atomic_write_json, atomic_write_text
 
     out_dir = Path(out)
     _check_out_dir(out_dir, CYCLE_OUTPUTS, inputs=(cycle, vehicle), command="driveoff-sim cycle")
@@ -568,7 +583,16 @@ def cycle_cmd(
         atomic_write_csv(stage / "trace.csv", main_res.trace)
         atomic_write_csv(stage / "shifts.csv", main_res.shifts)
         atomic_write_csv(stage / "driveoffs.csv", main_res.driveoffs)
-        cycle_sim.plot_cycle_figures(runs, stage, veh)
+        figs = cycle_sim.plot_cycle_figures(runs, stage, veh)
+        comparisons = list({id(r): r for r in runs.values() if r is not main_res}.values())
+        page = build_cycle_page(
+            main_res,
+            comparisons,
+            [(f.name, f.read_bytes()) for f in figs],
+            vehicle_label=_vehicle_label(vehicle),
+            notes=notes,
+        )
+        atomic_write_text(stage / "index.html", page)
         atomic_write_json(stage / "summary.json", summary)
     for n in notes:
         err_console.print(f"warning: {n}", highlight=False, soft_wrap=True)

@@ -26,6 +26,7 @@ import numpy as np
 from psychodrive.errors import InputError
 
 __all__ = [
+    "MAPS_NOTICE",
     "Vehicle",
     "DEFAULT_VEHICLE_FILE",
     "load_vehicle",
@@ -35,6 +36,14 @@ __all__ = [
     "PARAM_NAMES",
     "N_PARAMS",
 ]
+
+#: The notice every simulator page carries (scoring and cycle pages).
+MAPS_NOTICE = {
+    "title": "Reconstructed simulator maps",
+    "body": "The engine, motor, battery and drive-off-controller maps of the thesis are "
+    "confidential; the simulator uses documented reconstructions (see the vehicle file). "
+    "Dynamics and energies follow the thesis's trends, not its exact numbers.",
+}
 
 DEFAULT_VEHICLE_FILE = "mini_clubman_p25.toml"
 

@@ -1260,14 +1260,9 @@ def build_scores_report(
     sections.append(
         Section("files", "Files", "", [Block("html", Markup(f"<ul>{''.join(files)}</ul>"))])
     )
-    notices = [
-        {
-            "title": "Reconstructed simulator maps",
-            "body": "The engine, motor, battery and drive-off-controller maps of the thesis are confidential; the "
-            "simulator uses documented reconstructions (see the vehicle file). Dynamics and energies follow the "
-            "thesis's trends, not its exact numbers.",
-        }
-    ]
+    from driveoff_sim.params import MAPS_NOTICE
+
+    notices = [dict(MAPS_NOTICE)]
     if getattr(m, "synthetic_data", False):
         notices.insert(
             0,

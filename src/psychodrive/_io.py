@@ -391,7 +391,10 @@ def check_writable_folders(
 #: another command's outputs replaced them (driveoff-sim driveoff into a cycle folder
 #: rewrote the cycle's driveoffs.csv beside its summary.json).
 OUTPUT_SIGNATURES: dict[str, tuple[str, frozenset[str]]] = {
-    "driveoff-sim cycle": ("shifts.csv", frozenset({"driveoffs.csv", "summary.json"})),
+    "driveoff-sim cycle": (
+        "shifts.csv",
+        frozenset({"driveoffs.csv", "summary.json", "index.html"}),
+    ),
     "driveoff-sim driveoff": ("energy.csv", frozenset({"driveoffs.csv"})),
     "driveoff-sim score": ("scores.csv", frozenset({"index.html"})),
     "psychodrive analyze": ("results.json", frozenset({"index.html"})),

@@ -1,0 +1,414 @@
+"""The HTML page of a driving-cycle run (``driveoff-sim cycle`` → ``OUT/index.html``).
+
+One self-contained page (the study reports' template, :mod:`psychodrive.report`): the key
+figures of the requested run beside its comparison runs (and, for WLTC 3b, the thesis's
+values of Tables 4.2/4.3 and Section 4.5.4), the energy balance, the drive-offs and the
+upshifts per gear of the cycle, and Figs. 4.20–4.24 embedded.
+"""
+
+from __future__ import annotations
+
+import base64
+from collections.abc import Sequence
+from typing import Any
+
+import pandas as pd
+from markupsafe import Markup, escape
+
+__all__ = ["THESIS_WLTC3B", "build_cycle_page", "run_label"]
+
+#: The thesis's WLTC 3b results (Table 4.2 Δv_ACA, Table 4.3 SOC, Section 4.5.4 mean
+#: efficiencies), per run label of :func:`run_label`; ``tests`` check them against the
+#: published tables.
+THESIS_WLTC3B: dict[str, dict[str, float]] = {
+    "hybrid, A-ECMS": {
+        "dv_aca_mps": 0.04,
+        "soc_start_pct": 50.0,
+        "soc_end_pct": 50.02,
+        "soc_max_deviation_pct": 9.3,
+        "ice_mean_efficiency_pct": 31.6,
+        "em_mean_efficiency_pct": 86.5,
+    },
+    "hybrid, ECMS": {
+        "dv_aca_mps": 0.04,
+        "soc_start_pct": 50.0,
+        "soc_end_pct": 50.04,
+        "soc_max_deviation_pct": 11.0,
+    },
+    "conventional": {"dv_aca_mps": 0.29},
+}
+
+#: (summary key, row label, digits, scale) of the key-figure table.
+_ROWS: tuple[tuple[str, str, int, float], ...] = (
+    ("distance_m", "distance [km]", 3, 1e-3),
+    ("dv_aca_mps", "Δv_ACA [m/s]", 3, 1.0),
+    ("fuel_g", "fuel [g]", 1, 1.0),
+    ("fuel_l_per_100km", "fuel [l/100 km]", 2, 1.0),
+    ("soc_start_pct", "SOC start [%]", 2, 1.0),
+    ("soc_end_pct", "SOC end [%]", 2, 1.0),
+    ("soc_max_deviation_pct", "max SOC deviation [pp]", 1, 1.0),
+    ("soc_rms_deviation_pct", "RMS SOC deviation [pp]", 1, 1.0),
+    ("ice_mean_efficiency_pct", "ICE mean efficiency, positive torque [%]", 1, 1.0),
+    ("em_mean_efficiency_pct", "EM mean efficiency [%]", 1, 1.0),
+    ("shifts", "shifts", 0, 1.0),
+    ("clutch_heat_J", "clutch heat [kJ]", 1, 1e-3),
+    ("clutch_heat_per_km_kJ", "clutch heat per km [kJ/km]", 2, 1.0),
+    ("drive_offs", "drive-offs (from standstill)", 0, 1.0),
+    ("engine_off_s", "engine off by start-stop [s]", 0, 1.0),
+    ("shooting_iterations", "shooting runs", 0, 1.0),
+    ("compute_time_s", "compute time [s]", 2, 1.0),
+)
+
+_CAPTIONS = {
+    "ice_operating_points_conventional": (
+        "ICE operating points, conventional mode (Fig. 4.20)",
+        "Time the engine spends at each speed and torque (blue) on its efficiency map, with the "
+        "full-load curve; grey dots: overrun (drag torque). Idling with the clutch open and the "
+        "engine off are left out.",
+    ),
+    "ice_operating_points_hybrid": (
+        "ICE operating points, hybrid mode (Fig. 4.21)",
+        "As Fig. 4.20 for the hybrid run: load-point shifting by the EMS moves the engine towards "
+        "its efficient region.",
+    ),
+    "ice_distribution_hybrid_vs_conventional": (
+        "ICE operating-point distribution (Fig. 4.22)",
+        "Time at each engine torque and speed, hybrid against conventional.",
+    ),
+    "em_operating_points": (
+        "EM operating points (Fig. 4.23)",
+        "Time the motor spends at each speed and torque (driving above zero, generating below) "
+        "within its torque and power limits; zero torque is not shown.",
+    ),
+    "soc_ecms_vs_a_ecms": (
+        "State of charge (Fig. 4.24)",
+        "SOC over the cycle, adaptive against plain ECMS (the requested run alone with "
+        "--no-compare).",
+    ),
+}
+
+
+def run_label(summary: dict) -> str:
+    """``hybrid, A-ECMS`` / ``hybrid, ECMS`` / ``conventional`` of a run's summary."""
+    if summary.get("mode") == "conventional":
+        return "conventional"
+    return f"hybrid, {str(summary.get('strategy', '')).upper()}"
+
+
+def _fmt(x: Any, digits: int, scale: float) -> str:
+    try:
+        v = float(x) * scale
+    except (TypeError, ValueError):
+        return "—"
+    if v != v:  # NaN
+        return "—"
+    if round(v, digits) == 0.0:
+        v = 0.0  # no "-0.00"
+    return f"{v:,.{digits}f}".replace(",", " ") if digits else f"{round(v):d}"
+
+
+def _key_table(runs: Sequence[tuple[str, dict]], thesis: dict | None) -> Any:
+    from psychodrive.report import Cell, Column, Row, Table
+
+    cols = [Column("quantity", "")]
+    cols += [Column(f"run{i}", escape(label), "num") for i, (label, _) in enumerate(runs)]
+    rows = []
+    for key, name, digits, scale in _ROWS:
+        if key == "engine_off_s" and not any(s.get("start_stop") for _, s in runs):
+            continue
+        cells = [Cell(name)]
+        for label, s in runs:
+            text: Any = _fmt(s.get(key), digits, scale)
+            if key == "drive_offs" and key in s:
+                text = f"{int(s['drive_offs'])} ({int(s.get('drive_offs_from_standstill', 0))})"
+            ref = (thesis or {}).get(label, {}).get(key)
+            raw = s.get(key)
+            value = f"{float(raw):.10g}" if isinstance(raw, int | float) else None
+            if ref is not None:
+                text = Markup(f'{escape(text)} <span class="ref">({ref:g})</span>')
+            cells.append(Cell(text, value, "num"))
+        rows.append(Row(cells))
+    note = (
+        "Thesis values in brackets: Table 4.2 (Δv_ACA), Table 4.3 (SOC) and Section 4.5.4 "
+        "(mean efficiencies); the thesis reports no fuel consumption for WLTC 3b."
+        if thesis
+        else ""
+    )
+    return Table("key_figures", "Key figures of the runs", cols, rows, note)
+
+
+def _energy_table(energy: dict) -> Any:
+    from psychodrive.report import Cell, Column, Row, Table
+
+    names = {
+        "fuel_chemical_J": "fuel (chemical)",
+        "battery_chemical_J": "battery (chemical)",
+        "kinetic_energy_change_J": "kinetic energy change",
+        "grade_work_J": "grade work",
+        "engine_J": "engine loss",
+        "clutch_C1_J": "clutch C1",
+        "clutch_C2_J": "clutch C2",
+        "transmission_J": "transmission",
+        "motor_inverter_J": "motor and inverter",
+        "battery_J": "battery loss",
+        "friction_brake_J": "friction brake",
+        "rolling_J": "rolling resistance",
+        "aero_J": "aerodynamic drag",
+        "residual_J": "residual (in − out)",
+    }
+    total_in = abs(energy.get("fuel_chemical_J", 0.0)) + abs(energy.get("battery_chemical_J", 0.0))
+    rows = []
+    for key, label in names.items():
+        if key not in energy:
+            continue
+        v = float(energy[key])
+        share = 100.0 * v / total_in if total_in > 0 else float("nan")
+        rows.append(
+            Row(
+                [
+                    Cell(label),
+                    Cell(_fmt(v, 1, 1e-3), f"{v:.10g}", "num"),
+                    Cell(_fmt(share, 2, 1.0), None, "num"),
+                ],
+                "" if key not in ("fuel_chemical_J", "battery_chemical_J") else "source",
+            )
+        )
+    res = energy.get("energy_balance_residual_pct", float("nan"))
+    return Table(
+        "energy",
+        "Energy balance of the requested run",
+        [
+            Column("item", ""),
+            Column("kJ", "energy [kJ]", "num"),
+            Column("pct", "share of input [%]", "num"),
+        ],
+        rows,
+        f"E_fuel + E_battery = ΔE_kin + Σ losses + E_grade; relative residual {res:.2g} %.",
+    )
+
+
+def _driveoff_table(d: pd.DataFrame) -> Any:
+    from psychodrive.report import Cell, Column, Row, Table
+
+    cols = [
+        ("time_s", "start [s]", 1, 1.0),
+        ("app_pct", "APP [%]", 1, 1.0),
+        ("duration_s", "duration [s]", 2, 1.0),
+        ("velocity_after_mps", "speed after [m/s]", 2, 1.0),
+        ("heat_J", "clutch heat [kJ]", 2, 1e-3),
+        ("fuel_g", "fuel [g]", 2, 1.0),
+        ("electric_energy_J", "electric [kJ]", 2, 1e-3),
+    ]
+    rows = []
+    for _, r in d.iterrows():
+        cells = [Cell(_fmt(r[k], dg, sc), f"{float(r[k]):.10g}", "num") for k, _, dg, sc in cols]
+        flags = []
+        if int(r["pure_electric"]):
+            flags.append("pure electric")
+        elif int(r["em_support"]):
+            flags.append("EM support")
+        if not int(r["locked_up"]):
+            flags.append("not locked up")
+        if not int(r["from_standstill"]):
+            flags.append("while rolling")
+        cells.append(Cell(", ".join(flags) or "—"))
+        rows.append(Row(cells))
+    return Table(
+        "driveoffs",
+        "Drive-offs of the requested run",
+        [Column(k, h, "num") for k, h, _, _ in cols] + [Column("kind", "")],
+        rows,
+        "Every standstill-to-motion of the cycle (and a re-acceleration while rolling with the "
+        "clutch open); exact values in driveoffs.csv.",
+    )
+
+
+def _shift_table(sh: pd.DataFrame) -> Any:
+    from psychodrive.report import Cell, Column, Row, Table
+
+    up = sh[sh.to_gear > sh.from_gear]
+    rows = []
+    for g in range(1, 8):
+        into = up[up.to_gear == g]
+        down = sh[(sh.to_gear == g) & (sh.to_gear < sh.from_gear)]
+        if not len(into) and not len(down):
+            continue
+        phased = into[into.phased == 1]
+        rows.append(
+            Row(
+                [
+                    Cell(str(g), None, "num"),
+                    Cell("C1" if g % 2 else "C2"),
+                    Cell(str(len(into)), None, "num"),
+                    Cell(str(len(phased)), None, "num"),
+                    Cell(_fmt(into.heat_J.sum(), 2, 1e-3), None, "num"),
+                    Cell(
+                        _fmt(phased.heat_J.mean() if len(phased) else float("nan"), 0, 1.0),
+                        None,
+                        "num",
+                    ),
+                    Cell(str(len(down)), None, "num"),
+                    Cell(_fmt(down.heat_J.sum(), 2, 1e-3), None, "num"),
+                ]
+            )
+        )
+    return Table(
+        "shifts",
+        "Shifts per gear of the requested run",
+        [
+            Column("gear", "into gear", "num"),
+            Column("clutch", "clutch"),
+            Column("up", "upshifts", "num"),
+            Column("phased", "of them power-on", "num"),
+            Column("up_heat", "upshift heat [kJ]", "num"),
+            Column("mean", "mean power-on heat [J]", "num"),
+            Column("down", "downshifts", "num"),
+            Column("down_heat", "downshift heat [kJ]", "num"),
+        ],
+        rows,
+        "Power-on upshifts run the three phases of 5.2.2 (heat ∫T·Δω dt of the on-coming clutch); "
+        "the others are impulsive synchronisations (heat = the kinetic-energy loss). Engagements "
+        "from neutral count as upshifts into their gear.",
+    )
+
+
+def build_cycle_page(
+    main: Any,
+    comparisons: Sequence[Any],
+    figures: Sequence[tuple[str, bytes]],
+    *,
+    vehicle_label: str = "shipped vehicle (mini_clubman_p25.toml)",
+    notes: Sequence[str] = (),
+) -> str:
+    """The HTML text of a cycle run's page.
+
+    Parameters
+    ----------
+    main : CycleResult
+        The requested run (its trace, shifts, drive-offs and energy are shown).
+    comparisons : sequence of CycleResult
+        The comparison runs (key figures only).
+    figures : sequence of (str, bytes)
+        File name and PNG bytes of each figure written beside the page.
+    vehicle_label : str
+        Which vehicle was simulated (shown in the header).
+    notes : sequence of str
+        Warnings of the run (e.g. a comparison that is not SOC-neutral).
+
+    Returns
+    -------
+    str
+        A self-contained HTML document (figures embedded as data URIs).
+    """
+    from psychodrive import __version__
+    from psychodrive.report import Block, FigureBlock, Report, Section, _png_size, render_html
+
+    s = main.summary
+    runs = [(run_label(s), s)] + [(run_label(c.summary), c.summary) for c in comparisons]
+    thesis = THESIS_WLTC3B if s.get("cycle") == "wltc3b" else None
+    sections = [
+        Section(
+            "summary",
+            "Key figures",
+            "The requested run first, then the runs it is compared with (same cycle, vehicle and "
+            "steps; the other energy management and the other mode).",
+            [Block("table", _key_table(runs, thesis))],
+        ),
+        Section(
+            "energy",
+            "Energy balance",
+            "Where the fuel and battery energy of the requested run went.",
+            [Block("table", _energy_table(main.energy))],
+        ),
+    ]
+    if len(main.driveoffs):
+        sections.append(
+            Section(
+                "driveoffs",
+                "Drive-offs",
+                "Each drive-off of the cycle, simulated forward at 1 ms under the drive-off "
+                "controller.",
+                [Block("table", _driveoff_table(main.driveoffs))],
+            )
+        )
+    if len(main.shifts):
+        sections.append(
+            Section("shifts", "Shifts", "", [Block("table", _shift_table(main.shifts))])
+        )
+    fblocks = []
+    for k, (fname, png) in enumerate(figures, start=1):
+        stem = fname.rsplit(".", 1)[0]
+        title, caption = _CAPTIONS.get(stem, (stem.replace("_", " "), ""))
+        caption = f"{title}. {caption}" if caption else title
+        w, h = _png_size(png)
+        uri = "data:image/png;base64," + base64.b64encode(png).decode("ascii")
+        # rendered at 110 dpi; shown at 100 px per inch
+        fblocks.append(
+            Block(
+                "figure",
+                FigureBlock(
+                    stem,
+                    title,
+                    caption,
+                    k,
+                    uri,
+                    round(w * 100 / 110),
+                    round(h * 100 / 110),
+                    "",
+                    fname,
+                ),
+            )
+        )
+    if fblocks:
+        sections.append(
+            Section(
+                "figures",
+                "Operating points and SOC",
+                "Figs. 4.20–4.24 of the thesis for this run.",
+                fblocks,
+            )
+        )
+    files = [
+        f'<li><a href="{n}">{n}</a> — {d}</li>'
+        for n, d in (
+            ("summary.json", "every key figure, the energy balance and the comparison runs"),
+            ("trace.csv", "the time series of the requested run"),
+            ("shifts.csv", "every shift with its heat"),
+            ("driveoffs.csv", "every drive-off with its energy flows"),
+        )
+    ]
+    files += [f'<li><a href="{escape(n)}">{escape(n)}</a></li>' for n, _ in figures]
+    sections.append(
+        Section("files", "Files", "", [Block("html", Markup(f"<ul>{''.join(files)}</ul>"))])
+    )
+    from driveoff_sim.params import MAPS_NOTICE
+
+    notices = [dict(MAPS_NOTICE)]
+    if s.get("start_stop"):
+        notices.append(
+            {
+                "title": "Start-stop",
+                "body": f"The engine was off {s['engine_off_s']:.0f} s at standstill and restarted "
+                f"{int(s['engine_restarts'])} times ({s['restart_fuel_g']:.2f} g of fuel).",
+            }
+        )
+    for n in notes:
+        notices.append({"title": "Comparison", "body": n})
+    if s.get("dv_aca_mps", 0.0) > 0.5:
+        notices.append(
+            {
+                "title": "The car could not follow the cycle",
+                "body": f"Δv_ACA {s['dv_aca_mps']:.2f} m/s; compare v_des_mps and v_mps in trace.csv.",
+            }
+        )
+    duration = float(main.cycle.time_s[-1] - main.cycle.time_s[0])
+    report = Report(
+        title=f"Driving cycle {s.get('cycle')} — {run_label(s)}",
+        subtitle="The 48 V P2.5 mild hybrid on a driving cycle (hybrid forward/backward approach, thesis 4.4)",
+        meta=f"{s['distance_m'] / 1e3:.3f} km in {duration:.0f} s · {vehicle_label} · "
+        f"driveoff-sim {__version__}",
+        sections=sections,
+        notices=notices,
+        footer=Markup("Generated by <b>driveoff-sim cycle</b> ") + escape(__version__) + ".",
+    )
+    return render_html(report)
