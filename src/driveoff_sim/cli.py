@@ -513,7 +513,7 @@ def cycle_cmd(
     out: Annotated[str, typer.Option(help="Output folder.")] = "reports/cycle",
 ) -> None:
     """Drive a cycle with the hybrid forward/backward approach: OUT/summary.json, OUT/trace.csv,
-    OUT/shifts.csv, OUT/driveoffs.csv and the figures of Figs. 4.20-4.24."""
+    OUT/shifts.csv, OUT/driveoffs.csv, the figures of Figs. 4.20-4.24 and the page OUT/index.html."""
     from dataclasses import replace
     from pathlib import Path
 
