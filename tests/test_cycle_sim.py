@@ -929,13 +929,23 @@ def test_start_stop_saves_exactly_the_idle_fuel_less_the_restarts(wltc_start_sto
     per_restart = fuel.restart_energy_J(veh.ice.idle_speed_rpm * np.pi / 30, veh) / (
         fuel.RESTART_EFFICIENCY * veh.ice.fuel_lhv_J_per_g
     )
-    assert s["engine_restarts"] == s["drive_offs_from_standstill"] == 8
-    assert s["restart_fuel_g"] == pytest.approx(8 * per_restart, rel=1e-9)
+    # one restart per stop long enough to switch off for (START_STOP_MIN_OFF_S after the
+    # coarse step), the final stop excepted: WLTC 3b's 2 s stop at 530 s idles
+    w = cycles.wltc3b()
+    z = w.speed_mps <= 0.0
+    starts = np.flatnonzero(z & ~np.r_[False, z[:-1]])
+    ends = np.flatnonzero(z & ~np.r_[z[1:], False])
+    long_stops = [
+        w.time_s[e] - w.time_s[b]
+        for b, e in zip(starts, ends, strict=True)
+        if e < len(z) - 1 and w.time_s[e] - w.time_s[b] >= cycle_sim.START_STOP_MIN_OFF_S + 1.0
+    ]
+    assert s["engine_restarts"] == len(long_stops) == 7
+    assert s["restart_fuel_g"] == pytest.approx(7 * per_restart, rel=1e-9)
     assert 0.03 < per_restart < 0.2  # g: ~0.8 kJ at 30 %
     saved = off.summary["fuel_g"] - s["fuel_g"]
     assert saved == pytest.approx(idle.iloc[0] * s["engine_off_s"] - s["restart_fuel_g"], rel=1e-6)
     # engine-off time: most of the cycle's standstill (restart one coarse step early)
-    w = cycles.wltc3b()
     stand = float(np.sum(np.diff(w.time_s)[(w.speed_mps[:-1] == 0) & (w.speed_mps[1:] == 0)]))
     assert 0.85 * stand < s["engine_off_s"] < stand
     # the drive is unchanged
@@ -952,8 +962,16 @@ def test_start_stop_trace_and_energy_balance(wltc_start_stop, mode):
     assert len(eo) and (eo.engine_speed_rpm == 0).all() and (eo.fuel_rate_gps == 0).all()
     assert (eo.v_mps <= 0.01).all() and (eo.v_des_mps == 0).all()
     assert eo.dt_s.sum() == pytest.approx(r.summary["engine_off_s"], rel=1e-9)
-    # the restart fuel is logged with the step it happens in
-    assert (tr.fuel_rate_gps * tr.dt_s).sum() == pytest.approx(r.summary["fuel_g"], rel=0.002)
+    # the restart fuel is logged with the step it happens in: the trace misses the summary
+    # by exactly what it misses without start-stop (a restart left out of the trace, 0.06 g,
+    # fell within a relative tolerance; review finding)
+    base_tr = wltc_start_stop[mode, False].trace
+    gap = r.summary["fuel_g"] - (tr.fuel_rate_gps * tr.dt_s).sum()
+    base_gap = (
+        wltc_start_stop[mode, False].summary["fuel_g"]
+        - (base_tr.fuel_rate_gps * base_tr.dt_s).sum()
+    )
+    assert gap == pytest.approx(base_gap, abs=1e-4)
     assert abs(r.energy["energy_balance_residual_pct"]) < 1e-6
     base = wltc_start_stop[mode, False]
     assert r.summary["fuel_g"] < base.summary["fuel_g"] - 10.0
@@ -977,4 +995,35 @@ def test_start_stop_keeps_standstill_charging():
     chg = (tr.phase == cycle_sim.PH_CHARGE).to_numpy()
     spells = int(np.sum(chg[1:] & ~chg[:-1]) + chg[0])
     assert r.summary["engine_restarts"] == spells + r.summary["drive_offs_from_standstill"]
+    assert abs(r.energy["energy_balance_residual_pct"]) < 1e-6
+
+
+@pytest.mark.parametrize("dt_coarse", [0.25, 0.5, 1.0])
+def test_start_stop_never_costs_fuel_at_short_stops(dt_coarse):
+    """Ten 1 s stops: switching off for a step or two cost 0.22 g more than idling
+    (10 restarts at 0.06 g; review finding). The engine now stops only when the cycle stands
+    START_STOP_MIN_OFF_S after the step."""
+    t, v, tt = [0.0], [0.0], 0.0
+    for _ in range(10):
+        for a, b in ((tt + 1, 0.0), (tt + 5, 8.0), (tt + 15, 8.0), (tt + 19, 0.0), (tt + 20, 0.0)):
+            t.append(a)
+            v.append(b)
+        tt += 20
+    c = cycles.cycle_from_arrays("short", np.array(t), np.array(v))
+    base = cycle_sim.simulate(c, options=cycle_sim.CycleOptions(dt_coarse_s=dt_coarse))
+    ss = cycle_sim.simulate(
+        c, options=cycle_sim.CycleOptions(dt_coarse_s=dt_coarse, start_stop=True)
+    )
+    assert ss.summary["engine_restarts"] == 0
+    assert ss.summary["fuel_g"] <= base.summary["fuel_g"] + 1e-9
+
+
+def test_start_stop_a_creep_at_a_stop_does_not_restart_the_engine():
+    """On a -4 % grade the car creeps at up to 0.06 m/s while the cycle stands; every creep
+    restarted the engine (8 restarts for 2 stops; review finding)."""
+    t = np.arange(0, 81.0)
+    v = np.where(((t > 5) & (t < 20)) | ((t > 45) & (t < 60)), 5.0, 0.0)
+    c = cycles.Cycle("creep", t, v, np.full_like(t, -4.0), "test")
+    r = cycle_sim.simulate(c, options=cycle_sim.CycleOptions(start_stop=True))
+    assert r.summary["engine_restarts"] == r.summary["drive_offs_from_standstill"] == 2
     assert abs(r.energy["energy_balance_residual_pct"]) < 1e-6

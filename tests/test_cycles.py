@@ -111,8 +111,8 @@ def test_csv_round_trip_kmh_and_grade(tmp_path):
         ("time_s,speed_kmh\n0,0\n\n0,1\n", "row 4, column time_s: time must increase"),
         # a row with a field too many after the second row: pandas' "C error: Expected 2
         # fields in line 4, saw 3" (re-check finding)
-        ("time_s,speed_kmh\n0,0\n1,2\n2,3,4\n", "row 4: 3 fields, but the header names 2"),
-        ("time_s,speed_kmh\n0,0\n1,2,5\n2,3\n", "row 3: 3 fields, but the header names 2"),
+        ("time_s,speed_kmh\n0,0\n1,2\n2,3,4\n", "row 4: 3 fields, but the header .row 1. names 2"),
+        ("time_s,speed_kmh\n0,0\n1,2,5\n2,3\n", "row 3: 3 fields, but the header .row 1. names 2"),
         ("time_s,speed_kmh\n0,0\n1,nan\n", "row 3, column speed_kmh: expected a number, got 'nan'"),
         # a 100 kB cell is shown cut, not in full (re-check finding)
         (

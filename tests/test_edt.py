@@ -327,3 +327,16 @@ def test_a_huge_cell_is_shown_cut_in_the_error(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "column 'level_a' = '99999" in err and "… (140021 characters) is not a numeric" in err
     assert len(err) < 400
+
+
+def test_shown_cuts_values_once_and_writes_numbers_plainly():
+    """errors.shown repr'd a long non-string twice and showed np.float64(...) (review)."""
+    from psychodrive.errors import shown
+
+    assert shown("abc") == "'abc'"
+    assert shown("x" * 100) == "'" + "x" * 40 + "'… (100 characters)"
+    assert shown(["a"] * 30).startswith("['a', 'a'") and shown(["a"] * 30).endswith(
+        "(150 characters)"
+    )
+    assert shown(np.float64(1e300)) == "1e+300" and shown(3.5) == "3.5"
+    assert shown(10**50) == "1" + "0" * 39 + "… (51 characters)"

@@ -87,7 +87,9 @@ def test_a_cycle_row_with_an_extra_field_is_refused(tmp_path):
     """cycle_distance_m came out 0 with exit 0 (every column shifted by one)."""
     f = tmp_path / "c.csv"
     f.write_text("time_s,speed_kmh\n0,0.0,0\n1,5.0,0\n2,10.0,0\n")
-    with pytest.raises(InputError, match=r"row 2: 3 fields, but the header names 2 columns"):
+    with pytest.raises(
+        InputError, match=r"row 2: 3 fields, but the header \(row 1\) names 2 columns"
+    ):
         load_cycle_csv(f)
 
 

@@ -108,6 +108,15 @@ def test_analyze_with_a_file_in_place_of_figures_changes_nothing(study, tmp_path
     assert run_cli(["analyze", str(s1), "--out", str(out)]) == 2
     assert f"cannot replace {fig}: the file is read-only" in capsys.readouterr().err
     assert _digest(out) == before
+    # files analyze does not write are no reason to refuse: a read-only model file (the
+    # pipeline's fit writes it) or a user's read-only note beside the figures (review)
+    fig.chmod(0o644)
+    (out / "models").mkdir(exist_ok=True)
+    for q in (out / "models" / "objectivation.json", out / "figures" / "mine.txt"):
+        q.write_text("{}")
+        q.chmod(0o444)
+    assert run_cli(["analyze", str(s1), "--out", str(out)]) == 0
+    assert (out / "figures" / "mine.txt").read_text() == "{}"
 
 
 def test_staged_outputs_check_every_target_folder_before_moving(tmp_path, monkeypatch):
@@ -326,3 +335,37 @@ def test_read_only_outputs_are_not_replaced(study, tmp_path, capsys):
     assert exc.value.filename == str(out / "b.csv")
     assert (out / "b.csv").read_text() == "old b"
     assert sorted(p.name for p in out.iterdir()) == ["a.csv", "b.csv"]
+
+
+def test_plan_and_pipeline_refuse_read_only_outputs_before_writing(study, tmp_path, capsys):
+    """plan replaced power.csv and its figures, then failed on a read-only plan.json; the
+    pipeline rewrote summary.json and summary/ and then died with a PermissionError
+    traceback on a read-only index.html, and its fit step on a read-only model file
+    (review findings)."""
+    s1, _ = study
+    p = tmp_path / "p"
+    args = ["plan", str(s1), "--subjects", "10:20:10", "--sims", "20", "--out", str(p)]
+    assert run_cli(args) == 0
+    (p / "plan.json").chmod(0o444)
+    before = _digest(p)
+    assert run_cli(args) == 2
+    assert "plan.json: the file is read-only" in capsys.readouterr().err
+    assert _digest(p) == before
+
+    studies = tmp_path / "studies"
+    studies.mkdir()
+    shutil.copytree(STUDIES / "study3_engine_speed", studies / "study3_engine_speed")
+    r = tmp_path / "r"
+    pipe = ["pipeline", "--studies", str(studies), "--out", str(r), "--skip-scoring", "--quiet"]
+    assert run_cli(pipe) == 0
+    (r / "index.html").chmod(0o444)
+    model = r / "study3_engine_speed" / "models" / "objectivation.json"
+    model.chmod(0o444)
+    top = {k: v for k, v in _digest(r).items() if "/" not in k or k.startswith("summary/")}
+    capsys.readouterr()
+    assert run_cli(pipe) == 1
+    err = "".join(capsys.readouterr().err.split())  # rich wraps long lines
+    assert "Traceback" not in err and "PermissionError" not in err
+    assert "".join(f"cannot replace {r / 'index.html'}: the file is read-only".split()) in err
+    assert "".join(f"cannot replace {model}: the file is read-only".split()) in err
+    assert {k: v for k, v in _digest(r).items() if k in top} == top

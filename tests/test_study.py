@@ -301,3 +301,12 @@ def test_a_cell_stored_twice_is_refused_by_every_reader(tmp_path):
         match=r"rows 2, 9: subject 'S01', profile 1, criterion 'sportiness' is stored more than once",
     ):
         load_study(d).load_responses()
+
+
+def test_a_validation_link_to_the_study_itself_is_refused(tmp_path):
+    """validation = "s1alias" with s1alias -> s1 loaded, and the study validated its own
+    models on its own subjects (review finding)."""
+    d = _write(tmp_path, BASE.replace('validation = "study1_validation"', 'validation = "alias"'))
+    (tmp_path / "alias").symlink_to(d, target_is_directory=True)
+    with pytest.raises(StudyDefinitionError, match="is this study's own folder"):
+        load_study(d)

@@ -571,10 +571,11 @@ def cycle_cmd(
     summary = dict(main_res.summary)
     summary["energy"] = main_res.energy
     if compare:
+        keys = cycle_sim.SUMMARY_KEYS + (
+            ("engine_restarts", "engine_off_s", "restart_fuel_g") if start_stop else ()
+        )
         summary["comparison"] = {
-            k: {kk: r.summary[kk] for kk in cycle_sim.SUMMARY_KEYS}
-            for k, r in runs.items()
-            if r is not main_res
+            k: {kk: r.summary[kk] for kk in keys} for k, r in runs.items() if r is not main_res
         }
     if notes:
         summary["comparison_notes"] = notes
@@ -613,8 +614,9 @@ def cycle_cmd(
         highlight=False,
     )
     if start_stop:
+        n = s["engine_restarts"]
         console.print(
-            f"start-stop: engine off {s['engine_off_s']:.0f} s, {s['engine_restarts']} restarts "
+            f"start-stop: engine off {s['engine_off_s']:.1f} s, {n} restart{'' if n == 1 else 's'} "
             f"({s['restart_fuel_g']:.2f} g)",
             highlight=False,
         )

@@ -34,9 +34,11 @@ Phases and step sizes (multi-rate)
   Inside a cycle the pedal follows the backward model: the APP is the one whose desired
   ICE torque equals the ICE-equivalent of the wheel-torque request (a fixed APP can be
   given instead, as in the drive-off studies).
-* Start-stop (``CycleOptions.start_stop``, ours): while the car stands with the cycle the
-  engine is off (no standstill charging), restarted one coarse step before the cycle moves
-  at the restart fuel of :func:`_restart_fuel_g` (trace ``phase`` 5).
+* Start-stop (``CycleOptions.start_stop``, ours): the engine is switched off when the car
+  has stopped with the cycle and the cycle stands :data:`START_STOP_MIN_OFF_S` beyond the
+  step, stays off while the cycle stands (unless the battery needs standstill charging) and
+  is restarted one coarse step before the cycle moves, at the restart fuel of
+  :func:`_restart_fuel_g` (trace ``phase`` 5).
 * In the coarse phase the EMS may also drive purely electrically with both clutches open
   and the engine idling ("EM drive", above first-gear lock-up speed, 2 s dwell per mode).
 * **Upshift phase** (forward, 1 ms) for upshifts under traction: preparation
@@ -437,6 +439,10 @@ FORCE_LOCK_FRACTION = 0.97
 #: With the clutch open and the cycle decelerating under traction, a drive-off (creeping
 #: clutch) starts once the car is this far behind the cycle [m/s] (ours).
 LAG_RELAUNCH_MPS = 0.1
+#: Start-stop (ours): the engine is switched off at a stop only if the cycle stands at
+#: least this long after the coarse step it is switched off in [s] (a restart costs the
+#: idle fuel of ~0.7 s on the shipped map; 10 stops of 1 s cost 0.22 g more than idling).
+START_STOP_MIN_OFF_S = 2.0
 
 
 # ---------------------------------------------------------------- small physics helpers
@@ -464,6 +470,27 @@ def _resist(v: float, grade: float, p: np.ndarray, moving: bool) -> tuple[float,
     f_aero = 0.5 * p[P_RHO_AIR] * p[P_AREA] * p[P_CD] * v * v
     f_grade = m * G * sg
     return f_roll, f_aero, f_grade
+
+
+@nb.njit(cache=True)
+def _cycle_moves_at(ct: np.ndarray, cv: np.ndarray, t: float) -> float:
+    """First instant from ``t`` at which the cycle speed turns positive [s] (``t`` if it is
+    positive at ``t``; infinity if the cycle stands to its end). Linear interpolation: the
+    speed leaves zero at the last zero sample before a positive one."""
+    n = ct.shape[0]
+    k = np.searchsorted(ct, t, side="right") - 1
+    if k < 0:
+        k = 0
+    if k >= n - 1:
+        return math.inf if cv[n - 1] <= 0.0 else t
+    if cv[k] > 0.0 or cv[k + 1] > 0.0:
+        return t  # moving in this segment
+    j = k + 1
+    while j < n and cv[j] <= 0.0:
+        j += 1
+    if j >= n:
+        return math.inf
+    return ct[j - 1]
 
 
 @nb.njit(cache=True)
@@ -993,12 +1020,19 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
                 # the engine turns the motor through C2 and the gear mesh of the motor
                 t_ice = -t_em * p[P_I_EM] / p[P_ETA_DCT]
             if f_restart > 0.0 and not charging:
-                # start-stop: off while the car stands and the cycle stands through the
-                # next step's drive-off check, so that it restarts one step ahead
-                v_des_2, _ = _cycle_at(ct, cv, cg, S[S_T] + 2.0 * h)
-                engine_off = (
-                    v <= STANDSTILL_MPS and v_des <= 0.0 and v_des_next <= 0.0 and v_des_2 <= 0.0
-                )
+                # start-stop: off while the cycle stands through the next step's drive-off
+                # check, so that it restarts one step ahead; switched off only when the car
+                # has stopped and the cycle stands long enough for the stop to save fuel
+                left = _cycle_moves_at(ct, cv, S[S_T]) - S[S_T]
+                if S[S_WE] > 0.0:
+                    engine_off = (
+                        v <= STANDSTILL_MPS
+                        and v_des <= 0.0
+                        and left >= 2.0 * h
+                        and left - h >= START_STOP_MIN_OFF_S
+                    )
+                else:  # once off, a creep while the cycle stands does not restart it
+                    engine_off = v_des <= 0.0 and left >= 2.0 * h
             if engine_off:
                 if S[S_WE] > 0.0:
                     _engine_stop(S, A, p)
@@ -1781,9 +1815,10 @@ class CycleOptions:
         EMS keeps the vehicle file's ``[controller] em_candidates`` (17), as the drive-off
         simulator does, so that a cycle's drive-offs are those of ``driveoff``.
     start_stop : bool
-        Switch the engine off while the car stands with the cycle (clutches open, no
-        standstill charging) and restart it one coarse step before the cycle moves, at the
-        fuel of :func:`_restart_fuel_g`; ``False``: the engine idles at stops.
+        Switch the engine off at stops of the cycle that last :data:`START_STOP_MIN_OFF_S`
+        beyond the step (standstill charging keeps it running) and restart it one coarse
+        step before the cycle moves, at the fuel of :func:`_restart_fuel_g`; ``False``: the
+        engine idles at stops.
     """
 
     mode: str = "hybrid"
@@ -2141,10 +2176,9 @@ def _restart_fuel_g(vehicle: Vehicle) -> float:
     :data:`driveoff_sim.fuel.RESTART_ACCEL_RAD_S2` (thesis 5.1.2), kinetic energy plus drag
     work, at :data:`driveoff_sim.fuel.RESTART_EFFICIENCY` (the credit of
     ``fuel-improvement --start-stop`` uses the same)."""
-    from driveoff_sim.fuel import RESTART_EFFICIENCY, restart_energy_J
+    from driveoff_sim.fuel import restart_fuel_g
 
-    w_idle = vehicle.ice.idle_speed_rpm * RPM
-    return restart_energy_J(w_idle, vehicle) / (RESTART_EFFICIENCY * vehicle.ice.fuel_lhv_J_per_g)
+    return restart_fuel_g(vehicle.ice.idle_speed_rpm * RPM, vehicle)
 
 
 def _room(buf: np.ndarray, used: int, need: int) -> np.ndarray:

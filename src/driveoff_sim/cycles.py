@@ -11,10 +11,7 @@ fuel-improvement study (thesis 5.1.2, Fig. 5.6) is defined by :data:`URBAN_SLICE
 
 from __future__ import annotations
 
-import csv
-import io
 import math
-import warnings
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -22,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from psychodrive._read import read_utf8_text
+from psychodrive._read import read_csv_table
 from psychodrive.errors import InputError
 from psychodrive.errors import shown as shown_value
 
@@ -249,58 +246,14 @@ def load_cycle_csv(path: str | Path) -> Cycle:
         raise InputError(f"{path}: is a folder; expected a cycle CSV file")
     if not path.is_file():
         raise InputError(f"{path}: cycle file not found")
-    # read once: pandas parses the text, the csv module sees the header unmangled
-    # (pandas renames a repeated column to "name.1")
-    text = read_utf8_text(path, f"{path}", "cycle file", "save the cycle as UTF-8 CSV")
-    # blank lines above the header: skipped, but counted for the line numbers
-    lead = 0
-    body = text.lstrip("\ufeff")
-    while True:
-        nl = body.find("\n")
-        if nl < 0 or body[:nl].strip():
-            break
-        body = body[nl + 1 :]
-        lead += 1
-    text = body
-    try:
-        rows = list(csv.reader(io.StringIO(text, newline="")))
-    except csv.Error as exc:
-        raise InputError(f"{path}: not a readable CSV file ({exc})") from None
-    header = [h.strip() for h in (rows[0] if rows else [])]
-    dupes = sorted({h for h in header if header.count(h) > 1})
-    if dupes:
-        raise InputError(f"{path}: row {1 + lead}: duplicate column(s) {', '.join(dupes)}")
-    if len(header) == 1 and ";" in header[0]:
-        raise InputError(
-            f"{path}: one column {header[0]!r}; the file looks ';'-separated, expected a "
-            "comma-separated CSV"
-        )
-    for i, r in enumerate(rows[1:]):
-        # a row with a field more than the header shifted every column by one (pandas
-        # took the first as the index): cycle_distance_m came out 0
-        if any(f.strip() for f in r) and len(r) != len(header):
-            raise InputError(
-                f"{path}: row {i + 2 + lead}: {len(r)} fields, but the header names "
-                f"{len(header)} columns"
-            )
-    try:
-        with warnings.catch_warnings():  # ragged rows were refused above
-            warnings.simplefilter("ignore", pd.errors.ParserWarning)
-            df = pd.read_csv(
-                io.StringIO(text),
-                dtype=str,
-                keep_default_na=False,
-                skip_blank_lines=False,
-                index_col=False,
-            )
-    except (pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
-        msg = " ".join(str(exc).split())
-        raise InputError(f"{path}: not a readable CSV file ({msg})") from None
-    cols = [c.strip() for c in df.columns]
-    df.columns = cols
-    # blank lines are skipped, but rows keep their line numbers (header = row 1)
+    # the checked reader: ragged rows, repeated or ';'-separated headers, encodings, huge
+    # cells are named with their file line; cells stay text so that errors quote them
+    df = read_csv_table(path, "cycle file", dtype=str, keep_default_na=False)
+    cols = list(df.columns)
+    lines_all = np.asarray(df.attrs.get("lines", range(2, 2 + len(df))), dtype=int)
+    # rows of empty fields (",,") are skipped, the others keep their file line
     keep = ~(df.apply(lambda c: c.str.strip()).eq("").all(axis=1)).to_numpy()
-    lines = np.arange(2 + lead, 2 + lead + len(df))[keep]
+    lines = lines_all[keep]
     df = df[keep].reset_index(drop=True)
     if "time_s" not in cols:
         raise InputError(

@@ -62,6 +62,7 @@ __all__ = [
     "FuelImprovement",
     "plot_fuel_improvement",
     "restart_energy_J",
+    "restart_fuel_g",
     "speed_aligned_time",
 ]
 
@@ -315,6 +316,13 @@ def restart_energy_J(
     return 0.5 * j * w_sync_rad_s**2 + work_drag
 
 
+def restart_fuel_g(w_sync_rad_s: float, vehicle: Vehicle) -> float:
+    """Fuel of one engine restart to ``w_sync`` [g]: :func:`restart_energy_J` supplied at
+    :data:`RESTART_EFFICIENCY` (the start-stop credit here and ``cycle --start-stop``)."""
+    e = restart_energy_J(w_sync_rad_s, vehicle)
+    return e / (RESTART_EFFICIENCY * vehicle.ice.fuel_lhv_J_per_g)
+
+
 def _driveoff(app: float, em: bool, vehicle: Vehicle):
     from driveoff_sim.experiments import simulate_driveoff
 
@@ -468,9 +476,7 @@ def fuel_improvement(
             from driveoff_sim import kernel as K
 
             w_sync = float(do1.state[K.X_WE])
-            e_restart = restart_energy_J(w_sync, veh)
-            restart_fuel = e_restart / (RESTART_EFFICIENCY * veh.ice.fuel_lhv_J_per_g)
-            credit = f_do1 - restart_fuel
+            credit = f_do1 - restart_fuel_g(w_sync, veh)
         rows.append(
             {
                 "app_pct": app,

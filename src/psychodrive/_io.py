@@ -358,14 +358,10 @@ def sha256_file(path: str | os.PathLike[str]) -> str:
 
 
 def check_writable_folders(
-    out_dir: str | os.PathLike[str],
-    subfolders: tuple[str, ...] = (),
-    files: tuple[str, ...] = (),
+    out_dir: str | os.PathLike[str], subfolders: tuple[str, ...] = ()
 ) -> None:
     """Fail before the first write if ``out_dir`` or one of its ``subfolders`` that exists
-    is a file or cannot be written (a failed write half-way left a folder of two runs), or
-    if one of the named ``files`` or a file in the ``subfolders`` (the command's own) is
-    read-only (:func:`read_only_file`).
+    is a file or cannot be written (a failed write half-way left a folder of two runs).
 
     Raises
     ------
@@ -381,9 +377,6 @@ def check_writable_folders(
                 raise InputError(f"cannot write into {q}: it is a file, expected a folder")
             if not os.access(q, os.W_OK | os.X_OK):
                 raise InputError(f"cannot write into {q}: permission denied")
-    own = [base / f for f in files]
-    own += [f for s in subfolders if (base / s).is_dir() for f in sorted((base / s).rglob("*"))]
-    check_replaceable(own)
 
 
 #: Output folders of the commands that share file names: command → (a file only that

@@ -74,6 +74,7 @@ def read_csv_table(
     Returns
     -------
     pandas.DataFrame
+        With ``attrs["lines"]``: the file line of each data row.
 
     Raises
     ------
@@ -126,4 +127,8 @@ def read_csv_table(
     except (pd.errors.ParserError, pd.errors.EmptyDataError, ValueError) as exc:
         raise InputError(f"{p}: cannot be read as CSV ({' '.join(str(exc).split())})") from None
     df.columns = [str(c).strip() for c in df.columns]
+    if len(df) == len(lines) - 1:
+        # the file line of every data row (header = row 1, blank lines counted), for
+        # messages that name a row
+        df.attrs["lines"] = [line for line, _ in lines[1:]]
     return df

@@ -20,7 +20,14 @@ from typing import Any
 import pandas as pd
 
 from psychodrive import __version__
-from psychodrive._io import atomic_write_csv, atomic_write_text, csv_text, json_text, sha256_file
+from psychodrive._io import (
+    atomic_write_csv,
+    atomic_write_text,
+    csv_text,
+    json_text,
+    read_only_file,
+    sha256_file,
+)
 from psychodrive.edt import EDT_COLUMNS, edt_table
 from psychodrive.errors import InputError
 from psychodrive.stats import (
@@ -318,7 +325,12 @@ def run_analyze(
     AnalysisResult
         Including any tables added by the hooks below.
     """
-    from psychodrive._io import check_foreign_outputs, check_out_folder, check_writable_folders
+    from psychodrive._io import (
+        check_foreign_outputs,
+        check_out_folder,
+        check_replaceable,
+        check_writable_folders,
+    )
     from psychodrive.study import load_study
 
     study = load_study(study_dir)
@@ -327,7 +339,7 @@ def run_analyze(
     check_foreign_outputs(out, "psychodrive analyze")
     # a figures/ that is a file (or read-only) failed after tables/ and results.json had
     # been replaced: every folder is checked before any work
-    check_writable_folders(out, ("tables", "figures", "models"), ("results.json", "index.html"))
+    check_writable_folders(out, ("tables", "figures"))
     result = analyze_study(study)
 
     # --- hooks: other modules add to the result here, before anything is written ---
@@ -358,6 +370,9 @@ def run_analyze(
         | {"results.json", "index.html"}
     )
     previous = _recorded_outputs(out)
+    # a read-only output is refused before the first write (only the files written here
+    # count: a read-only model file or a user's file beside them is not replaced)
+    check_replaceable([out / o for o in outputs])
     result = dataclasses.replace(result, metadata={**result.metadata, "outputs": outputs})
     write_analysis(result, out)
     for name, table in report_tables.items():
@@ -391,5 +406,10 @@ def _prune_stale(out: Path, previous: list[str], current: set[str]) -> None:
         if rel in current or len(parts) != 2 or parts[0] not in ("tables", "figures"):
             continue
         q = out / rel
-        if q.is_file() and not q.is_symlink() and not q.parent.is_symlink():
+        if (
+            q.is_file()
+            and not q.is_symlink()
+            and not q.parent.is_symlink()
+            and read_only_file(q) is None  # a read-only file is kept, as by StagedOutputs
+        ):
             q.unlink()

@@ -24,9 +24,17 @@ class StudyDefinitionError(PsychodriveError):
 
 
 def shown(value: object, n: int = 40) -> str:
-    """``repr(value)`` for a message, cut to about ``n`` characters (a 140 kB cell was
-    echoed in full): ``'xxxx…' (140000 characters)``."""
-    text = value if isinstance(value, str) else repr(value)
-    if len(text) <= n:
-        return repr(value)
-    return f"{text[:n]!r}… ({len(text)} characters)"
+    """A value for a message, cut to about ``n`` characters (a 140 kB cell was echoed in
+    full): strings quoted (``'xxxx'… (140000 characters)``), numbers and other values as
+    written (numpy scalars as plain numbers)."""
+    if hasattr(value, "item") and not isinstance(value, str):
+        try:
+            value = value.item()  # np.float64(1e+300) -> 1e+300
+        except (TypeError, ValueError):
+            pass
+    if isinstance(value, str):
+        if len(value) <= n:
+            return repr(value)
+        return f"{value[:n]!r}… ({len(value)} characters)"
+    text = repr(value)
+    return text if len(text) <= n else f"{text[:n]}… ({len(text)} characters)"

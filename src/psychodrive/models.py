@@ -681,6 +681,9 @@ def save_model(model: ModelSet, path: str | os.PathLike[str]) -> Path:
     The document is validated with the loader before writing, so a file written
     here always loads.
     """
+    from psychodrive._io import check_replaceable
+
     doc = model_to_dict(model)
     model_from_dict(json.loads(json_text(doc)), where=str(path))
+    check_replaceable([path])  # a clear refusal, not a PermissionError traceback
     return atomic_write_json(path, doc)

@@ -482,9 +482,18 @@ def _summary_tables(res: PipelineResult) -> dict[str, pd.DataFrame]:
 
 
 def _write_summary(res: PipelineResult, out: Path) -> Path:
+    from psychodrive._io import check_replaceable
     from psychodrive.report import write_report
 
     tables = _summary_tables(res)
+    rep = _index_report(res, out, tables)
+    # a read-only index.html failed (a traceback) after summary.json and summary/ had been
+    # replaced: every file of the summary is checked first
+    check_replaceable(
+        [out / "summary" / f"{n}.csv" for n in tables]
+        + [out / "summary.json", out / "index.html"]
+        + [out / "figures" / f"{f.name}.{e}" for f in rep.figures for e in ("svg", "png")]
+    )
     for name, df in tables.items():
         atomic_write_csv(out / "summary" / f"{name}.csv", df)
     summary = {
@@ -522,7 +531,6 @@ def _write_summary(res: PipelineResult, out: Path) -> Path:
         "tables": sorted(f"summary/{n}.csv" for n in tables),
     }
     atomic_write_json(out / "summary.json", summary)
-    rep = _index_report(res, out, tables)
     return write_report(rep, out)
 
 

@@ -913,13 +913,20 @@ def write_plan(
     dict
         Name -> written path.
     """
-    from psychodrive._io import atomic_write_csv, atomic_write_json, atomic_write_text
+    from psychodrive._io import (
+        atomic_write_csv,
+        atomic_write_json,
+        atomic_write_text,
+        check_replaceable,
+    )
     from psychodrive.synth import spec_to_toml
 
     out = Path(out_dir)
     paths = {"power.csv": out / "power.csv", "power.png": out / "power.png"}
     paths["effects.toml"] = out / "effects.toml"
     paths["plan.json"] = out / "plan.json"
+    # a read-only plan.json failed after power.csv and the figures had been replaced
+    check_replaceable([*paths.values(), out / "edt.png"])
     atomic_write_csv(paths["power.csv"], result.power)
     power_figure(
         result.power,

@@ -481,7 +481,11 @@ def load_study(path: str | Path) -> Study:
             f"{validation!r} is not a folder name (the validation study is a sibling folder "
             "of this study, named without a path)",
         )
-    if validation is not None and validation == file.resolve().parent.name:
+    own = file.resolve().parent
+    sibling = own.parent / validation if validation is not None else None
+    if sibling is not None and (
+        validation == own.name or (sibling.exists() and sibling.resolve() == own)
+    ):  # by name or through a link to this folder (review finding)
         raise ctx.fail(
             "study.validation",
             f"{validation!r} is this study's own folder (a validation study is another study, "
