@@ -241,7 +241,7 @@ def test_external_resource_would_be_caught(browser, tmp_path):
 
 
 def test_cycle_page_in_chromium(browser, tmp_path):
-    """driveoff-sim cycle's index.html: sections, the five figures load from data URIs,
+    """driveoff-sim cycle's index.html: sections, the six figures load from data URIs,
     nothing is fetched, and printed at A4 every table keeps its columns."""
     from _clirun import run_sim
 
@@ -252,7 +252,7 @@ def test_cycle_page_in_chromium(browser, tmp_path):
         ids = page.eval_on_selector_all("section[data-section]", "ss => ss.map(s => s.id)")
         assert ids == ["summary", "energy", "driveoffs", "shifts", "figures", "files"]
         imgs = _images_ok(page)
-        assert len(imgs) == 5 and all(i["ok"] for i in imgs), imgs
+        assert len(imgs) == 6 and all(i["ok"] for i in imgs), imgs
         assert all(i["src"].startswith("data:image/png") for i in imgs)
         assert all(i["shown"] > 200 for i in imgs), imgs
         assert not blocked and all(u.startswith(("file://", "data:")) for u in requests)

@@ -122,7 +122,7 @@ def test_cli_cycle_page_shows_the_summary_numbers(tmp_path):
     table = html.split('data-table="driveoffs"')[1].split("</table>")[0]
     assert table.count("<tr") - 1 == s["drive_offs"]
     imgs = re.findall(r'<img src="([^"]{0,30})', html)
-    assert len(imgs) == 5 and all(i.startswith("data:image/png;base64,") for i in imgs)
+    assert len(imgs) == 6 and all(i.startswith("data:image/png;base64,") for i in imgs)
     assert "Start-stop" in html and "Reconstructed simulator maps" in html
     assert "thesis" not in html.split('data-table="key_figures"')[1].split("</table>")[0].lower()
     # the cycle's folder is its own: score would replace its index.html

@@ -423,6 +423,7 @@ CYCLE_OUTPUTS = (
     "ice_distribution_hybrid_vs_conventional.png",
     "em_operating_points.png",
     "soc_ecms_vs_a_ecms.png",
+    "speed_and_gear.png",
 )
 
 

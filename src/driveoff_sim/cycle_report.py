@@ -80,6 +80,12 @@ _CAPTIONS = {
         "Time the motor spends at each speed and torque (driving above zero, generating below) "
         "within its torque and power limits; zero torque is not shown.",
     ),
+    "speed_and_gear": (
+        "Cycle following",
+        "Desired (cycle) and simulated speed of the requested run, and its gear (0: the "
+        "clutch open at standstill or below first-gear speed; in electric driving with the "
+        "engine decoupled, the gear of the shift logic).",
+    ),
     "soc_ecms_vs_a_ecms": (
         "State of charge (Fig. 4.24)",
         "SOC over the cycle, adaptive against plain ECMS (the requested run alone with "
@@ -364,7 +370,7 @@ def build_cycle_page(
             Section(
                 "figures",
                 "Operating points and SOC",
-                "Figs. 4.20–4.24 of the thesis for this run.",
+                "Figs. 4.20–4.24 of the thesis for this run, and how closely it follows the cycle.",
                 fblocks,
             )
         )

@@ -2303,7 +2303,8 @@ def _ice_efficiency_grid(vehicle: Vehicle):
 
 
 def plot_cycle_figures(results: dict, out_dir, vehicle: Vehicle | None = None) -> list:
-    """Operating-point figures (Figs. 4.20–4.23) and the SOC plot (Fig. 4.24).
+    """Operating-point figures (Figs. 4.20–4.23), the SOC plot (Fig. 4.24) and the
+    requested run's cycle following (``speed_and_gear.png``; the first run of ``results``).
 
     Parameters
     ----------
@@ -2423,6 +2424,23 @@ def plot_cycle_figures(results: dict, out_dir, vehicle: Vehicle | None = None) -
         ax.set_ylabel("EM torque [N·m]")
         ax.set_title("EM operating points, hybrid mode (Fig. 4.23; zero torque not shown)")
         save(fig, "em_operating_points.png")
+    # the requested run's cycle following: desired and simulated speed, gear and phase
+    main = next(iter(results.values()))
+    tr = main.trace
+    fig, ax = plt.subplots(2, 1, figsize=(11, 5.5), sharex=True, height_ratios=(2, 1))
+    ax[0].plot(tr.time_s, tr.v_des_mps * 3.6, color="0.55", lw=2.2, label="cycle")
+    ax[0].plot(tr.time_s, tr.v_mps * 3.6, color="C3", lw=0.9, label="simulated")
+    ax[0].set_ylabel("speed [km/h]")
+    ax[0].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+    ax[0].set_title(
+        f"{main.cycle.name}: cycle following ({main.summary['mode']}, "
+        f"Δv_ACA {main.summary['dv_aca_mps']:.3f} m/s)"
+    )
+    ax[1].step(tr.time_s, tr.gear, where="post", color="C0", lw=0.9)
+    ax[1].set_yticks(range(0, 8))
+    ax[1].set_ylabel("gear (0 open)")
+    ax[1].set_xlabel("time [s]")
+    save(fig, "speed_and_gear.png")
     soc_runs = [(k, results[k]) for k in ("a-ecms", "ecms") if k in results]
     if not soc_runs:  # conventional only: the (flat) SOC of that run
         soc_runs = list(results.items())[:1]
