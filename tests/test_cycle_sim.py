@@ -423,7 +423,9 @@ def test_cli_cycle_writes_all_or_nothing_and_drops_stale_outputs(tmp_path):
     # a second run without comparison: the first run's comparison figures must not linger
     main(["cycle", "urban", "--mode", "conventional", "--no-compare", "--out", str(out)])
     assert not (out / "ice_operating_points_hybrid.png").exists()
-    assert (out / "soc_ecms_vs_a_ecms.png").is_file()  # the conventional run's own SOC plot
+    # a conventional run alone draws no SOC figure (a flat line titled "ECMS vs A-ECMS"
+    # misled; UX audit): the first run's is removed too
+    assert not (out / "soc_ecms_vs_a_ecms.png").exists()
 
     def digest():
         return {
@@ -1027,3 +1029,63 @@ def test_start_stop_a_creep_at_a_stop_does_not_restart_the_engine():
     r = cycle_sim.simulate(c, options=cycle_sim.CycleOptions(start_stop=True))
     assert r.summary["engine_restarts"] == r.summary["drive_offs_from_standstill"] == 2
     assert abs(r.energy["energy_balance_residual_pct"]) < 1e-6
+
+
+def test_cycle_page_wltc_phases_modes_and_settings(tmp_path):
+    """The WLTC 3b page splits the fuel by phase (the phase distances are the cycle's own,
+    data README: 3.095 / 4.756 / 7.162 / 8.254 km), gives the time per operating mode (adding
+    up to the cycle) and the run's settings (UX audit: missing for a calibration engineer)."""
+    import json
+    import re
+
+    from driveoff_sim.cli import main
+
+    out = tmp_path / "w"
+    main(["cycle", "wltc3b", "--no-compare", "--out", str(out)])
+    html = (out / "index.html").read_text(encoding="utf-8")
+    s = json.loads((out / "summary.json").read_text())
+    phases = html.split('data-table="phases"')[1].split("</table>")[0]
+    vals = [float(v) for v in re.findall(r'data-v="([^"]+)"', phases)]
+    dist, fuel = vals[0::2], vals[1::2]
+    assert np.allclose(np.array(dist) / 1e3, [3.095, 4.756, 7.162, 8.254], rtol=0.01)
+    assert sum(fuel) == pytest.approx(s["fuel_g"], rel=0.002)
+    assert sum(s["time_in_mode_s"].values()) == pytest.approx(1800.0, abs=0.6)
+    modes = html.split('data-table="modes"')[1].split("</table>")[0]
+    assert sum(float(v) for v in re.findall(r'data-v="([^"]+)"', modes)) == pytest.approx(
+        1800.0, abs=0.6
+    )
+    settings = html.split('data-table="settings"')[1].split("</table>")[0]
+    assert "0.5 s" in settings and "0.001 s" in settings and "A-ECMS" in settings
+    assert "The requested run (no comparison runs" in html
+
+
+def test_a_short_lag_and_an_engine_overspeed_are_flagged(tmp_path, capsys):
+    """A 50 -> 120 km/h step in 3 s inside a long cruise left the car 12.7 m/s behind for
+    18 s with a Δv_ACA of 0.08 m/s: no warning; 0 -> 120 km/h in 3 s ran the engine at
+    8188 rpm, beyond its 7500 rpm, silently (UX audit)."""
+    import json
+
+    from driveoff_sim.cli import main
+
+    t = np.arange(0.0, 1021.0)
+    v = np.interp(t, [0.0, 5, 25, 500, 503, 1020], [0.0, 0, 50, 50, 120, 120])
+    f = tmp_path / "spike.csv"
+    f.write_text("time_s,speed_kmh\n" + "\n".join(f"{a},{b}" for a, b in zip(t, v, strict=True)))
+    main(["cycle", str(f), "--no-compare", "--out", str(tmp_path / "s")])
+    s = json.loads((tmp_path / "s" / "summary.json").read_text())
+    assert s["dv_aca_mps"] < 0.5 and s["time_outside_2kmh_s"] > 5.0
+    assert s["max_speed_error_mps"] > 5.0
+    err = " ".join(capsys.readouterr().err.split())
+    assert "could not follow the cycle" in err and "outside ±2 km/h" in err
+    html = (tmp_path / "s" / "index.html").read_text(encoding="utf-8")
+    assert "The car could not follow the cycle" in html
+    g = tmp_path / "fast.csv"
+    g.write_text("time_s,speed_kmh\n0,0\n1,0\n4,120\n10,120\n20,120\n30,120\n")
+    main(["cycle", str(g), "--mode", "conventional", "--no-compare", "--out", str(tmp_path / "f")])
+    s = json.loads((tmp_path / "f" / "summary.json").read_text())
+    assert s["max_engine_speed_rpm"] > s["engine_max_speed_rpm"] == 7500.0
+    assert s["engine_overspeed_s"] > 0.0
+    assert "above its 7500 rpm limit" in " ".join(capsys.readouterr().err.split())
+    assert "Engine overspeed" in (tmp_path / "f" / "index.html").read_text(encoding="utf-8")
+    # a conventional run alone has no SOC figure and no SOC numbers on its page
+    assert not (tmp_path / "f" / "soc_ecms_vs_a_ecms.png").exists()

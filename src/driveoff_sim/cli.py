@@ -557,8 +557,13 @@ def cycle_cmd(
         except PsychodriveError as exc:
             if not soc_neutral:
                 raise
-            notes.append(f"comparison '{label}' is not SOC-neutral: {exc}")
-            return cycle_sim.simulate(cyc, veh, o)
+            plain = cycle_sim.simulate(cyc, veh, o)
+            ps = plain.summary
+            notes.append(
+                f"comparison '{label}' is not SOC-neutral: {exc}; shown instead is its plain run "
+                f"(λ0 = {ps['lambda0']:g}, SOC {ps['soc_start_pct']:.2f} → {ps['soc_end_pct']:.2f} %)"
+            )
+            return plain
 
     with console.status(f"simulating {cyc.name} ({mode}, {strategy})"):
         main_res = run(opt)
@@ -572,8 +577,11 @@ def cycle_cmd(
     summary = dict(main_res.summary)
     summary["energy"] = main_res.energy
     if compare:
-        keys = cycle_sim.SUMMARY_KEYS + (
-            ("engine_restarts", "engine_off_s", "restart_fuel_g") if start_stop else ()
+        # every number the page shows of a comparison run is in the summary too
+        keys = (
+            cycle_sim.SUMMARY_KEYS
+            + cycle_sim.COMPARISON_EXTRA_KEYS
+            + (("engine_restarts", "engine_off_s", "restart_fuel_g") if start_stop else ())
         )
         summary["comparison"] = {
             k: {kk: r.summary[kk] for kk in keys} for k, r in runs.items() if r is not main_res
@@ -593,19 +601,29 @@ def cycle_cmd(
             [(f.name, f.read_bytes()) for f in figs],
             vehicle_label=_vehicle_label(vehicle),
             notes=notes,
+            soc_neutral=soc_neutral,
         )
         atomic_write_text(stage / "index.html", page)
         atomic_write_json(stage / "summary.json", summary)
     for n in notes:
         err_console.print(f"warning: {n}", highlight=False, soft_wrap=True)
-    if main_res.summary["dv_aca_mps"] > 0.5:
+    s = main_res.summary
+    if s["dv_aca_mps"] > 0.5 or s["time_outside_2kmh_s"] > 1.0:
+        # the average alone missed a 12.7 m/s lag of 18 s in a long cruise (UX audit)
         err_console.print(
-            f"warning: the car could not follow the cycle (Δv_ACA "
-            f"{main_res.summary['dv_aca_mps']:.2f} m/s; see trace.csv v_des_mps vs v_mps)",
+            f"warning: the car could not follow the cycle (Δv_ACA {s['dv_aca_mps']:.2f} m/s, up "
+            f"to {s['max_speed_error_mps']:.1f} m/s off, {s['time_outside_2kmh_s']:.1f} s outside "
+            "±2 km/h; see trace.csv v_des_mps vs v_mps)",
             highlight=False,
             soft_wrap=True,
         )
-    s = main_res.summary
+    if s["engine_overspeed_s"] > 0.0:
+        err_console.print(
+            f"warning: the engine ran above its {s['engine_max_speed_rpm']:.0f} rpm limit for "
+            f"{s['engine_overspeed_s']:.1f} s (up to {s['max_engine_speed_rpm']:.0f} rpm)",
+            highlight=False,
+            soft_wrap=True,
+        )
     console.print(
         f"{cyc.name}: {s['distance_m'] / 1e3:.3f} km, Δv_ACA {s['dv_aca_mps']:.3f} m/s, "
         f"fuel {s['fuel_g']:.1f} g = {s['fuel_l_per_100km']:.2f} l/100 km, SOC {s['soc_start_pct']:.2f} → "
@@ -613,6 +631,7 @@ def cycle_cmd(
         f"{s['shifts']} shifts, clutch heat {s['clutch_heat_J'] / 1e3:.1f} kJ, "
         f"{s['shooting_iterations']} shooting runs, {s['compute_time_s'] * 1e3:.0f} ms",
         highlight=False,
+        soft_wrap=True,
     )
     if start_stop:
         n = s["engine_restarts"]

@@ -54,9 +54,34 @@ _ROWS: tuple[tuple[str, str, int, float], ...] = (
     ("clutch_heat_J", "clutch heat [kJ]", 1, 1e-3),
     ("clutch_heat_per_km_kJ", "clutch heat per km [kJ/km]", 2, 1.0),
     ("drive_offs", "drive-offs (from standstill)", 0, 1.0),
-    ("engine_off_s", "engine off by start-stop [s]", 0, 1.0),
+    ("max_speed_error_mps", "max speed error [m/s]", 2, 1.0),
+    ("time_outside_2kmh_s", "time outside ±2 km/h [s]", 1, 1.0),
+    ("max_engine_speed_rpm", "max engine speed [rpm]", 0, 1.0),
+    ("engine_off_s", "engine off by start-stop [s]", 1, 1.0),
+    ("engine_restarts", "engine restarts", 0, 1.0),
+    ("restart_fuel_g", "restart fuel [g]", 2, 1.0),
+    ("lambda0", "λ0 (equivalence factor base)", 3, 1.0),
     ("shooting_iterations", "shooting runs", 0, 1.0),
-    ("compute_time_s", "compute time [s]", 2, 1.0),
+    ("compute_time_s", "compute time [s] (a process's first run loads the kernels)", 2, 1.0),
+)
+#: rows shown only with start-stop, and rows without meaning in conventional mode
+_START_STOP_ROWS = ("engine_off_s", "engine_restarts", "restart_fuel_g")
+_HYBRID_ROWS = (
+    "soc_start_pct",
+    "soc_end_pct",
+    "soc_max_deviation_pct",
+    "soc_rms_deviation_pct",
+    "em_mean_efficiency_pct",
+    "lambda0",
+)
+#: |SOC end - SOC start| above which a run's fuel is not comparable [percentage points]
+SOC_COMPARABLE_PP = 0.5
+#: WLTC class 3b phases (name, start, end) [s] (package data README)
+WLTC3B_PHASES = (
+    ("Low", 0.0, 589.0),
+    ("Medium", 589.0, 1022.0),
+    ("High", 1022.0, 1477.0),
+    ("Extra-high", 1477.0, 1800.0),
 )
 
 _CAPTIONS = {
@@ -117,19 +142,24 @@ def _key_table(runs: Sequence[tuple[str, dict]], thesis: dict | None) -> Any:
     from psychodrive.report import Cell, Column, Row, Table
 
     cols = [Column("quantity", "")]
-    cols += [Column(f"run{i}", escape(label), "num") for i, (label, _) in enumerate(runs)]
+    cols += [
+        Column(f"run{i}", escape(label + (" †" if _soc_off(s) else "")), "num")
+        for i, (label, s) in enumerate(runs)
+    ]
     rows = []
     for key, name, digits, scale in _ROWS:
-        if key == "engine_off_s" and not any(s.get("start_stop") for _, s in runs):
+        if key in _START_STOP_ROWS and not any(s.get("start_stop") for _, s in runs):
             continue
         cells = [Cell(name)]
         for label, s in runs:
             text: Any = _fmt(s.get(key), digits, scale)
+            if key in _HYBRID_ROWS and s.get("mode") == "conventional":
+                text = "—"
             if key == "drive_offs" and key in s:
                 text = f"{int(s['drive_offs'])} ({int(s.get('drive_offs_from_standstill', 0))})"
             ref = (thesis or {}).get(label, {}).get(key)
             raw = s.get(key)
-            value = f"{float(raw):.10g}" if isinstance(raw, int | float) else None
+            value = f"{float(raw):.10g}" if isinstance(raw, int | float) and text != "—" else None
             if ref is not None:
                 text = Markup(f'{escape(text)} <span class="ref">({ref:g})</span>')
             cells.append(Cell(text, value, "num"))
@@ -143,14 +173,114 @@ def _key_table(runs: Sequence[tuple[str, dict]], thesis: dict | None) -> Any:
     return Table("key_figures", "Key figures of the runs", cols, rows, note)
 
 
+def _soc_off(s: dict) -> bool:
+    """The run ends more than :data:`SOC_COMPARABLE_PP` from its start SOC (hybrid)."""
+    if s.get("mode") == "conventional":
+        return False
+    d = float(s.get("soc_end_pct", 0.0)) - float(s.get("soc_start_pct", 0.0))
+    return abs(d) > SOC_COMPARABLE_PP
+
+
+def _settings_table(s: dict, soc_neutral: bool) -> Any:
+    from psychodrive.report import Cell, Column, Row, Table
+
+    conv = s.get("mode") == "conventional"
+    health = s.get("clutch_health")
+    items = [
+        ("mode", s.get("mode")),
+        ("energy management", "—" if conv else str(s.get("strategy")).upper()),
+        ("λ0 (equivalence factor base)", "—" if conv else f"{s.get('lambda0'):.4g}"),
+        ("SOC-neutral shooting (--soc-neutral)", "yes" if soc_neutral else "no"),
+        ("start-stop (--start-stop)", "yes" if s.get("start_stop") else "no"),
+        ("coarse step (--dt-coarse)", f"{s.get('dt_coarse_s'):g} s"),
+        ("slip-phase step (--dt-fine)", f"{s.get('dt_fine_s'):g} s"),
+        (
+            "clutch health (--clutch-health)",
+            "fresh-clutch CoF map" if health is None else f"{health:g} E/E_life",
+        ),
+        ("fuel density for l/100 km", f"{s.get('fuel_density_g_per_l'):g} g/l"),
+        ("engine speed limit", f"{s.get('engine_max_speed_rpm'):.0f} rpm"),
+    ]
+    return Table(
+        "settings",
+        "Settings of the requested run",
+        [Column("setting", ""), Column("value", "")],
+        [Row([Cell(a), Cell(escape(str(b)))]) for a, b in items],
+    )
+
+
+def _mode_table(s: dict) -> Any:
+    from driveoff_sim.cycle_sim import MODES
+    from psychodrive.report import Cell, Column, Row, Table
+
+    t = s.get("time_in_mode_s", {})
+    total = sum(t.values()) or 1.0
+    rows = [
+        Row(
+            [
+                Cell(desc),
+                Cell(_fmt(t.get(k, 0.0), 1, 1.0), f"{t.get(k, 0.0):.10g}", "num"),
+                Cell(_fmt(100.0 * t.get(k, 0.0) / total, 1, 1.0), None, "num"),
+            ]
+        )
+        for k, desc in MODES
+        if t.get(k, 0.0) > 0.0
+    ]
+    return Table(
+        "modes",
+        "Time per operating mode of the requested run",
+        [Column("mode", ""), Column("s", "time [s]", "num"), Column("pct", "share [%]", "num")],
+        rows,
+        "Gear changes while the clutches are open (electric driving, coasting) move no clutch "
+        "and are not counted as shifts.",
+    )
+
+
+def _phase_table(main: Any) -> Any:
+    from psychodrive.report import Cell, Column, Row, Table
+
+    tr = main.trace
+    t_end = tr.time_s.to_numpy()
+    mid = t_end - 0.5 * tr.dt_s.to_numpy()  # each row covers (t - dt, t]
+    dens = float(main.summary.get("fuel_density_g_per_l", 745.0))
+    rows = []
+    for name, a, b in WLTC3B_PHASES:
+        m = (mid > a) & (mid <= b)
+        fuel = float((tr.fuel_rate_gps[m] * tr.dt_s[m]).sum())
+        dist = float((tr.v_mps[m] * tr.dt_s[m]).sum())
+        lpk = fuel / dens / (dist / 1e5) if dist > 0 else float("nan")
+        rows.append(
+            Row(
+                [
+                    Cell(f"{name} ({a:.0f}–{b:.0f} s)"),
+                    Cell(_fmt(dist, 3, 1e-3), f"{dist:.10g}", "num"),
+                    Cell(_fmt(fuel, 1, 1.0), f"{fuel:.10g}", "num"),
+                    Cell(_fmt(lpk, 2, 1.0), None, "num"),
+                ]
+            )
+        )
+    return Table(
+        "phases",
+        "Fuel per WLTC phase of the requested run",
+        [
+            Column("phase", "phase"),
+            Column("km", "distance [km]", "num"),
+            Column("g", "fuel [g]", "num"),
+            Column("l100", "fuel [l/100 km]", "num"),
+        ],
+        rows,
+        "From the trace (fuel rate × step); the phases add up to the summary fuel within 0.05 %.",
+    )
+
+
 def _energy_table(energy: dict) -> Any:
     from psychodrive.report import Cell, Column, Row, Table
 
     names = {
         "fuel_chemical_J": "fuel (chemical)",
-        "battery_chemical_J": "battery (chemical)",
+        "battery_chemical_J": "battery (chemical, net; negative: charged)",
         "kinetic_energy_change_J": "kinetic energy change",
-        "grade_work_J": "grade work",
+        "grade_work_J": "grade work (negative: downhill)",
         "engine_J": "engine loss",
         "clutch_C1_J": "clutch C1",
         "clutch_C2_J": "clutch C2",
@@ -186,7 +316,7 @@ def _energy_table(energy: dict) -> Any:
         [
             Column("item", ""),
             Column("kJ", "energy [kJ]", "num"),
-            Column("pct", "share of input [%]", "num"),
+            Column("pct", "[% of |fuel| + |battery|]", "num"),
         ],
         rows,
         f"E_fuel + E_battery = ΔE_kin + Σ losses + E_grade; relative residual {res:.2g} %.",
@@ -201,7 +331,7 @@ def _driveoff_table(d: pd.DataFrame) -> Any:
         ("app_pct", "APP [%]", 1, 1.0),
         ("duration_s", "duration [s]", 2, 1.0),
         ("velocity_after_mps", "speed after [m/s]", 2, 1.0),
-        ("heat_J", "clutch heat [kJ]", 2, 1e-3),
+        ("heat_J", "clutch heat [J]", 0, 1.0),
         ("fuel_g", "fuel [g]", 2, 1.0),
         ("electric_energy_J", "electric [kJ]", 2, 1e-3),
     ]
@@ -222,7 +352,7 @@ def _driveoff_table(d: pd.DataFrame) -> Any:
     return Table(
         "driveoffs",
         "Drive-offs of the requested run",
-        [Column(k, h, "num") for k, h, _, _ in cols] + [Column("kind", "")],
+        [Column(k, h, "num") for k, h, _, _ in cols] + [Column("kind", "kind")],
         rows,
         "Every standstill-to-motion of the cycle (and a re-acceleration while rolling with the "
         "clutch open); exact values in driveoffs.csv.",
@@ -285,6 +415,7 @@ def build_cycle_page(
     *,
     vehicle_label: str = "shipped vehicle (mini_clubman_p25.toml)",
     notes: Sequence[str] = (),
+    soc_neutral: bool = False,
 ) -> str:
     """The HTML text of a cycle run's page.
 
@@ -300,6 +431,8 @@ def build_cycle_page(
         Which vehicle was simulated (shown in the header).
     notes : sequence of str
         Warnings of the run (e.g. a comparison that is not SOC-neutral).
+    soc_neutral : bool
+        The runs were made SOC-neutral by the shooting method (shown in the settings).
 
     Returns
     -------
@@ -312,14 +445,18 @@ def build_cycle_page(
     s = main.summary
     runs = [(run_label(s), s)] + [(run_label(c.summary), c.summary) for c in comparisons]
     thesis = THESIS_WLTC3B if s.get("cycle") == "wltc3b" else None
+    lead = (
+        "The requested run first, then the runs it is compared with (same cycle, vehicle and "
+        "steps; the other energy management and the other mode)."
+        if comparisons
+        else "The requested run (no comparison runs: --no-compare)."
+    )
+    blocks = [Block("table", _key_table(runs, thesis))]
+    if s.get("cycle") == "wltc3b" and len(main.trace):
+        blocks.append(Block("table", _phase_table(main)))
+    blocks += [Block("table", _mode_table(s)), Block("table", _settings_table(s, soc_neutral))]
     sections = [
-        Section(
-            "summary",
-            "Key figures",
-            "The requested run first, then the runs it is compared with (same cycle, vehicle and "
-            "steps; the other energy management and the other mode).",
-            [Block("table", _key_table(runs, thesis))],
-        ),
+        Section("summary", "Key figures", lead, blocks),
         Section(
             "energy",
             "Energy balance",
@@ -391,27 +528,53 @@ def build_cycle_page(
 
     notices = [dict(MAPS_NOTICE)]
     if s.get("start_stop"):
+        n = int(s["engine_restarts"])
+        times = "once" if n == 1 else f"{n} times"
         notices.append(
             {
                 "title": "Start-stop",
-                "body": f"The engine was off {s['engine_off_s']:.0f} s at standstill and restarted "
-                f"{int(s['engine_restarts'])} times ({s['restart_fuel_g']:.2f} g of fuel).",
+                "body": f"The engine was off {s['engine_off_s']:.1f} s at standstill and restarted "
+                f"{times} ({s['restart_fuel_g']:.2f} g of fuel).",
             }
         )
     for n in notes:
         notices.append({"title": "Comparison", "body": n})
-    if s.get("dv_aca_mps", 0.0) > 0.5:
+    off = [label for label, r in runs if _soc_off(r)]
+    if off:
+        notices.append(
+            {
+                "title": "Fuel at unequal battery charge",
+                "body": f"{', '.join(off)} (marked †) end{'s' if len(off) == 1 else ''} more "
+                f"than {SOC_COMPARABLE_PP:g} percentage points from the start SOC: their fuel is "
+                "not comparable with the other runs' (the battery did part of the work, or "
+                "stored fuel energy). Run with --soc-neutral to compare fuel at equal charge.",
+            }
+        )
+    if s.get("dv_aca_mps", 0.0) > 0.5 or s.get("time_outside_2kmh_s", 0.0) > 1.0:
         notices.append(
             {
                 "title": "The car could not follow the cycle",
-                "body": f"Δv_ACA {s['dv_aca_mps']:.2f} m/s; compare v_des_mps and v_mps in trace.csv.",
+                "body": f"Δv_ACA {s['dv_aca_mps']:.2f} m/s, up to {s['max_speed_error_mps']:.1f} "
+                f"m/s off, {s['time_outside_2kmh_s']:.1f} s outside ±2 km/h of the cycle; compare "
+                "v_des_mps and v_mps in trace.csv.",
+            }
+        )
+    if s.get("engine_overspeed_s", 0.0) > 0.0:
+        notices.append(
+            {
+                "title": "Engine overspeed",
+                "body": f"The engine ran above its {s['engine_max_speed_rpm']:.0f} rpm limit for "
+                f"{s['engine_overspeed_s']:.1f} s (up to {s['max_engine_speed_rpm']:.0f} rpm): "
+                "the cycle asks for more acceleration than the car has in its gears.",
             }
         )
     duration = float(main.cycle.time_s[-1] - main.cycle.time_s[0])
     report = Report(
         title=f"Driving cycle {s.get('cycle')} — {run_label(s)}",
         subtitle="The 48 V P2.5 mild hybrid on a driving cycle (hybrid forward/backward approach, thesis 4.4)",
-        meta=f"{s['distance_m'] / 1e3:.3f} km in {duration:.0f} s · {vehicle_label} · "
+        meta=f"driven {s['distance_m'] / 1e3:.3f} km of the cycle's "
+        f"{s.get('cycle_distance_m', s['distance_m']) / 1e3:.3f} km in {duration:.0f} s · "
+        f"{vehicle_label} · "
         f"driveoff-sim {__version__}",
         sections=sections,
         notices=notices,

@@ -1915,7 +1915,51 @@ SUMMARY_KEYS = (
     "compute_time_s",
 )
 
+#: Further summary keys a comparison run carries in ``summary.json`` (the page shows them).
+COMPARISON_EXTRA_KEYS = (
+    "soc_rms_deviation_pct",
+    "clutch_heat_per_km_kJ",
+    "drive_offs",
+    "drive_offs_from_standstill",
+    "max_speed_error_mps",
+    "time_outside_2kmh_s",
+    "max_engine_speed_rpm",
+    "lambda0",
+    "mode",
+    "strategy",
+)
+
 FUEL_DENSITY_G_PER_L = 745.0  # gasoline [g/l]
+#: Half-width of the speed band of the WLTP speed-trace tolerance, ±2 km/h [m/s].
+SPEED_BAND_MPS = 2.0 / 3.6
+#: Operating modes of :func:`time_in_mode` (name, description).
+MODES = (
+    ("coupled", "engine coupled in a gear (driving, overrun or braking)"),
+    ("drive_off", "drive-off phase (clutch slipping to lock-up)"),
+    ("upshift", "power-on upshift (clutch slipping)"),
+    ("decoupled_moving", "clutches open while moving (electric driving or coasting)"),
+    ("idle_standstill", "standing with the engine idling"),
+    ("standstill_charging", "standing, the engine charging the battery"),
+    ("engine_off", "standing with the engine off (start-stop)"),
+)
+
+
+def time_in_mode(trace: pd.DataFrame) -> dict[str, float]:
+    """Time of a cycle run in each operating mode of :data:`MODES` [s] (from the trace's
+    ``phase`` and speed; the times add up to the cycle's duration)."""
+    ph = trace.phase.to_numpy()
+    moving = trace.v_mps.to_numpy() > STANDSTILL_MPS
+    dt = trace.dt_s.to_numpy()
+    masks = {
+        "coupled": ph == PH_COARSE,
+        "drive_off": ph == PH_LAUNCH,
+        "upshift": ph == PH_SHIFT,
+        "decoupled_moving": (ph == PH_DECOUPLED) & moving,
+        "idle_standstill": (ph == PH_DECOUPLED) & ~moving,
+        "standstill_charging": ph == PH_CHARGE,
+        "engine_off": ph == PH_ENGINE_OFF,
+    }
+    return {k: float(dt[m].sum()) for k, m in masks.items()}
 
 
 @dataclass
@@ -2236,6 +2280,8 @@ def _collect(cycle, opt, p, S, A, TR, SH, DO, soc0, ke0, compute_s, t_start, x0)
     ice_eff = 100.0 * A[A_W_ICE_POS] / A[A_E_FUEL_POS] if A[A_E_FUEL_POS] > 0 else float("nan")
     ice_eff_all = 100.0 * A[A_W_ICE_POS] / A[A_E_FUEL] if A[A_E_FUEL] > 0 else float("nan")
     duration = float(cycle.time_s[-1] - t_start)
+    err = (trace.v_mps - trace.v_des_mps).abs()
+    w_max_rpm = float(p[P_W_ICE_MAX]) / RPM
     summary = {
         "cycle": cycle.name,
         "mode": opt.mode,
@@ -2281,6 +2327,18 @@ def _collect(cycle, opt, p, S, A, TR, SH, DO, soc0, ke0, compute_s, t_start, x0)
         "engine_restarts": int(A[A_N_RESTART]),
         "engine_off_s": A[A_T_ENGINE_OFF],
         "restart_fuel_g": A[A_FUEL_RESTART],
+        # cycle following beyond the average: the largest speed error and the time outside
+        # the ±2 km/h band of the WLTP speed tolerance (logged samples)
+        "max_speed_error_mps": float(err.max()) if len(trace) else 0.0,
+        "time_outside_2kmh_s": float(trace.dt_s[err > SPEED_BAND_MPS].sum()),
+        "max_engine_speed_rpm": float(trace.engine_speed_rpm.max()) if len(trace) else 0.0,
+        "engine_overspeed_s": float(trace.dt_s[trace.engine_speed_rpm > w_max_rpm].sum()),
+        "engine_max_speed_rpm": w_max_rpm,
+        "time_in_mode_s": time_in_mode(trace),
+        "dt_coarse_s": opt.dt_coarse_s,
+        "dt_fine_s": opt.dt_fine_s,
+        "clutch_health": opt.clutch_health,
+        "fuel_density_g_per_l": FUEL_DENSITY_G_PER_L,
     }
     return CycleResult(summary, trace, shifts, driveoffs, energy, opt, cycle)
 
@@ -2442,16 +2500,18 @@ def plot_cycle_figures(results: dict, out_dir, vehicle: Vehicle | None = None) -
     ax[1].set_xlabel("time [s]")
     save(fig, "speed_and_gear.png")
     soc_runs = [(k, results[k]) for k in ("a-ecms", "ecms") if k in results]
-    if not soc_runs:  # conventional only: the (flat) SOC of that run
-        soc_runs = list(results.items())[:1]
-    if soc_runs:
+    if soc_runs:  # (no SOC figure for a conventional run alone: its SOC does not move)
         fig, ax = plt.subplots(figsize=(9, 4))
         for k, res in soc_runs:
             tr = res.trace
             ax.plot(tr.time_s, tr.soc_pct, label=k.upper())
         ax.set_xlabel("time [s]")
         ax.set_ylabel("SOC [%]")
-        ax.set_title("SOC, ECMS vs A-ECMS (Fig. 4.24)")
+        ax.set_title(
+            "SOC, ECMS vs A-ECMS (Fig. 4.24)"
+            if len(soc_runs) > 1
+            else f"SOC, {soc_runs[0][0].upper()} (Fig. 4.24)"
+        )
         ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)  # off the traces
         save(fig, "soc_ecms_vs_a_ecms.png")
     return written
