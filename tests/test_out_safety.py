@@ -369,3 +369,37 @@ def test_plan_and_pipeline_refuse_read_only_outputs_before_writing(study, tmp_pa
     assert "".join(f"cannot replace {r / 'index.html'}: the file is read-only".split()) in err
     assert "".join(f"cannot replace {model}: the file is read-only".split()) in err
     assert {k: v for k, v in _digest(r).items() if k in top} == top
+
+
+@pytest.mark.parametrize(
+    ("args", "name"),
+    [
+        (["cycle", "urban", "--no-compare"], "trace.csv"),
+        (["driveoff", "--app", "20", "--em", "off"], "energy.csv"),
+        (["upshift"], "upshifts.csv"),
+        (["score", "--app", "20", "--em", "off"], "scores.csv"),
+    ],
+)
+def test_a_read_only_output_is_refused_before_the_simulation(
+    tmp_path, capsys, args, name, monkeypatch
+):
+    """The staged commands found a read-only output only when moving files in, after the
+    whole simulation (review finding): a file they always write is checked first."""
+    import driveoff_sim.cycle_sim as cs
+    import driveoff_sim.experiments as ex
+    import driveoff_sim.shifting as sh
+
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / name).write_text("mine")
+    (out / name).chmod(0o444)
+
+    def no_simulation(*a, **k):  # pragma: no cover - reached only by the old code
+        raise AssertionError("simulated before refusing")
+
+    monkeypatch.setattr(cs, "simulate", no_simulation)
+    monkeypatch.setattr(ex, "simulate_driveoff", no_simulation)
+    monkeypatch.setattr(sh, "upshift_study", no_simulation)
+    assert _sim([*args, "--out", str(out)]) == 2
+    assert "the file is read-only" in " ".join(capsys.readouterr().err.split())
+    assert (out / name).read_text() == "mine"

@@ -168,7 +168,11 @@ def driveoff_cmd(
 
     apps = _numbers(app_pct, ctx.args, "--app", (10.0, 20.0, 30.0, 40.0, 50.0))
     _check_out_dir(
-        out, ("driveoffs.csv", "energy.csv"), inputs=(vehicle,), command="driveoff-sim driveoff"
+        out,
+        ("driveoffs.csv", "energy.csv"),
+        inputs=(vehicle,),
+        command="driveoff-sim driveoff",
+        sure=("driveoffs.csv", "energy.csv"),
     )
     veh = load_vehicle(vehicle)
     table, results = sweep(apps, _em_modes(em), veh, dt, progress=True, keep_traces=True)
@@ -280,7 +284,10 @@ def cooling_cmd(
     from psychodrive._io import atomic_write_bytes, atomic_write_csv
 
     flows = _numbers(flow, ctx.args, "--flow", (0.5, 1.0, 3.0, 5.0))
-    _check_out_dir(out)
+    _check_out_dir(
+        out,
+        sure=("cooling.csv", "cooling_curves.csv", "fig_5_5_cooling.png", "fig_5_5_cooling.svg"),
+    )
     summary, curves = cooling_study(app_pct, flows, load_vehicle(vehicle), dt, t_end=t_end)
     fig = cooling_figure(curves, app_pct)
     root = Path(out)
@@ -364,7 +371,7 @@ def clutch_life_cmd(
                 rng = "a finite number"
             raise PsychodriveError(f"{opt_name}: expected {rng}, got {val:g}")
     if out is not None:
-        _check_out_dir(out)
+        _check_out_dir(out, sure=("clutch_life.json", "clutch_cof_degradation.png"))
 
     share = cl.lifetime_share(
         km_per_year=km_per_year,
@@ -427,15 +434,21 @@ CYCLE_OUTPUTS = (
 )
 
 
-def _check_out_dir(out_dir, owned: tuple[str, ...] = (), inputs=(), command=None) -> None:
+def _check_out_dir(
+    out_dir, owned: tuple[str, ...] = (), inputs=(), command=None, sure: tuple[str, ...] = ()
+) -> None:
     """Fail before any work if ``--out`` cannot be a folder, a file it will hold is a folder,
-    one is an input of the command (``inputs``) or a study's stored file, or the folder holds
-    another command's outputs that ``command`` would overwrite."""
-    from psychodrive._io import check_foreign_outputs, check_out_outputs
+    one is an input of the command (``inputs``) or a study's stored file, the folder holds
+    another command's outputs that ``command`` would overwrite, or a file the command always
+    writes (``sure``) is read-only (found only after the simulation before)."""
+    from pathlib import Path
+
+    from psychodrive._io import check_foreign_outputs, check_out_outputs, check_replaceable
 
     check_out_outputs(out_dir, owned, tuple(i for i in inputs if i is not None))
     if command is not None:
         check_foreign_outputs(out_dir, command)
+    check_replaceable([Path(out_dir) / n for n in sure])
 
 
 def _staged(out_dir, owned: tuple[str, ...], owned_patterns: tuple[str, ...] = (), keep=()):
@@ -525,7 +538,20 @@ def cycle_cmd(
     from psychodrive._io import atomic_write_csv, atomic_write_json, atomic_write_text
 
     out_dir = Path(out)
-    _check_out_dir(out_dir, CYCLE_OUTPUTS, inputs=(cycle, vehicle), command="driveoff-sim cycle")
+    _check_out_dir(
+        out_dir,
+        CYCLE_OUTPUTS,
+        inputs=(cycle, vehicle),
+        command="driveoff-sim cycle",
+        sure=(
+            "summary.json",
+            "trace.csv",
+            "shifts.csv",
+            "driveoffs.csv",
+            "index.html",
+            "speed_and_gear.png",
+        ),
+    )
     cyc = get_cycle(cycle)
     veh = _cycle_vehicle(vehicle)
     opt = cycle_sim.CycleOptions(
@@ -676,7 +702,16 @@ def fuel_improvement_cmd(
         if not (1.0 <= a <= 100.0):
             raise PsychodriveError(f"--app {a:g}: expected a pedal position in [1, 100] %")
     out_dir = Path(out)
-    _check_out_dir(out_dir)
+    _check_out_dir(
+        out_dir,
+        sure=(
+            "fuel_improvement.csv",
+            "fuel_improvement_details.csv",
+            "fuel_improvement.json",
+            "fuel_improvement.png",
+            "driveoff_energy_flows.png",
+        ),
+    )
     veh = _cycle_vehicle(vehicle)
     t0 = time.perf_counter()
     with Progress(console=console, transient=True) as prog:
@@ -743,7 +778,7 @@ def upshift_cmd(
     from psychodrive._io import atomic_write_csv
 
     out_dir = Path(out)
-    _check_out_dir(out_dir)
+    _check_out_dir(out_dir, sure=("upshifts.csv", "load_point_upshift.csv"))
     for opt_name, val in (("--acc", acc), ("--lpu-acc", lpu_acc)):
         if not (math.isfinite(val) and 0.0 < val <= 5.0):
             raise PsychodriveError(
@@ -839,6 +874,7 @@ def score_cmd(
         ("scores.csv", "index.html"),
         inputs=(vehicle, model if Path(model).is_file() else None),
         command="driveoff-sim score",
+        sure=("scores.csv", "index.html"),
     )  # before the simulations
     scores = score_driveoffs(
         m,
