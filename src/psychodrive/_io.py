@@ -131,8 +131,10 @@ def check_out_file(
         raise InputError(f"{option} {p}: is a folder; expected a file name")
     check_out_folder(p.parent, option, shown=str(p))
     check_not_input(p, inputs, option)
-    if read_only_file(p) is not None:
-        raise InputError(f"{option}: {read_only_message(p)}")
+    try:
+        check_replaceable([p])
+    except InputError as exc:
+        raise InputError(f"{option}: {exc}") from None
 
 
 def read_only_file(path: str | os.PathLike[str]) -> Path | None:
@@ -542,8 +544,7 @@ class StagedOutputs:
                     raise PsychodriveError(
                         f"cannot write {target}: something is in the way (nothing was changed)"
                     )
-                if read_only_file(target) is not None:
-                    raise PsychodriveError(read_only_message(target))
+                check_replaceable([target])
                 folders.update(sub)
             # every existing folder a file moves into must take it: a read-only traces/
             # failed after the top-level files had been replaced
