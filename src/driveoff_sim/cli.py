@@ -169,10 +169,10 @@ def driveoff_cmd(
     apps = _numbers(app_pct, ctx.args, "--app", (10.0, 20.0, 30.0, 40.0, 50.0))
     _check_out_dir(
         out,
-        ("driveoffs.csv", "energy.csv"),
+        DRIVEOFF_TABLES,
         inputs=(vehicle,),
         command="driveoff-sim driveoff",
-        sure=("driveoffs.csv", "energy.csv"),
+        sure=DRIVEOFF_TABLES,
     )
     veh = load_vehicle(vehicle)
     table, results = sweep(apps, _em_modes(em), veh, dt, progress=True, keep_traces=True)
@@ -188,8 +188,7 @@ def driveoff_cmd(
         figs["fig_5_3_driveoffs"] = driveoff_figure(high, "Drive-offs at higher APP (cf. Fig. 5.3)")
     root = Path(out)
     owned = (
-        "driveoffs.csv",
-        "energy.csv",
+        *DRIVEOFF_TABLES,
         *(
             f"{stem}.{fmt}"
             for stem in ("fig_5_2_driveoffs", "fig_5_3_driveoffs")
@@ -286,13 +285,12 @@ def cooling_cmd(
     flows = _numbers(flow, ctx.args, "--flow", (0.5, 1.0, 3.0, 5.0))
     _check_out_dir(
         out,
-        sure=("cooling.csv", "cooling_curves.csv", "fig_5_5_cooling.png", "fig_5_5_cooling.svg"),
+        sure=COOLING_OUTPUTS,
     )
     summary, curves = cooling_study(app_pct, flows, load_vehicle(vehicle), dt, t_end=t_end)
     fig = cooling_figure(curves, app_pct)
     root = Path(out)
-    owned = ("cooling.csv", "cooling_curves.csv", "fig_5_5_cooling.png", "fig_5_5_cooling.svg")
-    staged = _staged(root, owned)
+    staged = _staged(root, COOLING_OUTPUTS)
     with staged as stage:
         atomic_write_csv(stage / "cooling.csv", summary)
         atomic_write_csv(stage / "cooling_curves.csv", curves)
@@ -371,7 +369,7 @@ def clutch_life_cmd(
                 rng = "a finite number"
             raise PsychodriveError(f"{opt_name}: expected {rng}, got {val:g}")
     if out is not None:
-        _check_out_dir(out, sure=("clutch_life.json", "clutch_cof_degradation.png"))
+        _check_out_dir(out, sure=CLUTCH_LIFE_OUTPUTS)
 
     share = cl.lifetime_share(
         km_per_year=km_per_year,
@@ -410,7 +408,7 @@ def clutch_life_cmd(
         from pathlib import Path
 
         out_dir = Path(out)
-        staged = _staged(out_dir, ("clutch_life.json", "clutch_cof_degradation.png"))
+        staged = _staged(out_dir, CLUTCH_LIFE_OUTPUTS)
         with staged as stage:
             atomic_write_json(stage / "clutch_life.json", result)
             cl.plot_degradation(stage / "clutch_cof_degradation.png")
@@ -419,6 +417,33 @@ def clutch_life_cmd(
 
 #: Every file ``driveoff-sim cycle`` may write (a run removes the ones it did not produce,
 #: so that a folder never mixes two runs).
+#: Files each command writes into ``--out`` on every run: checked before the simulation
+#: (a read-only one is refused) and handed to the staged writer as the command's own.
+DRIVEOFF_TABLES = ("driveoffs.csv", "energy.csv")  # and traces/, the figures of the APPs run
+COOLING_OUTPUTS = (
+    "cooling.csv",
+    "cooling_curves.csv",
+    "fig_5_5_cooling.png",
+    "fig_5_5_cooling.svg",
+)
+CLUTCH_LIFE_OUTPUTS = ("clutch_life.json", "clutch_cof_degradation.png")
+FUEL_OUTPUTS = (
+    "fuel_improvement.csv",
+    "fuel_improvement_details.csv",
+    "fuel_improvement.json",
+    "fuel_improvement.png",
+    "driveoff_energy_flows.png",
+)
+UPSHIFT_OUTPUTS = ("upshifts.csv", "load_point_upshift.csv")
+#: the cycle files written on every run (the figures of a comparison may be absent)
+CYCLE_ALWAYS = (
+    "summary.json",
+    "trace.csv",
+    "shifts.csv",
+    "driveoffs.csv",
+    "index.html",
+    "speed_and_gear.png",
+)
 CYCLE_OUTPUTS = (
     "summary.json",
     "index.html",
@@ -543,14 +568,7 @@ def cycle_cmd(
         CYCLE_OUTPUTS,
         inputs=(cycle, vehicle),
         command="driveoff-sim cycle",
-        sure=(
-            "summary.json",
-            "trace.csv",
-            "shifts.csv",
-            "driveoffs.csv",
-            "index.html",
-            "speed_and_gear.png",
-        ),
+        sure=CYCLE_ALWAYS,
     )
     cyc = get_cycle(cycle)
     veh = _cycle_vehicle(vehicle)
@@ -702,16 +720,7 @@ def fuel_improvement_cmd(
         if not (1.0 <= a <= 100.0):
             raise PsychodriveError(f"--app {a:g}: expected a pedal position in [1, 100] %")
     out_dir = Path(out)
-    _check_out_dir(
-        out_dir,
-        sure=(
-            "fuel_improvement.csv",
-            "fuel_improvement_details.csv",
-            "fuel_improvement.json",
-            "fuel_improvement.png",
-            "driveoff_energy_flows.png",
-        ),
-    )
+    _check_out_dir(out_dir, sure=FUEL_OUTPUTS)
     veh = _cycle_vehicle(vehicle)
     t0 = time.perf_counter()
     with Progress(console=console, transient=True) as prog:
@@ -722,14 +731,7 @@ def fuel_improvement_cmd(
     table = res.table
     # with --start-stop the credited figures join the columns (and the printout)
     ss_cols = ["start_stop_credit_g", "effective_fuel_saving_start_stop_g"] if start_stop else []
-    owned = (
-        "fuel_improvement.csv",
-        "fuel_improvement_details.csv",
-        "fuel_improvement.json",
-        "fuel_improvement.png",
-        "driveoff_energy_flows.png",
-    )
-    staged = _staged(out_dir, owned)
+    staged = _staged(out_dir, FUEL_OUTPUTS)
     with staged as stage:
         atomic_write_csv(stage / "fuel_improvement.csv", table[[*fuel.FUEL_COLUMNS, *ss_cols]])
         atomic_write_csv(stage / "fuel_improvement_details.csv", table)
@@ -778,7 +780,7 @@ def upshift_cmd(
     from psychodrive._io import atomic_write_csv
 
     out_dir = Path(out)
-    _check_out_dir(out_dir, sure=("upshifts.csv", "load_point_upshift.csv"))
+    _check_out_dir(out_dir, sure=UPSHIFT_OUTPUTS)
     for opt_name, val in (("--acc", acc), ("--lpu-acc", lpu_acc)):
         if not (math.isfinite(val) and 0.0 < val <= 5.0):
             raise PsychodriveError(
@@ -791,7 +793,7 @@ def upshift_cmd(
     with console.status("simulating upshift runs"):
         tab, res = upshift_study(acc, vehicle=veh, soc_start_pct=soc_start)
         lpu, _ = upshift_study(lpu_acc, vehicle=veh, soc_start_pct=lpu_soc_start)
-    staged = _staged(out_dir, ("upshifts.csv", "load_point_upshift.csv"))
+    staged = _staged(out_dir, UPSHIFT_OUTPUTS)
     with staged as stage:
         atomic_write_csv(stage / "upshifts.csv", tab)
         atomic_write_csv(stage / "load_point_upshift.csv", lpu)

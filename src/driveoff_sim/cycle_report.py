@@ -138,6 +138,14 @@ def _fmt(x: Any, digits: int, scale: float) -> str:
     return f"{v:,.{digits}f}".replace(",", " ") if digits else f"{round(v):d}"
 
 
+def _num(x: Any, digits: int, scale: float = 1.0, exact: bool = True) -> Any:
+    """A numeric cell: ``x × scale`` to ``digits`` decimals, with the exact unscaled value
+    (``data-v``) unless ``exact`` is false (a derived share or ratio)."""
+    from psychodrive.report import Cell
+
+    return Cell(_fmt(x, digits, scale), f"{float(x):.10g}" if exact else None, "num")
+
+
 def _key_table(runs: Sequence[tuple[str, dict]], thesis: dict | None) -> Any:
     from psychodrive.report import Cell, Column, Row, Table
 
@@ -219,8 +227,8 @@ def _mode_table(s: dict) -> Any:
         Row(
             [
                 Cell(desc),
-                Cell(_fmt(t.get(k, 0.0), 1, 1.0), f"{t.get(k, 0.0):.10g}", "num"),
-                Cell(_fmt(100.0 * t.get(k, 0.0) / total, 1, 1.0), None, "num"),
+                _num(t.get(k, 0.0), 1),
+                _num(100.0 * t.get(k, 0.0) / total, 1, exact=False),
             ]
         )
         for k, desc in MODES
@@ -253,9 +261,9 @@ def _phase_table(main: Any) -> Any:
             Row(
                 [
                     Cell(f"{name} ({a:.0f}–{b:.0f} s)"),
-                    Cell(_fmt(dist, 3, 1e-3), f"{dist:.10g}", "num"),
-                    Cell(_fmt(fuel, 1, 1.0), f"{fuel:.10g}", "num"),
-                    Cell(_fmt(lpk, 2, 1.0), None, "num"),
+                    _num(dist, 3, 1e-3),
+                    _num(fuel, 1),
+                    _num(lpk, 2, exact=False),
                 ]
             )
         )
@@ -303,8 +311,8 @@ def _energy_table(energy: dict) -> Any:
             Row(
                 [
                     Cell(label),
-                    Cell(_fmt(v, 1, 1e-3), f"{v:.10g}", "num"),
-                    Cell(_fmt(share, 2, 1.0), None, "num"),
+                    _num(v, 1, 1e-3),
+                    _num(share, 2, exact=False),
                 ],
                 "" if key not in ("fuel_chemical_J", "battery_chemical_J") else "source",
             )
@@ -337,7 +345,7 @@ def _driveoff_table(d: pd.DataFrame) -> Any:
     ]
     rows = []
     for _, r in d.iterrows():
-        cells = [Cell(_fmt(r[k], dg, sc), f"{float(r[k]):.10g}", "num") for k, _, dg, sc in cols]
+        cells = [_num(r[k], dg, sc) for k, _, dg, sc in cols]
         flags = []
         if int(r["pure_electric"]):
             flags.append("pure electric")
@@ -377,14 +385,14 @@ def _shift_table(sh: pd.DataFrame) -> Any:
                     Cell("C1" if g % 2 else "C2"),
                     Cell(str(len(into)), None, "num"),
                     Cell(str(len(phased)), None, "num"),
-                    Cell(_fmt(into.heat_J.sum(), 2, 1e-3), None, "num"),
+                    _num(into.heat_J.sum(), 2, 1e-3, exact=False),
                     Cell(
                         _fmt(phased.heat_J.mean() if len(phased) else float("nan"), 0, 1.0),
                         None,
                         "num",
                     ),
                     Cell(str(len(down)), None, "num"),
-                    Cell(_fmt(down.heat_J.sum(), 2, 1e-3), None, "num"),
+                    _num(down.heat_J.sum(), 2, 1e-3, exact=False),
                 ]
             )
         )
