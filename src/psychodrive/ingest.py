@@ -63,6 +63,13 @@ MAX_ERRORS_SHOWN = 50
 _SUBJECT_CANDIDATES = ("subject", "subject_id", "participant", "id", "case", "vp", "proband")
 
 
+def has_control_characters(text: str) -> bool:
+    """Whether ``text`` holds a line break or another control or format character
+    (refused in subject IDs: a quoted ID with a line break broke every table printed
+    later; a no-break space is allowed)."""
+    return any(unicodedata.category(ch) in ("Cc", "Cf", "Zl", "Zp") for ch in text)
+
+
 @dataclass
 class ParsedFile:
     """One questionnaire file parsed into the canonical long form (not yet merged)."""
@@ -383,7 +390,7 @@ def parse_questionnaire(raw: bytes, name: str, study: Study) -> ParsedFile:
         if not subj:
             errors.add(name, row_no, subj_col, "empty subject ID")
             continue
-        if any(unicodedata.category(ch) in ("Cc", "Cf", "Zl", "Zp") for ch in subj):
+        if has_control_characters(subj):
             # a quoted ID with a line break was stored and broke every table printed later
             errors.add(
                 name,

@@ -80,7 +80,6 @@ Spec file (TOML)
 from __future__ import annotations
 
 import tomllib
-import unicodedata
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -300,10 +299,9 @@ def parse_spec(raw: Mapping[str, Any], source: str = "spec") -> SynthSpec:
         ) from exc
     if len(set(ids)) != n:
         raise _err(source, "synth.subject_format", "a pattern giving distinct IDs", fmt)
-    if any(
-        not i.strip() or any(unicodedata.category(ch) in ("Cc", "Cf", "Zl", "Zp") for ch in i)
-        for i in ids
-    ):
+    from psychodrive.ingest import has_control_characters
+
+    if any(not i.strip() or has_control_characters(i) for i in ids):
         # a newline in the pattern gave one ingest error per generated row (re-check)
         raise _err(
             source,
