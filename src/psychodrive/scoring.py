@@ -136,11 +136,6 @@ def score_file(
     df = read_csv_table(path, "metrics file", keep_default_na=False)
     if df.empty:
         raise InputError(f"{path}: no drive-offs (the table has no data rows)")
-    if len(df.columns) == 1 and ";" in str(df.columns[0]):
-        raise InputError(
-            f"{path}: one column {df.columns[0]!r}; the file looks ';'-separated, "
-            "expected a comma-separated CSV"
-        )
     model = load_model(model)
     scored = score_table(df, model, where=str(path))
     if out is not None:
