@@ -2031,7 +2031,7 @@ def _cycle_params(opt: CycleOptions, p: np.ndarray, restart_fuel_g: float = 0.0)
     cp[C_KECAP] = opt.recuperation_cap_pct / 100.0
     cp[C_EMDRIVE] = 1.0 if opt.em_drive else 0.0
     cp[C_EBATT] = p[P_Q_BATT_AS] * 48.0
-    cp[C_START_STOP] = restart_fuel_g if opt.start_stop else 0.0
+    cp[C_START_STOP] = restart_fuel_g  # 0 without start-stop (simulate passes it)
     return cp
 
 
