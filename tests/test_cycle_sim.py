@@ -1049,6 +1049,12 @@ def test_cycle_page_wltc_phases_modes_and_settings(tmp_path):
     dist, fuel = vals[0::2], vals[1::2]
     assert np.allclose(np.array(dist) / 1e3, [3.095, 4.756, 7.162, 8.254], rtol=0.01)
     assert sum(fuel) == pytest.approx(s["fuel_g"], rel=0.002)
+    # CO2 per phase [g/km] (shown to 0.1): the phases' CO2 adds up to the summary's
+    co2 = [float(c) for c in re.findall(r'data-col="co2">([0-9.]+)<', phases)]
+    assert len(co2) == 4
+    assert sum(c * d / 1e3 for c, d in zip(co2, dist, strict=True)) == pytest.approx(
+        s["co2_g"], rel=0.003
+    )
     assert sum(s["time_in_mode_s"].values()) == pytest.approx(1800.0, abs=0.6)
     modes = html.split('data-table="modes"')[1].split("</table>")[0]
     assert sum(float(v) for v in re.findall(r'data-v="([^"]+)"', modes)) == pytest.approx(

@@ -62,6 +62,21 @@ def test_fuel_consumption_band_and_hybrid_benefit(runs):
     assert hyb < conv
 
 
+def test_co2_per_litre_is_the_published_petrol_factor(runs):
+    """Tank-to-wheel CO2 from the fuel's carbon: per litre of petrol 2.35 kg (US EPA,
+    8887 g CO2 per gallon) to 2.37 kg (German UBA); our E0 carbon fraction 0.866 at 745 g/l
+    gives 2.36 kg/l, so g CO2/km over l/100 km lies within 1 % of 23.5-23.7 on every run."""
+    epa = 8887.0 / 3.785411784  # g CO2 per litre
+    for r in runs.values():
+        s = r.summary
+        per_litre = 100.0 * s["co2_g_per_km"] / s["fuel_l_per_100km"]
+        assert 0.99 * epa <= per_litre <= 1.01 * 2370.0
+        assert s["co2_g"] == pytest.approx(s["co2_g_per_km"] * s["distance_m"] / 1e3, rel=1e-12)
+    # WLTC 3b: the conventional car's CO2 is of the class of a 2.0 l petrol compact (> 120 g/km)
+    assert 120.0 < runs["conventional"].summary["co2_g_per_km"] < 200.0
+    assert runs["a-ecms"].summary["co2_g_per_km"] < runs["conventional"].summary["co2_g_per_km"]
+
+
 def test_ice_efficiency_higher_in_hybrid(runs):
     assert (
         runs["a-ecms"].summary["ice_mean_efficiency_pct"]

@@ -670,7 +670,8 @@ def cycle_cmd(
         )
     console.print(
         f"{cyc.name}: {s['distance_m'] / 1e3:.3f} km, Δv_ACA {s['dv_aca_mps']:.3f} m/s, "
-        f"fuel {s['fuel_g']:.1f} g = {s['fuel_l_per_100km']:.2f} l/100 km, SOC {s['soc_start_pct']:.2f} → "
+        f"fuel {s['fuel_g']:.1f} g = {s['fuel_l_per_100km']:.2f} l/100 km "
+        f"({s['co2_g_per_km']:.0f} g CO₂/km), SOC {s['soc_start_pct']:.2f} → "
         f"{s['soc_end_pct']:.2f} % (max dev. {s['soc_max_deviation_pct']:.2f} pp), "
         f"{s['shifts']} shifts, clutch heat {s['clutch_heat_J'] / 1e3:.1f} kJ, "
         f"{s['shooting_iterations']} shooting runs, {s['compute_time_s'] * 1e3:.0f} ms",

@@ -44,6 +44,7 @@ _ROWS: tuple[tuple[str, str, int, float], ...] = (
     ("dv_aca_mps", "Δv_ACA [m/s]", 3, 1.0),
     ("fuel_g", "fuel [g]", 1, 1.0),
     ("fuel_l_per_100km", "fuel [l/100 km]", 2, 1.0),
+    ("co2_g_per_km", "CO₂, tank-to-wheel [g/km]", 1, 1.0),
     ("soc_start_pct", "SOC start [%]", 2, 1.0),
     ("soc_end_pct", "SOC end [%]", 2, 1.0),
     ("soc_max_deviation_pct", "max SOC deviation [pp]", 1, 1.0),
@@ -207,6 +208,10 @@ def _settings_table(s: dict, soc_neutral: bool) -> Any:
             "fresh-clutch CoF map" if health is None else f"{health:g} E/E_life",
         ),
         ("fuel density for l/100 km", f"{s.get('fuel_density_g_per_l'):g} g/l"),
+        (
+            "CO₂ per gram of fuel (E0 petrol, carbon fraction 0.866)",
+            f"{s.get('co2_per_fuel_g_per_g', float('nan')):.3f} g/g",
+        ),
         ("engine speed limit", f"{s.get('engine_max_speed_rpm'):.0f} rpm"),
     ]
     return Table(
@@ -251,6 +256,7 @@ def _phase_table(main: Any) -> Any:
     t_end = tr.time_s.to_numpy()
     mid = t_end - 0.5 * tr.dt_s.to_numpy()  # each row covers (t - dt, t]
     dens = float(main.summary.get("fuel_density_g_per_l", 745.0))
+    co2 = float(main.summary.get("co2_per_fuel_g_per_g", float("nan")))
     rows = []
     for name, a, b in WLTC3B_PHASES:
         m = (mid > a) & (mid <= b)
@@ -264,6 +270,7 @@ def _phase_table(main: Any) -> Any:
                     _num(dist, 3, 1e-3),
                     _num(fuel, 1),
                     _num(lpk, 2, exact=False),
+                    _num(fuel * co2 / (dist / 1e3) if dist > 0 else float("nan"), 1, exact=False),
                 ]
             )
         )
@@ -275,6 +282,7 @@ def _phase_table(main: Any) -> Any:
             Column("km", "distance [km]", "num"),
             Column("g", "fuel [g]", "num"),
             Column("l100", "fuel [l/100 km]", "num"),
+            Column("co2", "CO₂ [g/km]", "num"),
         ],
         rows,
         "From the trace (fuel rate × step); the phases add up to the summary fuel within 0.05 %.",

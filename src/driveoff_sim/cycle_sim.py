@@ -1924,12 +1924,20 @@ COMPARISON_EXTRA_KEYS = (
     "max_speed_error_mps",
     "time_outside_2kmh_s",
     "max_engine_speed_rpm",
+    "co2_g",
+    "co2_g_per_km",
     "lambda0",
     "mode",
     "strategy",
 )
 
 FUEL_DENSITY_G_PER_L = 745.0  # gasoline [g/l]
+#: Carbon mass fraction of the fuel [-]: petrol without ethanol (E0), the value of the
+#: carbon-balance formula of the EU type approval (Regulation (EU) 2017/1151).
+FUEL_CARBON_MASS_FRACTION = 0.866
+#: Tank-to-wheel CO2 per gram of fuel burnt completely [g/g]: carbon fraction x 44.009/12.011
+#: (molar masses of CO2 and C), 3.173 g/g; at 745 g/l 2.36 kg per litre.
+CO2_G_PER_G_FUEL = FUEL_CARBON_MASS_FRACTION * 44.009 / 12.011
 #: Half-width of the speed band of the WLTP speed-trace tolerance, ±2 km/h [m/s].
 SPEED_BAND_MPS = 2.0 / 3.6
 #: Operating modes of :func:`time_in_mode` (name, description).
@@ -2293,6 +2301,11 @@ def _collect(cycle, opt, p, S, A, TR, SH, DO, soc0, ke0, compute_s, t_start, x0)
         "fuel_l_per_100km": fuel_g / FUEL_DENSITY_G_PER_L / ((dist - x0) / 1e5)
         if dist - x0 > 0
         else float("nan"),
+        # tank-to-wheel CO2 of the fuel burnt (complete combustion, E0 petrol)
+        "co2_g": fuel_g * CO2_G_PER_G_FUEL,
+        "co2_g_per_km": fuel_g * CO2_G_PER_G_FUEL / ((dist - x0) / 1e3)
+        if dist - x0 > 0
+        else float("nan"),
         "soc_start_pct": 100.0 * soc0,
         "soc_end_pct": 100.0 * S[S_SOC],
         # deviation from the start SOC, over the logged samples (coarse steps, 20 ms in fine phases)
@@ -2339,6 +2352,7 @@ def _collect(cycle, opt, p, S, A, TR, SH, DO, soc0, ke0, compute_s, t_start, x0)
         "dt_fine_s": opt.dt_fine_s,
         "clutch_health": opt.clutch_health,
         "fuel_density_g_per_l": FUEL_DENSITY_G_PER_L,
+        "co2_per_fuel_g_per_g": CO2_G_PER_G_FUEL,
     }
     return CycleResult(summary, trace, shifts, driveoffs, energy, opt, cycle)
 
