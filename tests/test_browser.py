@@ -252,7 +252,7 @@ def test_cycle_page_in_chromium(browser, tmp_path):
         ids = page.eval_on_selector_all("section[data-section]", "ss => ss.map(s => s.id)")
         assert ids == ["summary", "energy", "driveoffs", "shifts", "figures", "files"]
         imgs = _images_ok(page)
-        assert len(imgs) == 6 and all(i["ok"] for i in imgs), imgs
+        assert len(imgs) == 7 and all(i["ok"] for i in imgs), imgs
         assert all(i["src"].startswith("data:image/png") for i in imgs)
         assert all(i["shown"] > 200 for i in imgs), imgs
         assert not blocked and all(u.startswith(("file://", "data:")) for u in requests)

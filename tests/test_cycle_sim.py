@@ -85,7 +85,7 @@ def test_cli_cycle_writes_outputs(tmp_path):
     import pandas as pd
 
     tr = pd.read_csv(tmp_path / "trace.csv")
-    assert list(tr.columns) == list(cycle_sim.TRACE_COLUMNS)
+    assert list(tr.columns) == list(cycle_sim.TRACE_COLUMNS) + list(cycle_sim.TEMPERATURE_COLUMNS)
     assert (tmp_path / "ice_operating_points_conventional.png").exists()
     assert s["start_stop"] is False and s["engine_restarts"] == 0
     main(["cycle", "urban", "--start-stop", "--no-compare", "--out", str(tmp_path / "ss")])
@@ -122,7 +122,7 @@ def test_cli_cycle_page_shows_the_summary_numbers(tmp_path):
     table = html.split('data-table="driveoffs"')[1].split("</table>")[0]
     assert table.count("<tr") - 1 == s["drive_offs"]
     imgs = re.findall(r'<img src="([^"]{0,30})', html)
-    assert len(imgs) == 6 and all(i.startswith("data:image/png;base64,") for i in imgs)
+    assert len(imgs) == 7 and all(i.startswith("data:image/png;base64,") for i in imgs)
     assert "Start-stop" in html and "Reconstructed simulator maps" in html
     assert "thesis" not in html.split('data-table="key_figures"')[1].split("</table>")[0].lower()
     # the cycle's folder is its own: score would replace its index.html
@@ -1095,3 +1095,116 @@ def test_a_short_lag_and_an_engine_overspeed_are_flagged(tmp_path, capsys):
     assert "Engine overspeed" in (tmp_path / "f" / "index.html").read_text(encoding="utf-8")
     # a conventional run alone has no SOC figure and no SOC numbers on its page
     assert not (tmp_path / "f" / "soc_ecms_vs_a_ecms.png").exists()
+
+
+# ------------------------------------------------------------ clutch temperatures in cycles
+def _thermal_args():
+    from driveoff_sim import params as P
+    from driveoff_sim.clutch import heat_transfer_coefficient
+
+    p = P.pack_params(P.default_vehicle(), em_enabled=True)
+    alpha = heat_transfer_coefficient(
+        p[P.P_OIL_FLOW_M3S], p[P.P_GROOVE_AREA], p[P.P_L_CHAR], p[P.P_NU_OIL],
+        p[P.P_RHO_OIL], p[P.P_C_OIL], p[P.P_K_OIL],
+    )  # fmt: skip
+    c = p[P.P_M_FRIC] * p[P.P_C_FRIC]
+    return p, float(c), float(p[P.P_AREA_CONV_CLOSED]), float(p[P.P_AREA_CONV_OPEN]), alpha
+
+
+@pytest.mark.parametrize("app", [10.0, 30.0, 50.0])
+@pytest.mark.parametrize("every", [1, 10])
+def test_cycle_clutch_temperature_is_the_drive_off_kernels(app, every):
+    """The cycles' plate temperature (exact solution per trace row) fed with a drive-off's
+    friction heat reproduces the drive-off kernel's own temperature (explicit 1 ms steps,
+    Eqs. 4.27-4.32) within 0.02 K, also when the heat is sampled only every 10 ms."""
+    import pandas as pd
+
+    from driveoff_sim.experiments import simulate_driveoff
+
+    p = _thermal_args()[0]
+    tr = simulate_driveoff(app, False).trace
+    dt = np.diff(tr.time_s.to_numpy(), prepend=0.0)
+    cum = np.cumsum(tr.clutch_heat_flow_W.to_numpy() * dt)
+    rows = pd.DataFrame(
+        {
+            "t": tr.time_s,
+            "clutch1_heat_J": cum,
+            "clutch2_heat_J": 0.0,
+            "ref": tr.clutch_temperature_C,
+        }
+    ).iloc[::every]
+    rows["dt_s"] = np.diff(rows.t.to_numpy(), prepend=0.0)
+    rows["clutch1_engaged"] = 1
+    rows["clutch2_engaged"] = 0
+    t1, t2 = cycle_sim.clutch_temperatures(rows, p)
+    assert np.abs(t1 - rows.ref.to_numpy()).max() < 0.02
+    assert t1.max() > 95.0  # the drive-off heats the plates (Table 5.3: 96.6-106.6 °C)
+    assert np.all(t2 == p[cycle_sim.P_T_OIL_C])
+
+
+def test_lumped_temperature_closed_forms():
+    """Constant heat flow: T -> T_oil + q/(A alpha); afterwards the excess decays with
+    tau = m c/(A alpha); without oil flow the plates store all heat (T0 + Q/(m c))."""
+    from driveoff_sim.clutch import lumped_temperature
+
+    _, c, a_eng, a_open, alpha = _thermal_args()
+    n, dt, q = 2000, 0.5, 800.0
+    heat = np.concatenate([np.arange(1, n + 1) * q * dt, np.full(n, n * q * dt)])
+    dts = np.full(2 * n, dt)
+    eng = np.ones(2 * n)
+    t = lumped_temperature(dts, heat, eng, 85.0, 85.0, c, a_eng, a_open, alpha)
+    assert t[n - 1] == pytest.approx(85.0 + q / (a_eng * alpha), rel=1e-9)
+    tau = c / (a_eng * alpha)
+    k = 40
+    assert t[n - 1 + k] - 85.0 == pytest.approx((t[n - 1] - 85.0) * np.exp(-k * dt / tau), rel=1e-9)
+    # open clutch: larger area, faster cooling
+    t_open = lumped_temperature(dts, heat, 0 * eng, 85.0, 85.0, c, a_eng, a_open, alpha)
+    assert t_open[n - 1] == pytest.approx(85.0 + q / (a_open * alpha), rel=1e-9)
+    t_adiabatic = lumped_temperature(dts, heat, eng, 85.0, 85.0, c, a_eng, a_open, 0.0)
+    assert t_adiabatic[-1] == pytest.approx(85.0 + heat[-1] / c, rel=1e-12)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    cuts=st.lists(st.floats(0.01, 9.99), min_size=1, max_size=12),
+    t0=st.floats(60.0, 200.0),
+)
+def test_lumped_temperature_does_not_depend_on_the_sampling(cuts, t0):
+    """The exact per-row solution: cutting a constant-heat-flow interval into any rows gives
+    the same end temperature (so coarse cycle steps cost no accuracy)."""
+    from driveoff_sim.clutch import lumped_temperature
+
+    _, c, a_eng, a_open, alpha = _thermal_args()
+    q, total = 1500.0, 10.0
+    edges = np.unique(np.concatenate([[0.0], np.sort(cuts), [total]]))
+    dts = np.diff(edges)
+    one = lumped_temperature(
+        np.array([total]), np.array([q * total]), np.ones(1), t0, 85.0, c, a_eng, a_open, alpha
+    )[-1]
+    many = lumped_temperature(
+        dts, q * edges[1:], np.ones(dts.size), t0, 85.0, c, a_eng, a_open, alpha
+    )
+    assert many[-1] == pytest.approx(one, rel=1e-10)
+
+
+def test_cycle_clutch_heat_and_temperature_columns():
+    """trace.csv's cumulative clutch heats end at the energy balance's C1 and C2 losses;
+    the plate temperatures start at the oil temperature, never fall below it, peak in a
+    drive-off or an upshift and converge with the fine step (0.5 / 1 / 2 ms within 0.1 K)."""
+    c = cycles.urban()
+    peaks = []
+    for dtf in (0.0005, 0.001, 0.002):
+        r = cycle_sim.simulate(c, options=cycle_sim.CycleOptions(dt_fine_s=dtf))
+        tr, s = r.trace, r.summary
+        assert tr.clutch1_heat_J.iloc[-1] == pytest.approx(r.energy["clutch_C1_J"], rel=1e-12)
+        assert tr.clutch2_heat_J.iloc[-1] == pytest.approx(r.energy["clutch_C2_J"], rel=1e-12)
+        assert (np.diff(tr.clutch1_heat_J) >= -1e-9).all()
+        for k in (1, 2):
+            temp = tr[f"clutch{k}_temperature_C"]
+            assert temp.min() >= 85.0 - 1e-9
+            assert s[f"clutch{k}_max_temperature_C"] == temp.max()
+        i = int(tr.clutch1_temperature_C.to_numpy().argmax())
+        assert tr.phase.iloc[i] in (cycle_sim.PH_LAUNCH, cycle_sim.PH_SHIFT)
+        assert s["clutch1_max_temperature_C"] > 95.0
+        peaks.append((s["clutch1_max_temperature_C"], s["clutch2_max_temperature_C"]))
+    assert np.ptp(np.array(peaks), axis=0).max() < 0.1

@@ -443,6 +443,7 @@ CYCLE_ALWAYS = (
     "driveoffs.csv",
     "index.html",
     "speed_and_gear.png",
+    "clutch_temperature.png",
 )
 CYCLE_OUTPUTS = (
     "summary.json",
@@ -456,6 +457,7 @@ CYCLE_OUTPUTS = (
     "em_operating_points.png",
     "soc_ecms_vs_a_ecms.png",
     "speed_and_gear.png",
+    "clutch_temperature.png",
 )
 
 

@@ -28,6 +28,7 @@ __all__ = [
     "friction_heat_flow",
     "convective_heat_flow",
     "surface_temperature_step",
+    "lumped_temperature",
 ]
 
 
@@ -139,3 +140,63 @@ def surface_temperature_step(
 ) -> float:
     """Explicit step of Eq. (4.27): dT/dt = (Q_in - Q_out) / (m c) [same unit as t_surf]."""
     return t_surf + (q_in - q_out) * dt / (m * c)
+
+
+@nb.njit(cache=True)
+def lumped_temperature(
+    dt_s: np.ndarray,
+    heat_cum_J: np.ndarray,
+    engaged: np.ndarray,
+    t_start_C: float,
+    t_oil_C: float,
+    heat_capacity_J_per_K: float,
+    area_engaged_m2: float,
+    area_open_m2: float,
+    alpha_W_per_m2K: float,
+) -> np.ndarray:
+    """Friction-plate temperature of Eq. (4.27) over a sampled heat record [deg C].
+
+    Row ``i`` covers the ``dt_s[i]`` seconds before it; in that interval the clutch takes up
+    ``heat_cum_J[i] - heat_cum_J[i-1]`` of friction heat at a constant rate and is cooled by
+    the oil through the engaged or open convection area (``engaged[i]``). The linear ODE
+    ``m c dT/dt = q - A alpha (T - T_oil)`` is solved exactly over each interval, so coarse
+    steps of a cycle cost no accuracy (the drive-off kernel steps it explicitly at 1 ms).
+
+    Parameters
+    ----------
+    dt_s : ndarray
+        Interval of each row [s].
+    heat_cum_J : ndarray
+        Cumulative friction heat of the clutch at each row [J].
+    engaged : ndarray
+        1 where the clutch is pressed (engaged convection area), else 0.
+    t_start_C, t_oil_C : float
+        Plate temperature at the start and oil temperature [deg C].
+    heat_capacity_J_per_K : float
+        ``m_Fric c_Fric`` of the plate pack [J/K].
+    area_engaged_m2, area_open_m2 : float
+        Convection areas engaged and open [m^2].
+    alpha_W_per_m2K : float
+        Heat-transfer coefficient of the oil flow [W/(m^2 K)].
+
+    Returns
+    -------
+    ndarray
+        Plate temperature at each row [deg C].
+    """
+    n = dt_s.shape[0]
+    out = np.empty(n)
+    temp = t_start_C
+    prev = 0.0
+    for i in range(n):
+        dq = heat_cum_J[i] - prev
+        prev = heat_cum_J[i]
+        dt = dt_s[i]
+        k = (area_engaged_m2 if engaged[i] > 0.5 else area_open_m2) * alpha_W_per_m2K
+        if dt <= 0.0 or k <= 0.0:
+            temp += dq / heat_capacity_J_per_K
+        else:
+            e = math.exp(-dt * k / heat_capacity_J_per_K)
+            temp = t_oil_C + (temp - t_oil_C) * e + dq / dt / k * (1.0 - e)
+        out[i] = temp
+    return out

@@ -54,6 +54,8 @@ _ROWS: tuple[tuple[str, str, int, float], ...] = (
     ("shifts", "shifts", 0, 1.0),
     ("clutch_heat_J", "clutch heat [kJ]", 1, 1e-3),
     ("clutch_heat_per_km_kJ", "clutch heat per km [kJ/km]", 2, 1.0),
+    ("clutch1_max_temperature_C", "max plate temperature C1 [°C]", 1, 1.0),
+    ("clutch2_max_temperature_C", "max plate temperature C2 [°C]", 1, 1.0),
     ("drive_offs", "drive-offs (from standstill)", 0, 1.0),
     ("max_speed_error_mps", "max speed error [m/s]", 2, 1.0),
     ("time_outside_2kmh_s", "time outside ±2 km/h [s]", 1, 1.0),
@@ -111,6 +113,13 @@ _CAPTIONS = {
         "Desired (cycle) and simulated speed of the requested run, and its gear (0: the "
         "clutch open at standstill or below first-gear speed; in electric driving with the "
         "engine decoupled, the gear of the shift logic).",
+    ),
+    "clutch_temperature": (
+        "Clutch plate temperatures",
+        "Friction-plate temperature of C1 (odd gears) and C2 (even gears) of the requested "
+        "run: the lumped thermal model of the drive-off simulator (Eq. 4.27, oil cooling of "
+        "the engaged or open pack) fed with each clutch's friction heat; both start at the "
+        "oil temperature.",
     ),
     "soc_ecms_vs_a_ecms": (
         "State of charge (Fig. 4.24)",

@@ -148,6 +148,7 @@ from driveoff_sim.params import (
     P_SOC_MIN,
     P_SOC_TARGET,
     P_T_CL_MAX,
+    P_T_OIL_C,
     P_TAU_HYD,
     P_TAU_ICE,
     P_W_EM_MAX,
@@ -358,8 +359,14 @@ TRACE_COLUMNS = (
     "equivalence_factor",
     "wheel_torque_request_Nm",
     "clutch_torque_Nm",
+    "clutch1_heat_J",
+    "clutch2_heat_J",
+    "clutch1_engaged",
+    "clutch2_engaged",
 )
 N_TR = len(TRACE_COLUMNS)
+#: trace columns added after the run (not logged by the kernel)
+TEMPERATURE_COLUMNS = ("clutch1_temperature_C", "clutch2_temperature_C")
 PH_COARSE, PH_LAUNCH, PH_SHIFT, PH_DECOUPLED, PH_CHARGE, PH_ENGINE_OFF = (
     0.0,
     1.0,
@@ -642,9 +649,12 @@ def _em_batt_book(
 
 
 @nb.njit(cache=True)
-def _log(TR: np.ndarray, ntr: int, row: np.ndarray) -> int:
+def _log(TR: np.ndarray, ntr: int, row: np.ndarray, A: np.ndarray) -> int:
     """Append a trace row; its ``dt_s`` is the time since the previous row (the fine
-    phases log every n-th step, so their last steps belong to the next row)."""
+    phases log every n-th step, so their last steps belong to the next row), with the
+    clutches' cumulative friction heat."""
+    row[16] = A[A_L_CL1]
+    row[17] = A[A_L_CL2]
     if ntr < TR.shape[0]:
         for j in range(N_TR):
             TR[ntr, j] = row[j]
@@ -1159,7 +1169,10 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
         row[13] = lam
         row[14] = t_req
         row[15] = 0.0
-        ntr = _log(TR, ntr, row)
+        odd = int(gear) % 2 == 1
+        row[18] = 1.0 if locked and odd else 0.0
+        row[19] = 1.0 if (locked and not odd) or charging else 0.0
+        ntr = _log(TR, ntr, row, A)
     return EV_END, ntr, nsh
 
 
@@ -1469,7 +1482,9 @@ def _launch(
             row[13] = lam
             row[14] = wheel_from_shaft(t_ice_cmd, i1, eta) + wheel_from_shaft(t_em, i_em, eta)
             row[15] = t_fric
-            ntr = _log(TR, ntr, row)
+            row[18] = 1.0
+            row[19] = 0.0
+            ntr = _log(TR, ntr, row, A)
         # ---- lock-up (Karnopp: the slip changes sign), only where first gear can run
         # the engine (at or above the speed below which the coarse phase opens the
         # clutch again; a lock below idle used to stall and restart as a new drive-off)
@@ -1730,7 +1745,9 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
             row[13] = lam
             row[14] = t_req
             row[15] = t_on
-            ntr = _log(TR, ntr, row)
+            row[18] = 1.0  # both clutches pressed while the torque passes between them
+            row[19] = 1.0
+            ntr = _log(TR, ntr, row, A)
         if phase == 2 and w_e <= v_new * i_t / r:
             done = True
         if tau > t_prep + t_tt + 3.0 * t_sa:
@@ -1924,6 +1941,8 @@ COMPARISON_EXTRA_KEYS = (
     "max_speed_error_mps",
     "time_outside_2kmh_s",
     "max_engine_speed_rpm",
+    "clutch1_max_temperature_C",
+    "clutch2_max_temperature_C",
     "co2_g",
     "co2_g_per_km",
     "lambda0",
@@ -2242,8 +2261,53 @@ def _room(buf: np.ndarray, used: int, need: int) -> np.ndarray:
     return grown
 
 
+def clutch_temperatures(trace: pd.DataFrame, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Plate temperatures of C1 and C2 over a cycle trace [deg C] (Eq. 4.27, ours in cycles).
+
+    The drive-off model's lumped thermal model (4.3.1: plate mass, oil flow, engaged and
+    open convection areas of the vehicle file) fed with each clutch's friction heat between
+    the trace rows and solved exactly per row (:func:`driveoff_sim.clutch.lumped_temperature`);
+    both start at the oil temperature. C2 uses C1's plate data: Table 4.1 gives
+    ``z r_m`` = 559 mm for the even and 555 mm for the odd clutch, so at equal radial
+    width their plate packs have the same friction area and mass within 1 %. The
+    temperature does not act back on the cycle (the CoF map does not depend on it).
+    """
+    from driveoff_sim import params as K
+    from driveoff_sim.clutch import heat_transfer_coefficient, lumped_temperature
+
+    alpha = heat_transfer_coefficient(
+        p[K.P_OIL_FLOW_M3S],
+        p[K.P_GROOVE_AREA],
+        p[K.P_L_CHAR],
+        p[K.P_NU_OIL],
+        p[K.P_RHO_OIL],
+        p[K.P_C_OIL],
+        p[K.P_K_OIL],
+    )
+    dt = trace.dt_s.to_numpy(dtype=float)
+    args = (
+        float(p[K.P_T_OIL_C]),
+        float(p[K.P_T_OIL_C]),
+        float(p[K.P_M_FRIC] * p[K.P_C_FRIC]),
+        float(p[K.P_AREA_CONV_CLOSED]),
+        float(p[K.P_AREA_CONV_OPEN]),
+        float(alpha),
+    )
+    out = []
+    for k in (1, 2):
+        heat = trace[f"clutch{k}_heat_J"].to_numpy(dtype=float)
+        engaged = trace[f"clutch{k}_engaged"].to_numpy(dtype=float)
+        out.append(lumped_temperature(dt, heat, engaged, *args))
+    return out[0], out[1]
+
+
 def _collect(cycle, opt, p, S, A, TR, SH, DO, soc0, ke0, compute_s, t_start, x0) -> CycleResult:
     trace = pd.DataFrame(TR, columns=list(TRACE_COLUMNS))
+    for c in ("clutch1_engaged", "clutch2_engaged"):
+        trace[c] = trace[c].astype(int)
+    t1, t2 = clutch_temperatures(trace, p)
+    trace[TEMPERATURE_COLUMNS[0]] = t1
+    trace[TEMPERATURE_COLUMNS[1]] = t2
     shifts = pd.DataFrame(
         SH, columns=["time_s", "from_gear", "to_gear", "clutch", "heat_J", "phased"]
     )
@@ -2345,6 +2409,9 @@ def _collect(cycle, opt, p, S, A, TR, SH, DO, soc0, ke0, compute_s, t_start, x0)
         "max_speed_error_mps": float(err.max()) if len(trace) else 0.0,
         "time_outside_2kmh_s": float(trace.dt_s[err > SPEED_BAND_MPS].sum()),
         "max_engine_speed_rpm": float(trace.engine_speed_rpm.max()) if len(trace) else 0.0,
+        # plate temperatures (lumped model of 4.3.1 fed with each clutch's heat; ours)
+        "clutch1_max_temperature_C": float(t1.max()) if len(trace) else float(p[P_T_OIL_C]),
+        "clutch2_max_temperature_C": float(t2.max()) if len(trace) else float(p[P_T_OIL_C]),
         "engine_overspeed_s": float(trace.dt_s[trace.engine_speed_rpm > w_max_rpm].sum()),
         "engine_max_speed_rpm": w_max_rpm,
         "time_in_mode_s": time_in_mode(trace),
@@ -2376,7 +2443,8 @@ def _ice_efficiency_grid(vehicle: Vehicle):
 
 def plot_cycle_figures(results: dict, out_dir, vehicle: Vehicle | None = None) -> list:
     """Operating-point figures (Figs. 4.20–4.23), the SOC plot (Fig. 4.24) and the
-    requested run's cycle following (``speed_and_gear.png``; the first run of ``results``).
+    requested run's cycle following (``speed_and_gear.png``) and clutch plate temperatures
+    (``clutch_temperature.png``; the requested run is the first of ``results``).
 
     Parameters
     ----------
@@ -2513,6 +2581,22 @@ def plot_cycle_figures(results: dict, out_dir, vehicle: Vehicle | None = None) -
     ax[1].set_ylabel("gear (0 open)")
     ax[1].set_xlabel("time [s]")
     save(fig, "speed_and_gear.png")
+    # the requested run's clutch plate temperatures (ours: the drive-off thermal model)
+    fig, ax = plt.subplots(figsize=(11, 3.6))
+    for k, col in ((1, "C1"), (2, "C2")):
+        name = f"clutch{k}_temperature_C"
+        ax.plot(
+            tr.time_s,
+            tr[name],
+            color=f"C{k - 1}",
+            lw=0.9,
+            label=f"{col} (max {tr[name].max():.1f} °C)",
+        )
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("plate temperature [°C]")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+    ax.set_title(f"{main.cycle.name}: clutch plate temperatures ({main.summary['mode']})")
+    save(fig, "clutch_temperature.png")
     soc_runs = [(k, results[k]) for k in ("a-ecms", "ecms") if k in results]
     if soc_runs:  # (no SOC figure for a conventional run alone: its SOC does not move)
         fig, ax = plt.subplots(figsize=(9, 4))
