@@ -1207,4 +1207,11 @@ def test_cycle_clutch_heat_and_temperature_columns():
         assert tr.phase.iloc[i] in (cycle_sim.PH_LAUNCH, cycle_sim.PH_SHIFT)
         assert s["clutch1_max_temperature_C"] > 95.0
         peaks.append((s["clutch1_max_temperature_C"], s["clutch2_max_temperature_C"]))
+        # the hottest moment of each clutch is the peak of one of its events
+        sh, do = r.shifts, r.driveoffs
+        ev1 = max(sh[sh.clutch == 1].max_temperature_C.max(), do.max_temperature_C.max())
+        assert ev1 == s["clutch1_max_temperature_C"]
+        assert sh[sh.clutch == 2].max_temperature_C.max() == s["clutch2_max_temperature_C"]
+        assert (sh.max_temperature_C >= 85.0 - 1e-9).all()
+        assert (do[do.heat_J > 100.0].max_temperature_C > 85.5).all()
     assert np.ptp(np.array(peaks), axis=0).max() < 0.1

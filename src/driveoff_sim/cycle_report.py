@@ -357,6 +357,7 @@ def _driveoff_table(d: pd.DataFrame) -> Any:
         ("duration_s", "duration [s]", 2, 1.0),
         ("velocity_after_mps", "speed after [m/s]", 2, 1.0),
         ("heat_J", "clutch heat [J]", 0, 1.0),
+        ("max_temperature_C", "max C1 temperature [°C]", 1, 1.0),
         ("fuel_g", "fuel [g]", 2, 1.0),
         ("electric_energy_J", "electric [kJ]", 2, 1e-3),
     ]
@@ -410,6 +411,13 @@ def _shift_table(sh: pd.DataFrame) -> Any:
                     ),
                     Cell(str(len(down)), None, "num"),
                     _num(down.heat_J.sum(), 2, 1e-3, exact=False),
+                    _num(
+                        pd.concat([into, down]).max_temperature_C.max()
+                        if "max_temperature_C" in sh
+                        else float("nan"),
+                        1,
+                        exact=False,
+                    ),
                 ]
             )
         )
@@ -425,11 +433,13 @@ def _shift_table(sh: pd.DataFrame) -> Any:
             Column("mean", "mean power-on heat [J]", "num"),
             Column("down", "downshifts", "num"),
             Column("down_heat", "downshift heat [kJ]", "num"),
+            Column("tmax", "max plate temperature [°C]", "num"),
         ],
         rows,
         "Power-on upshifts run the three phases of 5.2.2 (heat ∫T·Δω dt of the on-coming clutch); "
         "the others are impulsive synchronisations (heat = the kinetic-energy loss). Engagements "
-        "from neutral count as upshifts into their gear.",
+        "from neutral count as upshifts into their gear. Max plate temperature: the hottest "
+        "moment of the gear's clutch in any shift into the gear (shifts.csv max_temperature_C).",
     )
 
 

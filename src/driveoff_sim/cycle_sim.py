@@ -2301,6 +2301,44 @@ def clutch_temperatures(trace: pd.DataFrame, p: np.ndarray) -> tuple[np.ndarray,
     return out[0], out[1]
 
 
+#: Longest window after a shift's start in which its clutch's peak temperature is sought [s]
+#: (a power-on upshift slips for about 1 s; the window also ends at the next event).
+EVENT_PEAK_WINDOW_S = 5.0
+
+
+def _event_temperatures(trace: pd.DataFrame, shifts: pd.DataFrame, driveoffs: pd.DataFrame) -> None:
+    """Peak plate temperature of each event's clutch (``max_temperature_C``, in place).
+
+    A shift's window runs from its start to the next shift or drive-off (at most
+    :data:`EVENT_PEAK_WINDOW_S`); a drive-off's (clutch C1) to its end plus 0.5 s. The plate
+    is hottest where its friction heat stops, inside that window.
+    """
+    t = trace.time_s.to_numpy()
+    temps = {1: trace.clutch1_temperature_C.to_numpy(), 2: trace.clutch2_temperature_C.to_numpy()}
+    starts = np.sort(np.concatenate([shifts.time_s.to_numpy(), driveoffs.time_s.to_numpy()]))
+
+    def peak(clutch: int, a: float, b: float) -> float:
+        i, j = np.searchsorted(t, a, side="left"), np.searchsorted(t, b, side="right")
+        j = max(j, min(i + 1, t.size))
+        return float(temps[clutch][i:j].max()) if j > i else float("nan")
+
+    out = []
+    for ts, cl in zip(shifts.time_s.to_numpy(), shifts.clutch.to_numpy(), strict=True):
+        k = int(np.searchsorted(starts, ts, side="right"))
+        nxt = starts[k] if k < starts.size else np.inf
+        out.append(peak(int(cl), ts, min(nxt, ts + EVENT_PEAK_WINDOW_S)))
+    shifts["max_temperature_C"] = np.array(out, dtype=float)
+    driveoffs["max_temperature_C"] = np.array(
+        [
+            peak(1, ts, ts + d + 0.5)
+            for ts, d in zip(
+                driveoffs.time_s.to_numpy(), driveoffs.duration_s.to_numpy(), strict=True
+            )
+        ],
+        dtype=float,
+    )
+
+
 def _collect(cycle, opt, p, S, A, TR, SH, DO, soc0, ke0, compute_s, t_start, x0) -> CycleResult:
     trace = pd.DataFrame(TR, columns=list(TRACE_COLUMNS))
     for c in ("clutch1_engaged", "clutch2_engaged"):
@@ -2316,6 +2354,7 @@ def _collect(cycle, opt, p, S, A, TR, SH, DO, soc0, ke0, compute_s, t_start, x0)
     driveoffs = pd.DataFrame(DO, columns=list(DO_COLUMNS))
     for c in ("em_support", "pure_electric", "locked_up", "from_standstill"):
         driveoffs[c] = driveoffs[c].astype(int)
+    _event_temperatures(trace, shifts, driveoffs)
     ke_end = 0.5 * float(_m_vehicle(p)) * S[S_V] ** 2 + 0.5 * p[P_J_E] * S[S_WE] ** 2
     losses = {
         "engine_J": A[A_L_ICE],
