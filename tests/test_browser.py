@@ -241,7 +241,7 @@ def test_external_resource_would_be_caught(browser, tmp_path):
 
 
 def test_cycle_page_in_chromium(browser, tmp_path):
-    """driveoff-sim cycle's index.html: sections, the six figures load from data URIs,
+    """driveoff-sim cycle's index.html: sections, the seven figures load from data URIs,
     nothing is fetched, and printed at A4 every table keeps its columns."""
     from _clirun import run_sim
 

@@ -1055,6 +1055,10 @@ def test_cycle_page_wltc_phases_modes_and_settings(tmp_path):
     assert sum(c * d / 1e3 for c, d in zip(co2, dist, strict=True)) == pytest.approx(
         s["co2_g"], rel=0.003
     )
+    # the phases' SOC changes (shown to 0.01 pp) add up to the cycle's
+    d_soc = [float(c) for c in re.findall(r'data-col="dsoc">(-?[0-9.]+)<', phases)]
+    assert len(d_soc) == 4
+    assert sum(d_soc) == pytest.approx(s["soc_end_pct"] - s["soc_start_pct"], abs=0.021)
     assert sum(s["time_in_mode_s"].values()) == pytest.approx(1800.0, abs=0.6)
     modes = html.split('data-table="modes"')[1].split("</table>")[0]
     assert sum(float(v) for v in re.findall(r'data-v="([^"]+)"', modes)) == pytest.approx(
@@ -1199,6 +1203,15 @@ def test_cycle_clutch_heat_and_temperature_columns():
         assert tr.clutch1_heat_J.iloc[-1] == pytest.approx(r.energy["clutch_C1_J"], rel=1e-12)
         assert tr.clutch2_heat_J.iloc[-1] == pytest.approx(r.energy["clutch_C2_J"], rel=1e-12)
         assert (np.diff(tr.clutch1_heat_J) >= -1e-9).all()
+        for k in (1, 2):  # heat flows only through a pressed clutch (review finding)
+            took_heat = np.diff(tr[f"clutch{k}_heat_J"], prepend=0.0) > 1e-9
+            assert not (took_heat & (tr[f"clutch{k}_engaged"] == 0)).any(), k
+        # in an upshift the clutch of the row's gear is pressed; in the speed adjustment the
+        # off-going clutch is open (it was flagged engaged through the whole shift)
+        up = tr[tr.phase == cycle_sim.PH_SHIFT]
+        own = np.where(up.gear % 2 == 1, up.clutch1_engaged, up.clutch2_engaged)
+        assert (own == 1).all()
+        assert ((up.clutch1_engaged + up.clutch2_engaged) == 1).any()
         for k in (1, 2):
             temp = tr[f"clutch{k}_temperature_C"]
             assert temp.min() >= 85.0 - 1e-9

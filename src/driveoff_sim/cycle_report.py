@@ -266,12 +266,17 @@ def _phase_table(main: Any) -> Any:
     mid = t_end - 0.5 * tr.dt_s.to_numpy()  # each row covers (t - dt, t]
     dens = float(main.summary.get("fuel_density_g_per_l", 745.0))
     co2 = float(main.summary.get("co2_per_fuel_g_per_g", float("nan")))
+    conv = main.summary.get("mode") == "conventional"
+    soc_prev = float(main.summary.get("soc_start_pct", float("nan")))
     rows = []
     for name, a, b in WLTC3B_PHASES:
         m = (mid > a) & (mid <= b)
         fuel = float((tr.fuel_rate_gps[m] * tr.dt_s[m]).sum())
         dist = float((tr.v_mps[m] * tr.dt_s[m]).sum())
         lpk = fuel / dens / (dist / 1e5) if dist > 0 else float("nan")
+        soc_end = float(tr.soc_pct[m].iloc[-1]) if m.any() else float("nan")
+        d_soc = Cell("—", None, "num") if conv else _num(soc_end - soc_prev, 2, exact=False)
+        soc_prev = soc_end
         rows.append(
             Row(
                 [
@@ -280,21 +285,27 @@ def _phase_table(main: Any) -> Any:
                     _num(fuel, 1),
                     _num(lpk, 2, exact=False),
                     _num(fuel * co2 / (dist / 1e3) if dist > 0 else float("nan"), 1, exact=False),
+                    d_soc,
                 ]
             )
         )
     return Table(
         "phases",
-        "Fuel per WLTC phase of the requested run",
+        "Fuel and CO₂ per WLTC phase of the requested run",
         [
             Column("phase", "phase"),
             Column("km", "distance [km]", "num"),
             Column("g", "fuel [g]", "num"),
             Column("l100", "fuel [l/100 km]", "num"),
             Column("co2", "CO₂ [g/km]", "num"),
+            Column("dsoc", "SOC change [pp]", "num"),
         ],
         rows,
-        "From the trace (fuel rate × step); the phases add up to the summary fuel within 0.05 %.",
+        "From the trace (fuel rate × step); the phases add up to the summary fuel within 0.05 %. "
+        "The phase values are not corrected for the battery's charge: a phase that charges the "
+        "battery (SOC change > 0) carries fuel that a later phase spends electrically, so only "
+        "the whole charge-neutral cycle compares runs. Tank-to-wheel CO₂ of E0 petrol, hot "
+        "start (oil and engine warm).",
     )
 
 
@@ -542,7 +553,8 @@ def build_cycle_page(
             Section(
                 "figures",
                 "Operating points and SOC",
-                "Figs. 4.20–4.24 of the thesis for this run, and how closely it follows the cycle.",
+                "Figs. 4.20–4.24 of the thesis for this run, how closely it follows the cycle and "
+                "its clutch plate temperatures.",
                 fblocks,
             )
         )
@@ -551,7 +563,7 @@ def build_cycle_page(
         for n, d in (
             ("summary.json", "every key figure, the energy balance and the comparison runs"),
             ("trace.csv", "the time series of the requested run"),
-            ("shifts.csv", "every shift with its heat"),
+            ("shifts.csv", "every shift with its heat and peak plate temperature"),
             ("driveoffs.csv", "every drive-off with its energy flows"),
         )
     ]

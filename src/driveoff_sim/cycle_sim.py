@@ -655,6 +655,14 @@ def _log(TR: np.ndarray, ntr: int, row: np.ndarray, A: np.ndarray) -> int:
     clutches' cumulative friction heat."""
     row[16] = A[A_L_CL1]
     row[17] = A[A_L_CL2]
+    if ntr > 0 and ntr <= TR.shape[0]:
+        # friction heat flows only through a pressed clutch: a clutch that took up heat since
+        # the previous row was engaged in it (an impulsive synchronisation the same coarse
+        # step undoes by decoupling leaves the mode "open")
+        if row[16] > TR[ntr - 1, 16] + 1e-9:
+            row[18] = 1.0
+        if row[17] > TR[ntr - 1, 17] + 1e-9:
+            row[19] = 1.0
     if ntr < TR.shape[0]:
         for j in range(N_TR):
             TR[ntr, j] = row[j]
@@ -1482,7 +1490,7 @@ def _launch(
             row[13] = lam
             row[14] = wheel_from_shaft(t_ice_cmd, i1, eta) + wheel_from_shaft(t_em, i_em, eta)
             row[15] = t_fric
-            row[18] = 1.0
+            row[18] = 1.0 if t_cl > 0.0 else 0.0  # C1 (open in the electric part)
             row[19] = 0.0
             ntr = _log(TR, ntr, row, A)
         # ---- lock-up (Karnopp: the slip changes sign), only where first gear can run
@@ -1745,8 +1753,13 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
             row[13] = lam
             row[14] = t_req
             row[15] = t_on
-            row[18] = 1.0  # both clutches pressed while the torque passes between them
-            row[19] = 1.0
+            # the off-going clutch is pressed until the torque has passed (preparation and
+            # torque transfer), the on-coming one from the torque transfer on
+            off_odd = g_from % 2 == 1
+            c_off = 1.0 if phase < 2 else 0.0
+            c_on = 1.0 if phase >= 1 else 0.0
+            row[18] = c_off if off_odd else c_on
+            row[19] = c_on if off_odd else c_off
             ntr = _log(TR, ntr, row, A)
         if phase == 2 and w_e <= v_new * i_t / r:
             done = True
