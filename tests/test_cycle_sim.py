@@ -390,7 +390,7 @@ def test_trace_dt_adds_up_to_the_cycle_and_integrates_the_fuel(mode):
     r = cycle_sim.simulate(w, options=cycle_sim.CycleOptions(mode=mode))
     tr = r.trace
     assert tr.dt_s.sum() == pytest.approx(w.time_s[-1] - w.time_s[0], abs=0.6)
-    assert (tr.fuel_rate_gps * tr.dt_s).sum() == pytest.approx(r.summary["fuel_g"], rel=0.002)
+    assert (tr.fuel_rate_gps * tr.dt_s).sum() == pytest.approx(r.summary["fuel_g"], rel=1e-9)
 
 
 def test_cli_cycle_soc_neutral_survives_a_failing_comparison(tmp_path, capsys):
@@ -1048,7 +1048,7 @@ def test_cycle_page_wltc_phases_modes_and_settings(tmp_path):
     vals = [float(v) for v in re.findall(r'data-v="([^"]+)"', phases)]
     dist, fuel = vals[0::2], vals[1::2]
     assert np.allclose(np.array(dist) / 1e3, [3.095, 4.756, 7.162, 8.254], rtol=0.01)
-    assert sum(fuel) == pytest.approx(s["fuel_g"], rel=0.002)
+    assert sum(fuel) == pytest.approx(s["fuel_g"], rel=1e-9)
     # CO2 per phase [g/km] (shown to 0.1): the phases' CO2 adds up to the summary's
     co2 = [float(c) for c in re.findall(r'data-col="co2">([0-9.]+)<', phases)]
     assert len(co2) == 4
@@ -1228,3 +1228,28 @@ def test_cycle_clutch_heat_and_temperature_columns():
         assert (sh.max_temperature_C >= 85.0 - 1e-9).all()
         assert (do[do.heat_J > 100.0].max_temperature_C > 85.5).all()
     assert np.ptp(np.array(peaks), axis=0).max() < 0.1
+
+
+@settings(max_examples=12, deadline=None)
+@given(end=st.floats(12.0, 130.0), mode=st.sampled_from(["hybrid", "conventional"]))
+def test_trace_holds_all_fuel_and_heat_wherever_the_cycle_ends(tmp_path_factory, end, mode):
+    """The trace's fuel rate (the mean over each row) integrates to fuel_g and its cumulative
+    columns end at the totals, also for a cycle that ends inside a drive-off or an upshift
+    (review finding: a WLTC cut at 70.123 s missed 0.5 % of its fuel; an instantaneous
+    sample at the end of a 0.2 s synchroniser preparation missed 0.14 g)."""
+    import pandas as pd
+
+    w = cycles.wltc3b()
+    keep = w.time_s < end - 1e-6
+    csv = tmp_path_factory.mktemp("cut") / "cut.csv"
+    t = np.append(w.time_s[keep], end)
+    v = np.append(w.speed_mps[keep], np.interp(end, w.time_s, w.speed_mps))
+    pd.DataFrame({"time_s": t, "speed_mps": v}).to_csv(csv, index=False)
+    r = cycle_sim.simulate(cycles.load_cycle_csv(csv), options=cycle_sim.CycleOptions(mode=mode))
+    tr, s = r.trace, r.summary
+    assert (tr.fuel_rate_gps * tr.dt_s).sum() == pytest.approx(s["fuel_g"], rel=1e-9, abs=1e-12)
+    assert tr.fuel_cum_g.iloc[-1] == pytest.approx(s["fuel_g"], rel=1e-12, abs=1e-12)
+    assert tr.clutch1_heat_J.iloc[-1] == pytest.approx(r.energy["clutch_C1_J"], rel=1e-6, abs=1e-5)
+    assert tr.clutch2_heat_J.iloc[-1] == pytest.approx(r.energy["clutch_C2_J"], rel=1e-6, abs=1e-5)
+    assert tr.dt_s.sum() == pytest.approx(tr.time_s.iloc[-1], abs=1e-9)
+    assert tr.time_s.iloc[-1] <= end + 2.5  # an upshift under way is completed (<= ~2 s)

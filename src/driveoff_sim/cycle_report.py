@@ -301,7 +301,7 @@ def _phase_table(main: Any) -> Any:
             Column("dsoc", "SOC change [pp]", "num"),
         ],
         rows,
-        "From the trace (fuel rate × step); the phases add up to the summary fuel within 0.05 %. "
+        "From the trace (fuel rate × step); the phases add up to the summary fuel. "
         "The phase values are not corrected for the battery's charge: a phase that charges the "
         "battery (SOC change > 0) carries fuel that a later phase spends electrically, so only "
         "the whole charge-neutral cycle compares runs. Tank-to-wheel CO₂ of E0 petrol, hot "

@@ -363,6 +363,7 @@ TRACE_COLUMNS = (
     "clutch2_heat_J",
     "clutch1_engaged",
     "clutch2_engaged",
+    "fuel_cum_g",
 )
 N_TR = len(TRACE_COLUMNS)
 #: trace columns added after the run (not logged by the kernel)
@@ -652,10 +653,18 @@ def _em_batt_book(
 def _log(TR: np.ndarray, ntr: int, row: np.ndarray, A: np.ndarray) -> int:
     """Append a trace row; its ``dt_s`` is the time since the previous row (the fine
     phases log every n-th step, so their last steps belong to the next row), with the
-    clutches' cumulative friction heat."""
+    clutches' cumulative friction heat and the cumulative fuel."""
     row[16] = A[A_L_CL1]
     row[17] = A[A_L_CL2]
+    row[20] = A[A_FUEL_G]
     if ntr > 0 and ntr <= TR.shape[0]:
+        # the fuel rate of a row is its mean over the row's interval (the fuel booked since
+        # the previous row, lumps such as restarts and re-coupling spin-ups included), so the
+        # trace integrates to fuel_g exactly (an instantaneous sample at the end of a 0.2 s
+        # synchroniser preparation missed 0.14 g when the engine torque fell within it)
+        dt_row = row[0] - TR[ntr - 1, 0]
+        if dt_row > 0.0:
+            row[12] = (row[20] - TR[ntr - 1, 20]) / dt_row
         # friction heat flows only through a pressed clutch: a clutch that took up heat since
         # the previous row was engaged in it (an impulsive synchronisation the same coarse
         # step undoes by decoupling leaves the mode "open")
@@ -2248,6 +2257,16 @@ def simulate(
             ntr, nsh = _upshift(
                 S, A, TR, ntr, SH, nsh, int(S[S_PENDING]), ct, cv, cg, cp, p, maps, moff, pa, pb, pc
             )
+    if ntr > 0 and S[S_T] > TR[ntr - 1, 0] + 1e-9:
+        # an upshift under way at the cycle's end is completed (up to ~2 s past the end);
+        # its steps after its last logged row get a closing row, so that the trace holds
+        # all the fuel and heat of the run
+        TR = _room(TR, ntr, 1)
+        row = TR[ntr - 1].copy()
+        row[0] = S[S_T]
+        row[3] = S[S_V]
+        row[11] = 100.0 * S[S_SOC]
+        ntr = _log(TR, ntr, row, A)
     compute_s = time.perf_counter() - t_wall
     t_start = float(start_state["time_s"]) if start_state is not None else float(ct[0])
     return _collect(
