@@ -430,6 +430,16 @@ def test_cli_errors_exit_2_and_write_nothing(tmp_path, capsys, argv, message, mo
     assert not (tmp_path / "reports").exists()
 
 
+def test_cli_default_out_is_not_the_pipelines_scoring_folder(tmp_path, monkeypatch):
+    """Without --out the scores go to reports/driveoff-score/MODEL: reports/scoring/ is the
+    pipeline's, and a standalone run there replaced the page reports/index.html links with
+    one for other APPs or another vehicle (README audit finding)."""
+    monkeypatch.chdir(tmp_path)
+    assert _run(["score", "--app", "20", "--em", "off", "--quiet"]) == 0
+    assert (tmp_path / "reports" / "driveoff-score" / "published" / "scores.csv").is_file()
+    assert not (tmp_path / "reports" / "scoring").exists()
+
+
 def test_cli_out_under_a_file_fails_before_simulating(tmp_path, capsys):
     """`score --out` under a file simulated for ~5 s, then failed on figures/ without naming
     --out (README walkthrough finding)."""

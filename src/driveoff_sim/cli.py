@@ -857,7 +857,8 @@ def score_cmd(
     out: Annotated[
         str | None,
         typer.Option(
-            help="Output folder for scores.csv and index.html (default: reports/scoring/MODEL-NAME)."
+            help="Output folder for scores.csv and index.html (default: reports/driveoff-score/"
+            "MODEL-NAME; the pipeline's own scoring is in reports/scoring/)."
         ),
     ] = None,
     dt: Annotated[float, typer.Option(help="Simulation step in s (1e-5 <= dt <= 0.002).")] = 1e-3,
@@ -873,7 +874,9 @@ def score_cmd(
 
     apps = _score_apps(app_pct, list(ctx.args))
     m = load_model(model)
-    out_dir = Path(out) if out is not None else Path("reports") / "scoring" / m.name
+    # not reports/scoring/: that is the pipeline's, whose index links it (a standalone run
+    # there replaced the pipeline's page with one for other APPs or another vehicle)
+    out_dir = Path(out) if out is not None else Path("reports") / "driveoff-score" / m.name
     _check_out_dir(
         out_dir,
         ("scores.csv", "index.html"),
