@@ -1253,3 +1253,20 @@ def test_trace_holds_all_fuel_and_heat_wherever_the_cycle_ends(tmp_path_factory,
     assert tr.clutch2_heat_J.iloc[-1] == pytest.approx(r.energy["clutch_C2_J"], rel=1e-6, abs=1e-5)
     assert tr.dt_s.sum() == pytest.approx(tr.time_s.iloc[-1], abs=1e-9)
     assert tr.time_s.iloc[-1] <= end + 2.5  # an upshift under way is completed (<= ~2 s)
+
+
+def test_fuel_density_and_carbon_fraction_come_from_the_vehicle_file(tmp_path):
+    """An E10 vehicle file (carbon fraction 0.829, 750 g/l) changes only the conversions:
+    same fuel in grams, l/100 km scaled by 745/750 and CO2 by 0.829/0.866 (the constants
+    were module-level, so another fuel silently kept E0: review finding)."""
+    from driveoff_sim.params import load_vehicle
+
+    f = tmp_path / "e10.toml"
+    f.write_text("[ice]\nfuel_density_g_per_l = 750.0\nfuel_carbon_mass_fraction = 0.829\n")
+    c = cycles.urban()
+    a = cycle_sim.simulate(c).summary
+    b = cycle_sim.simulate(c, load_vehicle(f)).summary
+    assert b["fuel_g"] == a["fuel_g"]
+    assert b["fuel_l_per_100km"] == pytest.approx(a["fuel_l_per_100km"] * 745.0 / 750.0, rel=1e-12)
+    assert b["co2_g_per_km"] == pytest.approx(a["co2_g_per_km"] * 0.829 / 0.866, rel=1e-12)
+    assert b["co2_per_fuel_g_per_g"] == pytest.approx(0.829 * 44.009 / 12.011, rel=1e-12)

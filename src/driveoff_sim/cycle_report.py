@@ -218,7 +218,7 @@ def _settings_table(s: dict, soc_neutral: bool) -> Any:
         ),
         ("fuel density for l/100 km", f"{s.get('fuel_density_g_per_l'):g} g/l"),
         (
-            "CO₂ per gram of fuel (E0 petrol, carbon fraction 0.866)",
+            f"CO₂ per gram of fuel (carbon mass fraction {s.get('fuel_carbon_mass_fraction', float('nan')):g})",
             f"{s.get('co2_per_fuel_g_per_g', float('nan')):.3f} g/g",
         ),
         ("engine speed limit", f"{s.get('engine_max_speed_rpm'):.0f} rpm"),

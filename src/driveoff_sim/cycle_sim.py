@@ -1972,13 +1972,19 @@ COMPARISON_EXTRA_KEYS = (
     "strategy",
 )
 
-FUEL_DENSITY_G_PER_L = 745.0  # gasoline [g/l]
-#: Carbon mass fraction of the fuel [-]: petrol without ethanol (E0), the value of the
-#: carbon-balance formula of the EU type approval (Regulation (EU) 2017/1151).
-FUEL_CARBON_MASS_FRACTION = 0.866
-#: Tank-to-wheel CO2 per gram of fuel burnt completely [g/g]: carbon fraction x 44.009/12.011
-#: (molar masses of CO2 and C), 3.173 g/g; at 745 g/l 2.36 kg per litre.
-CO2_G_PER_G_FUEL = FUEL_CARBON_MASS_FRACTION * 44.009 / 12.011
+#: Molar masses of CO2 and carbon [g/mol]: a fuel of carbon mass fraction w burnt completely
+#: emits ``w × 44.009/12.011`` g CO2 per g (E0 petrol, w = 0.866 of the vehicle file's
+#: ``[ice] fuel_carbon_mass_fraction``: 3.173 g/g, 2.36 kg per litre at 745 g/l).
+M_CO2_G_PER_MOL = 44.009
+M_C_G_PER_MOL = 12.011
+
+
+def co2_per_fuel_g_per_g(vehicle: Vehicle) -> float:
+    """Tank-to-wheel CO2 per gram of fuel burnt completely [g/g] (the vehicle file's
+    carbon mass fraction × M_CO2/M_C)."""
+    return vehicle.ice.fuel_carbon_mass_fraction * M_CO2_G_PER_MOL / M_C_G_PER_MOL
+
+
 #: Half-width of the speed band of the WLTP speed-trace tolerance, ±2 km/h [m/s].
 SPEED_BAND_MPS = 2.0 / 3.6
 #: Operating modes of :func:`time_in_mode` (name, description).
@@ -2270,7 +2276,7 @@ def simulate(
     compute_s = time.perf_counter() - t_wall
     t_start = float(start_state["time_s"]) if start_state is not None else float(ct[0])
     return _collect(
-        cycle, opt, p, S, A, TR[:ntr], SH[:nsh], DO[:ndo], p_soc0, ke0, compute_s, t_start, x0
+        cycle, opt, p, S, A, TR[:ntr], SH[:nsh], DO[:ndo], p_soc0, ke0, compute_s, t_start, x0, veh
     )
 
 
@@ -2371,7 +2377,9 @@ def _event_temperatures(trace: pd.DataFrame, shifts: pd.DataFrame, driveoffs: pd
     )
 
 
-def _collect(cycle, opt, p, S, A, TR, SH, DO, soc0, ke0, compute_s, t_start, x0) -> CycleResult:
+def _collect(
+    cycle, opt, p, S, A, TR, SH, DO, soc0, ke0, compute_s, t_start, x0, veh
+) -> CycleResult:
     trace = pd.DataFrame(TR, columns=list(TRACE_COLUMNS))
     for c in ("clutch1_engaged", "clutch2_engaged"):
         trace[c] = trace[c].astype(int)
@@ -2433,12 +2441,12 @@ def _collect(cycle, opt, p, S, A, TR, SH, DO, soc0, ke0, compute_s, t_start, x0)
         "cycle_distance_m": cycle.distance_m,
         "dv_aca_mps": A[A_DVABS] / duration,
         "fuel_g": fuel_g,
-        "fuel_l_per_100km": fuel_g / FUEL_DENSITY_G_PER_L / ((dist - x0) / 1e5)
+        "fuel_l_per_100km": fuel_g / veh.ice.fuel_density_g_per_l / ((dist - x0) / 1e5)
         if dist - x0 > 0
         else float("nan"),
         # tank-to-wheel CO2 of the fuel burnt (complete combustion, E0 petrol)
-        "co2_g": fuel_g * CO2_G_PER_G_FUEL,
-        "co2_g_per_km": fuel_g * CO2_G_PER_G_FUEL / ((dist - x0) / 1e3)
+        "co2_g": fuel_g * co2_per_fuel_g_per_g(veh),
+        "co2_g_per_km": fuel_g * co2_per_fuel_g_per_g(veh) / ((dist - x0) / 1e3)
         if dist - x0 > 0
         else float("nan"),
         "soc_start_pct": 100.0 * soc0,
@@ -2489,8 +2497,9 @@ def _collect(cycle, opt, p, S, A, TR, SH, DO, soc0, ke0, compute_s, t_start, x0)
         "dt_coarse_s": opt.dt_coarse_s,
         "dt_fine_s": opt.dt_fine_s,
         "clutch_health": opt.clutch_health,
-        "fuel_density_g_per_l": FUEL_DENSITY_G_PER_L,
-        "co2_per_fuel_g_per_g": CO2_G_PER_G_FUEL,
+        "fuel_density_g_per_l": veh.ice.fuel_density_g_per_l,
+        "fuel_carbon_mass_fraction": veh.ice.fuel_carbon_mass_fraction,
+        "co2_per_fuel_g_per_g": co2_per_fuel_g_per_g(veh),
     }
     return CycleResult(summary, trace, shifts, driveoffs, energy, opt, cycle)
 

@@ -63,6 +63,8 @@ _SECTIONS = (
 # (scalars) or finite (arrays). Arrays are checked element-wise only where listed.
 _RANGES: dict[str, tuple[float, float, bool]] = {
     "efficiency": (0.0, 1.0, False),
+    "fuel_density_g_per_l": (500.0, 1000.0, True),
+    "fuel_carbon_mass_fraction": (0.0, 1.0, False),
     "initial_soc_pct": (0.0, 100.0, True),
     "min_soc_pct": (0.0, 100.0, True),
     "max_soc_pct": (0.0, 100.0, True),
