@@ -1270,3 +1270,71 @@ def test_fuel_density_and_carbon_fraction_come_from_the_vehicle_file(tmp_path):
     assert b["fuel_l_per_100km"] == pytest.approx(a["fuel_l_per_100km"] * 745.0 / 750.0, rel=1e-12)
     assert b["co2_g_per_km"] == pytest.approx(a["co2_g_per_km"] * 0.829 / 0.866, rel=1e-12)
     assert b["co2_per_fuel_g_per_g"] == pytest.approx(0.829 * 44.009 / 12.011, rel=1e-12)
+
+
+@pytest.fixture(scope="module")
+def electric_launch_runs():
+    w = cycles.wltc3b()
+    return {
+        el: cycle_sim.simulate(
+            w, options=cycle_sim.CycleOptions(start_stop=True, electric_launch=el)
+        )
+        for el in (False, True)
+    }
+
+
+def test_electric_launch_keeps_the_engine_off_into_drive_offs(electric_launch_runs):
+    """--electric-launch: the engine stays off while the EM alone launches the car and is
+    restarted once per stop (7 on WLTC 3b, as without); an engine that is off burns no fuel
+    and carries no clutch torque; every lock-up of first gear has the engine running; the
+    energy balance closes and the trace holds all the fuel."""
+    base, el = electric_launch_runs[False], electric_launch_runs[True]
+    tr, s = el.trace, el.summary
+    assert s["electric_launch"] and not base.summary["electric_launch"]
+    assert s["engine_restarts"] == base.summary["engine_restarts"] == 7
+    launch_off = (tr.phase == cycle_sim.PH_LAUNCH) & (tr.engine_speed_rpm == 0.0)
+    assert launch_off.sum() > 100  # the electric part of the drive-offs (20 ms rows)
+    assert not (base.trace[base.trace.phase == cycle_sim.PH_LAUNCH].engine_speed_rpm == 0).any()
+    off = tr.engine_speed_rpm == 0.0
+    assert (tr.fuel_rate_gps[off] == 0.0).all()
+    assert (tr.clutch_torque_Nm[off] == 0.0).all()
+    assert s["engine_off_s"] > base.summary["engine_off_s"] + 5.0
+    assert abs(el.energy["energy_balance_residual_pct"]) < 1e-6
+    assert (tr.fuel_rate_gps * tr.dt_s).sum() == pytest.approx(s["fuel_g"], rel=1e-9)
+    # the first coarse row after each lock-up has the engine at or above idle
+    after = tr[(tr.phase.shift(1) == cycle_sim.PH_LAUNCH) & (tr.phase == cycle_sim.PH_COARSE)]
+    assert len(after) >= 7 and (after.engine_speed_rpm >= 0.95 * 800.0).all()
+    # the drive-offs burn less (the idle of their electric part is saved)
+    assert el.driveoffs.fuel_g.sum() < base.driveoffs.fuel_g.sum() - 0.3
+
+
+def test_electric_launch_saves_fuel_at_equal_charge():
+    """SOC-neutral (shooting), the electric launch saves fuel on WLTC 3b (measured 1024.23 ->
+    1023.79 g), though the engine then joins the drive-off later and the drive-off clutch
+    heat rises (2.9 -> 3.5 kJ)."""
+    from driveoff_sim.fuel import soc_neutral
+
+    w = cycles.wltc3b()
+    r = {
+        el: soc_neutral(w, options=cycle_sim.CycleOptions(start_stop=True, electric_launch=el))
+        for el in (False, True)
+    }
+    assert r[True].summary["fuel_g"] < r[False].summary["fuel_g"] - 0.1
+    assert r[True].summary["clutch_heat_driveoffs_J"] > r[False].summary["clutch_heat_driveoffs_J"]
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--electric-launch"], "--electric-launch: needs --start-stop"),
+        (["--start-stop", "--electric-launch", "--mode", "conventional"], "needs --mode hybrid"),
+    ],
+)
+def test_cli_electric_launch_needs_start_stop_and_hybrid(tmp_path, capsys, args, message):
+    from driveoff_sim.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["cycle", "urban", *args, "--out", str(tmp_path / "o")])
+    assert exc.value.code == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()

@@ -551,6 +551,14 @@ def cycle_cmd(
             "(every run, comparisons included).",
         ),
     ] = False,
+    electric_launch: Annotated[
+        bool,
+        typer.Option(
+            "--electric-launch",
+            help="With --start-stop in hybrid mode: the engine stays off into a drive-off while "
+            "the EM alone drives it and restarts when the engine is needed.",
+        ),
+    ] = False,
     out: Annotated[str, typer.Option(help="Output folder.")] = "reports/cycle",
 ) -> None:
     """Drive a cycle with the hybrid forward/backward approach: OUT/summary.json, OUT/trace.csv,
@@ -581,14 +589,21 @@ def cycle_cmd(
         dt_fine_s=dt_fine,
         clutch_health=clutch_health,
         start_stop=start_stop,
+        electric_launch=electric_launch,
     )
     opt.validate(
         names={
             "dt_coarse_s": "--dt-coarse",
             "dt_fine_s": "--dt-fine",
             "clutch_health": "--clutch-health",
+            "electric_launch": "--electric-launch",
+            "start_stop": "--start-stop",
         }
     )
+    if electric_launch and mode == "conventional":
+        raise PsychodriveError(
+            "--electric-launch: needs --mode hybrid (a conventional car has no motor to launch on)"
+        )
 
     def run(o):
         return shoot(cyc, veh, o) if soc_neutral else cycle_sim.simulate(cyc, veh, o)

@@ -210,6 +210,7 @@ def _settings_table(s: dict, soc_neutral: bool) -> Any:
         ("λ0 (equivalence factor base)", "—" if conv else f"{s.get('lambda0'):.4g}"),
         ("SOC-neutral shooting (--soc-neutral)", "yes" if soc_neutral else "no"),
         ("start-stop (--start-stop)", "yes" if s.get("start_stop") else "no"),
+        ("electric launch (--electric-launch)", "yes" if s.get("electric_launch") else "no"),
         ("coarse step (--dt-coarse)", f"{s.get('dt_coarse_s'):g} s"),
         ("slip-phase step (--dt-fine)", f"{s.get('dt_fine_s'):g} s"),
         (
@@ -580,8 +581,13 @@ def build_cycle_page(
         notices.append(
             {
                 "title": "Start-stop",
-                "body": f"The engine was off {s['engine_off_s']:.1f} s at standstill and restarted "
-                f"{times} ({s['restart_fuel_g']:.2f} g of fuel).",
+                "body": f"The engine was off {s['engine_off_s']:.1f} s "
+                + (
+                    "at standstill and in the electric part of the drive-offs (electric launch)"
+                    if s.get("electric_launch")
+                    else "at standstill"
+                )
+                + f" and restarted {times} ({s['restart_fuel_g']:.2f} g of fuel).",
             }
         )
     for n in notes:

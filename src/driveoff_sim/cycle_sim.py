@@ -266,8 +266,9 @@ RPM = math.pi / 30.0
     C_EBATT,
     C_EMDRIVE,
     C_KECAP,
+    C_EOFF_LAUNCH,
     N_C,
-) = range(30)
+) = range(31)
 
 # state vector
 (
@@ -964,9 +965,10 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
             # up to 1.5 m/s short of the cycle)
             behind = v < v_des - LAG_RELAUNCH_MPS
             if t_req > 0.0 and v_des_next > 0.0 and (v_des_next >= v_des or behind):
-                if S[S_WE] <= 0.0:
+                if S[S_WE] <= 0.0 and cp[C_EOFF_LAUNCH] <= 0.5:
                     # start-stop: normally restarted one step ahead (below); a drive-off the
-                    # look-ahead did not see restarts here
+                    # look-ahead did not see restarts here (with the electric launch the
+                    # drive-off restarts the engine when it needs it)
                     _engine_restart(S, A, p, f_restart)
                 if v * _ratio(p, 1) / r < LOCK_MIN_FRACTION * w_idle:
                     S[S_DVIR] = dvir0
@@ -1059,7 +1061,7 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
                         and left - h >= START_STOP_MIN_OFF_S
                     )
                 else:  # once off, a creep while the cycle stands does not restart it
-                    engine_off = v_des <= 0.0 and left >= 2.0 * h
+                    engine_off = v_des <= 0.0 and (left >= 2.0 * h or cp[C_EOFF_LAUNCH] > 0.5)
             if engine_off:
                 if S[S_WE] > 0.0:
                     _engine_stop(S, A, p)
@@ -1274,7 +1276,9 @@ def _launch(
     a0 = A.copy()
     t0 = S[S_T]
     v0 = S[S_V]
-    if S[S_MODE] != MODE_OPEN or S[S_WE] < w_idle:
+    # start-stop electric launch: the engine stays off while the EM alone drives
+    eoff = cp[C_EOFF_LAUNCH] > 0.5 and use_em and S[S_WE] <= 0.0
+    if not eoff and (S[S_MODE] != MODE_OPEN or S[S_WE] < w_idle):
         S[S_WE] = max(S[S_WE], w_idle)
     w_e = S[S_WE]
     t_e = max(S[S_TICE], 0.0)
@@ -1330,11 +1334,13 @@ def _launch(
         v_des = v_des_blk + a_des_blk * (S[S_T] - t_blk)
         # ---- EMS every 10 ms: EM share of the drive torque (C1 + C4)
         if k % n_ecms == 0:
+            # an engine that is off is judged at the speed it would run at
+            w_eval = max(plateau + ramp * w_co, w_idle) if eoff else w_e
             if app_fixed > 0.0:
-                t_req = interp2(maps, moff[M_TDES], app, w_e)
+                t_req = interp2(maps, moff[M_TDES], app, w_eval)
             else:
                 t_req = max(shaft_from_wheel(max(t_wh_bw, 0.0), i1, eta), 0.0)
-                app = _app_for_torque(maps, moff, t_req, w_e)
+                app = _app_for_torque(maps, moff, t_req, w_eval)
                 plateau = interp1(maps, moff[M_PLATEAU], app)
                 ramp = interp1(maps, moff[M_RAMP], app)
             if use_em:
@@ -1344,7 +1350,7 @@ def _launch(
                 best = 1e300
                 k_eq = i_em / i1
                 # the speeds are the same for every candidate: locate the map rows once
-                i_f, w_f = locate_x(maps, moff[M_FUEL], w_e)
+                i_f, w_f = locate_x(maps, moff[M_FUEL], w_eval)
                 i_m, w_m = locate_x(maps, moff[M_EM_LOSS], abs(w_em))
                 # C4 penalises the change against the previous block's engine command
                 # (not against the best candidate so far)
@@ -1381,6 +1387,13 @@ def _launch(
                 t_em = 0.0
                 t_ice_cmd = t_req
             electric = use_em and t_ice_cmd <= 1e-9
+            if eoff and not electric:
+                # the EMS asks for engine torque: restart (to idle; the spin-up fuel lump)
+                _engine_restart(S, A, p, cp[C_START_STOP])
+                eoff = False
+                w_e = S[S_WE]
+                w_e_prev = w_e
+                t_e = 0.0
             # motor, battery and engine limits at this block's operating point
             w_em_blk = w_em
             p_dc_blk = em_dc_power(t_em, w_em_blk, maps, moff[M_EM_LOSS]) if em_on else 0.0
@@ -1440,11 +1453,13 @@ def _launch(
         # engine torque PT1 within its limits (limits of the 10 ms block)
         t_cmd = min(max(t_cmd, t_drag), t_full)
         t_e += a_e * (t_cmd - t_e)
+        if eoff:
+            t_e = 0.0  # the engine is off (start-stop electric launch)
         # ---- dynamics
         slip = w_e - w_co
         t_fric = t_cl * _clutch_cof_factor(slip, cp, maps, moff, pa, pb, pc) if slip > 0.0 else 0.0
         w_e_prev = w_e
-        w_e_new = w_e + dt * (t_e - t_fric - p[P_D_CS] * w_e) / j_e
+        w_e_new = 0.0 if eoff else w_e + dt * (t_e - t_fric - p[P_D_CS] * w_e) / j_e
         t_wh = wheel_from_shaft(t_fric, i1, eta) + wheel_from_shaft(t_em, i_em, eta)
         # the driver brakes against the creep torque where the cycle asks to slow down
         # (ours; a mild downhill creep ran 0.8 m/s ahead of the cycle without a brake)
@@ -1459,7 +1474,9 @@ def _launch(
         w_co_mid = v_mid * i1 / r
         w_em_mid = v_mid * i_em / r
         # ---- energy
-        fuel = 0.0 if t_e <= t_drag + 1e-9 else interp2(maps, moff[M_FUEL], w_e_mid, t_e)
+        fuel = 0.0 if eoff or t_e <= t_drag + 1e-9 else interp2(maps, moff[M_FUEL], w_e_mid, t_e)
+        if eoff:
+            A[A_T_ENGINE_OFF] += dt
         A[A_FUEL_G] += fuel * dt
         A[A_E_FUEL] += fuel * p[P_LHV] * dt
         A[A_L_ICE] += fuel * p[P_LHV] * dt - t_e * w_e_mid * dt + p[P_D_CS] * w_e * w_e_mid * dt
@@ -1528,6 +1545,10 @@ def _launch(
                 break
             if moved and v_new <= 1e-9 and v_des_blk <= 0.0:
                 break  # car and cycle at standstill (a stop without braking, uphill)
+    if locked and eoff:
+        # first gear can take the engine: it is restarted (to idle) before the clutch closes
+        _engine_restart(S, A, p, cp[C_START_STOP])
+        eoff = False
     if locked:
         # close the clutch: momentum exchange for any residual speed difference
         A_cl_before = A[A_L_CL1]
@@ -1544,7 +1565,7 @@ def _launch(
         # difference is lost in the engine, as when the coarse phase opens the clutch)
         S[S_GEAR] = 1.0
         S[S_MODE] = MODE_OPEN
-        if S[S_T] < t_end - 1e-9:
+        if S[S_T] < t_end - 1e-9 and not eoff:
             _engine_to_idle(S, A, p)
         S[S_TICE] = 0.0
     S[S_TEM] = t_em
@@ -1858,6 +1879,12 @@ class CycleOptions:
         beyond the step (standstill charging keeps it running) and restart it one coarse
         step before the cycle moves, at the fuel of :func:`_restart_fuel_g`; ``False``: the
         engine idles at stops.
+    electric_launch : bool
+        With ``start_stop`` (ignored in conventional mode and without drive-off EM): the
+        engine stays off into a drive-off while the EM alone drives it and is restarted (to
+        idle, at the same restart fuel) when the EMS first asks for engine torque or first
+        gear could lock; ``False`` (default): restarted one step before every drive-off, so
+        that the engine idles through the drive-off's electric part.
     """
 
     mode: str = "hybrid"
@@ -1893,6 +1920,7 @@ class CycleOptions:
     regen_efficiency: float = 0.8
     em_drive: bool = True
     start_stop: bool = False
+    electric_launch: bool = False
 
     def validate(self, names: dict[str, str] | None = None) -> None:
         """Raise :class:`PsychodriveError` for an invalid option.
@@ -1935,6 +1963,11 @@ class CycleOptions:
         if self.soc_start_pct is not None and not (30.0 <= self.soc_start_pct <= 70.0):
             raise PsychodriveError(
                 f"{name('soc_start_pct')}: expected 30..70 %, got {self.soc_start_pct}"
+            )
+        if self.electric_launch and not self.start_stop:
+            raise PsychodriveError(
+                f"{name('electric_launch')}: needs {name('start_stop')} (the engine is off "
+                "into a drive-off only where start-stop switched it off)"
             )
 
 
@@ -2087,7 +2120,13 @@ def _cycle_params(opt: CycleOptions, p: np.ndarray, restart_fuel_g: float = 0.0)
     cp[C_EMDRIVE] = 1.0 if opt.em_drive else 0.0
     cp[C_EBATT] = p[P_Q_BATT_AS] * 48.0
     cp[C_START_STOP] = restart_fuel_g  # 0 without start-stop (simulate passes it)
+    cp[C_EOFF_LAUNCH] = 1.0 if restart_fuel_g > 0.0 and _electric_launch(opt) else 0.0
     return cp
+
+
+def _electric_launch(opt: CycleOptions) -> bool:
+    """The run launches with the engine off (``electric_launch`` in effect)."""
+    return bool(opt.electric_launch and opt.start_stop and opt.mode == "hybrid" and opt.driveoff_em)
 
 
 _SHIFT_MAP_CACHE: dict = {}
@@ -2480,6 +2519,7 @@ def _collect(
         "compute_time_s": compute_s,
         "engine_fuel_in_electric_driveoffs_g": A[A_FUEL_ENGINE_ELEC_DO],
         "start_stop": bool(opt.start_stop),
+        "electric_launch": _electric_launch(opt),
         "engine_restarts": int(A[A_N_RESTART]),
         "engine_off_s": A[A_T_ENGINE_OFF],
         "restart_fuel_g": A[A_FUEL_RESTART],
