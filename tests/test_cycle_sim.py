@@ -1338,3 +1338,42 @@ def test_cli_electric_launch_needs_start_stop_and_hybrid(tmp_path, capsys, args,
     assert exc.value.code == 2
     assert message in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+_START_STOP_KW = [
+    {"mode": "hybrid"},
+    {"mode": "conventional"},
+    {"start_stop": True},
+    {"start_stop": True, "mode": "conventional"},
+    {"start_stop": True, "electric_launch": True},
+]
+
+
+@pytest.mark.parametrize("kw", _START_STOP_KW)
+@pytest.mark.parametrize(
+    "shape",
+    [
+        ([0, 6, 30], [0, 30, 30]),  # a drive-off at t = 0 (the first trace row is a drive-off's)
+        ([0, 5, 6, 8, 40, 50], [0, 0, 1, 0, 0, 20]),  # a creep to 1 km/h, a long stop
+        ([0, 5, 6, 8, 40, 50], [0, 0, 4, 0, 0, 20]),
+    ],
+)
+def test_each_phase_logs_its_own_fuel_and_time(tmp_path, kw, shape):
+    """The drive-off and upshift kernels log their last step, so each row holds its own
+    phase's fuel and time (review findings: the first row of a drive-off at t = 0 had an
+    instantaneous rate; a drive-off's unlogged last steps put fuel into an engine-off row
+    and time into the next mode): the trace integrates to fuel_g exactly, engine-off rows
+    burn nothing, the time per mode equals the drive-offs' durations and the engine-off time."""
+    import pandas as pd
+
+    t = np.arange(0.0, shape[0][-1] + 1.0)
+    f = tmp_path / "c.csv"
+    pd.DataFrame({"time_s": t, "speed_kmh": np.interp(t, *shape)}).to_csv(f, index=False)
+    r = cycle_sim.simulate(cycles.load_cycle_csv(f), options=cycle_sim.CycleOptions(**kw))
+    tr, s = r.trace, r.summary
+    assert (tr.fuel_rate_gps * tr.dt_s).sum() == pytest.approx(s["fuel_g"], rel=1e-12)
+    assert (tr.fuel_rate_gps[tr.phase == cycle_sim.PH_ENGINE_OFF] == 0.0).all()
+    modes = s["time_in_mode_s"]
+    assert modes["drive_off"] == pytest.approx(r.driveoffs.duration_s.sum(), abs=1e-9)
+    if not kw.get("electric_launch"):  # (there engine_off_s also counts the launches' parts)
+        assert modes["engine_off"] == pytest.approx(s["engine_off_s"], abs=1e-9)

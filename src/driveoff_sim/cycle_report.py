@@ -267,6 +267,7 @@ def _phase_table(main: Any) -> Any:
     mid = t_end - 0.5 * tr.dt_s.to_numpy()  # each row covers (t - dt, t]
     dens = float(main.summary.get("fuel_density_g_per_l", 745.0))
     co2 = float(main.summary.get("co2_per_fuel_g_per_g", float("nan")))
+    carbon = float(main.summary.get("fuel_carbon_mass_fraction", float("nan")))
     conv = main.summary.get("mode") == "conventional"
     soc_prev = float(main.summary.get("soc_start_pct", float("nan")))
     rows = []
@@ -305,8 +306,8 @@ def _phase_table(main: Any) -> Any:
         "From the trace (fuel rate × step); the phases add up to the summary fuel. "
         "The phase values are not corrected for the battery's charge: a phase that charges the "
         "battery (SOC change > 0) carries fuel that a later phase spends electrically, so only "
-        "the whole charge-neutral cycle compares runs. Tank-to-wheel CO₂ of E0 petrol, hot "
-        "start (oil and engine warm).",
+        "the whole charge-neutral cycle compares runs. Tank-to-wheel CO₂ of the vehicle "
+        f"file's fuel (carbon mass fraction {carbon:g}), hot start (oil and engine warm).",
     )
 
 

@@ -658,6 +658,8 @@ def _log(TR: np.ndarray, ntr: int, row: np.ndarray, A: np.ndarray) -> int:
     row[16] = A[A_L_CL1]
     row[17] = A[A_L_CL2]
     row[20] = A[A_FUEL_G]
+    if ntr == 0 and row[1] > 0.0:
+        row[12] = row[20] / row[1]  # the accumulators start at zero
     if ntr > 0 and ntr <= TR.shape[0]:
         # the fuel rate of a row is its mean over the row's interval (the fuel booked since
         # the previous row, lumps such as restarts and re-coupling spin-ups included), so the
@@ -1313,6 +1315,7 @@ def _launch(
     moved = False
     t_force0 = -1.0  # start of the controlled closing after LAUNCH_FORCE_LOCK_S
     v_des_ahead = 0.0
+    t_last_log = S[S_T]
     while not locked:
         v = S[S_V]
         w_co = v * i1 / r
@@ -1499,9 +1502,41 @@ def _launch(
         w_e = w_e_new
         S[S_WE] = w_e
         k += 1
-        if k % n_log == 0:
+        # ---- lock-up (Karnopp: the slip changes sign), only where first gear can run
+        # the engine (at or above the speed below which the coarse phase opens the
+        # clutch again; a lock below idle used to stall and restart as a new drive-off)
+        w_co_new = v_new * i1 / r
+        can_lock = w_co_new >= LOCK_MIN_FRACTION * w_idle
+        can_force = w_co_new >= FORCE_LOCK_FRACTION * w_idle
+        if (
+            w_e <= w_co_new
+            and (can_lock or (forcing and can_force))
+            and (t_fric > 0.0 or electric or v_new > 0.5)
+        ):
+            locked = True
+        elapsed = S[S_T] - t0
+        stop = False
+        if t_force0 >= 0.0 and S[S_T] - t_force0 > 3.0 and can_force:
+            locked = True  # the controlled closing did not finish: lock impulsively
+        elif app_fixed > 0.0 and elapsed > LAUNCH_FORCE_LOCK_S and v_new < 0.05:
+            stop = (
+                True  # a fixed pedal that cannot move the car (steep hill): no lock at standstill
+            )
+        elif S[S_T] >= t_end - 1e-9 or elapsed > LAUNCH_MAX_S:
+            stop = True  # the cycle ends (or the creep lasts too long) with the clutch slipping
+        elif app_fixed <= 0.0 and elapsed >= LAUNCH_MIN_S:
+            if t_wh_bw < 0.0 and v_des_ahead < v_des_blk and v_new >= v_des_blk:
+                # the cycle brakes before lock-up and the car is not behind it: the
+                # driver lifts off, the clutch opens (behind, the creep goes on)
+                stop = True
+            if moved and v_new <= 1e-9 and v_des_blk <= 0.0:
+                stop = True  # car and cycle at standstill (a stop without braking, uphill)
+        # every n-th step and the last one is logged, so the drive-off's rows hold all its
+        # time, fuel and heat (its last steps went to the next row, e.g. an engine-off row)
+        if k % n_log == 0 or stop or locked:
             row[0] = S[S_T]
-            row[1] = dt * n_log
+            row[1] = S[S_T] - t_last_log
+            t_last_log = S[S_T]
             row[2] = v_des_end
             row[3] = v_new
             row[4] = 1.0
@@ -1519,32 +1554,8 @@ def _launch(
             row[18] = 1.0 if t_cl > 0.0 else 0.0  # C1 (open in the electric part)
             row[19] = 0.0
             ntr = _log(TR, ntr, row, A)
-        # ---- lock-up (Karnopp: the slip changes sign), only where first gear can run
-        # the engine (at or above the speed below which the coarse phase opens the
-        # clutch again; a lock below idle used to stall and restart as a new drive-off)
-        w_co_new = v_new * i1 / r
-        can_lock = w_co_new >= LOCK_MIN_FRACTION * w_idle
-        can_force = w_co_new >= FORCE_LOCK_FRACTION * w_idle
-        if (
-            w_e <= w_co_new
-            and (can_lock or (forcing and can_force))
-            and (t_fric > 0.0 or electric or v_new > 0.5)
-        ):
-            locked = True
-        elapsed = S[S_T] - t0
-        if t_force0 >= 0.0 and S[S_T] - t_force0 > 3.0 and can_force:
-            locked = True  # the controlled closing did not finish: lock impulsively
-        elif app_fixed > 0.0 and elapsed > LAUNCH_FORCE_LOCK_S and v_new < 0.05:
-            break  # a fixed pedal that cannot move the car (steep hill): no lock at standstill
-        elif S[S_T] >= t_end - 1e-9 or elapsed > LAUNCH_MAX_S:
-            break  # the cycle ends (or the creep lasts too long) with the clutch slipping
-        elif app_fixed <= 0.0 and elapsed >= LAUNCH_MIN_S:
-            if t_wh_bw < 0.0 and v_des_ahead < v_des_blk and v_new >= v_des_blk:
-                # the cycle brakes before lock-up and the car is not behind it: the
-                # driver lifts off, the clutch opens (behind, the creep goes on)
-                break
-            if moved and v_new <= 1e-9 and v_des_blk <= 0.0:
-                break  # car and cycle at standstill (a stop without braking, uphill)
+        if stop:
+            break
     if locked and eoff:
         # first gear can take the engine: it is restarted (to idle) before the clutch closes
         _engine_restart(S, A, p, cp[C_START_STOP])
@@ -1765,7 +1776,12 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
         w_e = w_e_new
         S[S_WE] = w_e
         k += 1
-        if k % n_log == 0:
+        if phase == 2 and w_e <= v_new * i_t / r:
+            done = True
+        if tau > t_prep + t_tt + 3.0 * t_sa:
+            done = True
+        # every n-th step and the last one is logged (the shift's rows hold all its fuel)
+        if k % n_log == 0 or done:
             row[0] = S[S_T]
             row[1] = S[S_T] - t_last_log
             t_last_log = S[S_T]
@@ -1791,10 +1807,6 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
             row[18] = c_off if off_odd else c_on
             row[19] = c_on if off_odd else c_off
             ntr = _log(TR, ntr, row, A)
-        if phase == 2 and w_e <= v_new * i_t / r:
-            done = True
-        if tau > t_prep + t_tt + 3.0 * t_sa:
-            done = True
     # lock the on-coming clutch (any residual slip: momentum exchange, heat to the same shift)
     before = A[A_L_CL1] + A[A_L_CL2]
     S[S_GEAR] = g_from
@@ -2006,8 +2018,8 @@ COMPARISON_EXTRA_KEYS = (
 )
 
 #: Molar masses of CO2 and carbon [g/mol]: a fuel of carbon mass fraction w burnt completely
-#: emits ``w × 44.009/12.011`` g CO2 per g (E0 petrol, w = 0.866 of the vehicle file's
-#: ``[ice] fuel_carbon_mass_fraction``: 3.173 g/g, 2.36 kg per litre at 745 g/l).
+#: emits ``w × 44.009/12.011`` g CO2 per g (w: the vehicle file's ``[ice]
+#: fuel_carbon_mass_fraction``; the shipped E0 petrol's 0.866 gives 3.173 g/g, 2.36 kg/l).
 M_CO2_G_PER_MOL = 44.009
 M_C_G_PER_MOL = 12.011
 
@@ -2034,7 +2046,8 @@ MODES = (
 
 def time_in_mode(trace: pd.DataFrame) -> dict[str, float]:
     """Time of a cycle run in each operating mode of :data:`MODES` [s] (from the trace's
-    ``phase`` and speed; the times add up to the cycle's duration)."""
+    ``phase`` and speed; the times add up to the simulated time: the cycle's duration, plus
+    an upshift completed past its end)."""
     ph = trace.phase.to_numpy()
     moving = trace.v_mps.to_numpy() > STANDSTILL_MPS
     dt = trace.dt_s.to_numpy()
@@ -2302,16 +2315,6 @@ def simulate(
             ntr, nsh = _upshift(
                 S, A, TR, ntr, SH, nsh, int(S[S_PENDING]), ct, cv, cg, cp, p, maps, moff, pa, pb, pc
             )
-    if ntr > 0 and S[S_T] > TR[ntr - 1, 0] + 1e-9:
-        # an upshift under way at the cycle's end is completed (up to ~2 s past the end);
-        # its steps after its last logged row get a closing row, so that the trace holds
-        # all the fuel and heat of the run
-        TR = _room(TR, ntr, 1)
-        row = TR[ntr - 1].copy()
-        row[0] = S[S_T]
-        row[3] = S[S_V]
-        row[11] = 100.0 * S[S_SOC]
-        ntr = _log(TR, ntr, row, A)
     compute_s = time.perf_counter() - t_wall
     t_start = float(start_state["time_s"]) if start_state is not None else float(ct[0])
     return _collect(
@@ -2483,7 +2486,7 @@ def _collect(
         "fuel_l_per_100km": fuel_g / veh.ice.fuel_density_g_per_l / ((dist - x0) / 1e5)
         if dist - x0 > 0
         else float("nan"),
-        # tank-to-wheel CO2 of the fuel burnt (complete combustion, E0 petrol)
+        # tank-to-wheel CO2 of the fuel burnt (complete combustion; the vehicle file's carbon)
         "co2_g": fuel_g * co2_per_fuel_g_per_g(veh),
         "co2_g_per_km": fuel_g * co2_per_fuel_g_per_g(veh) / ((dist - x0) / 1e3)
         if dist - x0 > 0

@@ -64,7 +64,7 @@ _SECTIONS = (
 _RANGES: dict[str, tuple[float, float, bool]] = {
     "efficiency": (0.0, 1.0, False),
     "fuel_density_g_per_l": (500.0, 1000.0, True),
-    "fuel_carbon_mass_fraction": (0.0, 1.0, False),
+    "fuel_carbon_mass_fraction": (0.3, 0.95, True),  # methanol 0.375 .. diesel 0.86, E0 0.866
     "initial_soc_pct": (0.0, 100.0, True),
     "min_soc_pct": (0.0, 100.0, True),
     "max_soc_pct": (0.0, 100.0, True),
