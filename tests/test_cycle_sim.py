@@ -1310,8 +1310,8 @@ def test_electric_launch_keeps_the_engine_off_into_drive_offs(electric_launch_ru
 
 def test_electric_launch_saves_fuel_at_equal_charge():
     """SOC-neutral (shooting), the electric launch saves fuel on WLTC 3b (measured 1024.23 ->
-    1023.79 g), though the engine then joins the drive-off later and the drive-off clutch
-    heat rises (2.9 -> 3.5 kJ)."""
+    1020.62 g) and drive-off clutch heat (2.9 -> 1.3 kJ: 5 of the 8 drive-offs stay
+    electric up to first-gear lock-up)."""
     from driveoff_sim.fuel import soc_neutral
 
     w = cycles.wltc3b()
@@ -1319,8 +1319,9 @@ def test_electric_launch_saves_fuel_at_equal_charge():
         el: soc_neutral(w, options=cycle_sim.CycleOptions(start_stop=True, electric_launch=el))
         for el in (False, True)
     }
-    assert r[True].summary["fuel_g"] < r[False].summary["fuel_g"] - 0.1
-    assert r[True].summary["clutch_heat_driveoffs_J"] > r[False].summary["clutch_heat_driveoffs_J"]
+    assert r[True].summary["fuel_g"] < r[False].summary["fuel_g"] - 1.0
+    heat = {k: v.summary["clutch_heat_driveoffs_J"] for k, v in r.items()}
+    assert heat[True] < 0.7 * heat[False]
 
 
 @pytest.mark.parametrize(
@@ -1377,3 +1378,71 @@ def test_each_phase_logs_its_own_fuel_and_time(tmp_path, kw, shape):
     assert modes["drive_off"] == pytest.approx(r.driveoffs.duration_s.sum(), abs=1e-9)
     if not kw.get("electric_launch"):  # (there engine_off_s also counts the launches' parts)
         assert modes["engine_off"] == pytest.approx(s["engine_off_s"], abs=1e-9)
+
+
+def test_a_cycle_ending_in_a_shift_keeps_the_shifts_lock_heat():
+    """The closing lock of an upshift is booked into the shift's last row (review finding:
+    a cycle ending in a 2-3 upshift on a 13 % grade lost the shift's 13.5 J from the trace)."""
+    from _paths import REPO
+
+    f = REPO / "tests" / "reference" / "cycle_ends_in_a_shift.csv"
+    r = cycle_sim.simulate(cycles.load_cycle_csv(f))
+    tr = r.trace
+    assert tr.phase.iloc[-1] == cycle_sim.PH_SHIFT
+    assert tr.clutch1_heat_J.iloc[-1] == pytest.approx(r.energy["clutch_C1_J"], abs=1e-9)
+    assert tr.clutch2_heat_J.iloc[-1] == pytest.approx(r.energy["clutch_C2_J"], abs=1e-9)
+    assert (tr.fuel_rate_gps * tr.dt_s).sum() == pytest.approx(r.summary["fuel_g"], rel=1e-12)
+
+
+def _csv_cycle(tmp_path, knots_t, knots_kmh):
+    import pandas as pd
+
+    t = np.arange(0.0, knots_t[-1] + 1.0)
+    f = tmp_path / "c.csv"
+    pd.DataFrame({"time_s": t, "speed_kmh": np.interp(t, knots_t, knots_kmh)}).to_csv(
+        f, index=False
+    )
+    return cycles.load_cycle_csv(f)
+
+
+def test_electric_launch_books_its_restart_and_lock_in_the_drive_off(tmp_path):
+    """A pure electric drive-off that locks restarts the engine and closes the clutch at its
+    end: both belong to its last trace row, so the drive-off rows hold the fuel and heat
+    driveoffs.csv gives it (they went into the next coupled row)."""
+    c = _csv_cycle(tmp_path, [0, 10, 13, 40, 45, 55], [0, 0, 10, 10, 0, 0])
+    opt = cycle_sim.CycleOptions(start_stop=True, electric_launch=True, soc_start_pct=69)
+    r = cycle_sim.simulate(c, options=opt)
+    tr, do = r.trace, r.driveoffs
+    assert len(do) == 1 and do.pure_electric.iloc[0] == 1 and do.locked_up.iloc[0] == 1
+    launch = tr.phase == cycle_sim.PH_LAUNCH
+    heat = np.diff(tr.clutch1_heat_J, prepend=0.0)
+    assert (tr.fuel_rate_gps * tr.dt_s)[launch].sum() == pytest.approx(do.fuel_g.iloc[0], rel=1e-9)
+    assert do.fuel_g.iloc[0] == pytest.approx(r.summary["restart_fuel_g"], rel=1e-9)
+    assert heat[launch.to_numpy()].sum() == pytest.approx(do.heat_J.iloc[0], rel=1e-9)
+    last = tr[launch].iloc[-1]
+    assert last.engine_speed_rpm > 800.0  # the row shows the engine after its restart
+
+
+def test_electric_launch_keeps_the_engine_off_through_a_coast_down(tmp_path):
+    """After an electric drive-off the driver leaves unlocked, the engine stays off while the
+    car coasts to the stop (it was restarted to idle through the coast: 0.32 g, review)."""
+    c = _csv_cycle(tmp_path, [0, 5, 7, 10, 30], [0, 0, 5, 0, 0])
+    opt = cycle_sim.CycleOptions(start_stop=True, electric_launch=True, soc_start_pct=60)
+    r = cycle_sim.simulate(c, options=opt)
+    assert r.summary["fuel_g"] == 0.0 and r.summary["engine_restarts"] == 0
+    rolling_off = (r.trace.phase == cycle_sim.PH_ENGINE_OFF) & (r.trace.v_mps > 0.1)
+    assert rolling_off.any()
+    assert abs(r.energy["energy_balance_residual_pct"]) < 1e-6
+
+
+@pytest.mark.parametrize("dt_coarse", [0.5, 1.0])
+@pytest.mark.parametrize("mode", ["conventional", "hybrid"])
+def test_a_firm_stop_does_not_lug_the_engine_in_gear(tmp_path, dt_coarse, mode):
+    """50 -> 0 km/h in 3 s: the clutch opens (or the downshift skips gears) before the engine
+    falls far below idle; it was left locked in 2nd-4th at 0-300 rpm (review finding)."""
+    c = _csv_cycle(tmp_path, [0, 10, 25, 28, 40], [0, 50, 50, 0, 0])
+    r = cycle_sim.simulate(c, options=cycle_sim.CycleOptions(mode=mode, dt_coarse_s=dt_coarse))
+    tr = r.trace
+    locked = (tr.phase == cycle_sim.PH_COARSE) & (tr.gear > 0)
+    assert tr.engine_speed_rpm[locked].min() > 0.7 * 800.0
+    assert abs(r.energy["energy_balance_residual_pct"]) < 1e-6

@@ -208,7 +208,9 @@ def test_same_subsequent_driving_after_every_drive_off(study):
     spread 1.9 g, direct estimate 1 g off)."""
     t = study.table
     sub0 = t.fuel_subsequent_without_em_g
-    assert sub0.max() - sub0.min() < 0.75  # single runs jump by a few 0.1 g (discrete decisions)
+    # single runs jump by a few 0.1 g (discrete decisions; 0.70 g before and 0.75 g since the
+    # coarse phase opens the clutch or skips gears when a firm stop lugs the engine below idle)
+    assert sub0.max() - sub0.min() < 0.8
     diff = (t.effective_fuel_saving_direct_g - t.effective_fuel_saving_g).abs()
     assert diff.max() < 0.4
     # the recharge seen in the subsequent driving (with minus without EM) has the sign of
@@ -222,7 +224,7 @@ def test_same_subsequent_driving_after_every_drive_off(study):
     strict=True,
     reason="drive-off model: its engine runs the drive-offs without EM at 18.7 %/24.8 % "
     "efficiency (thesis 10.37 %/14.81 %), so the EM saves ~0.1 g/kJ instead of 0.15-0.2 g/kJ "
-    "and the effective saving stays near 0.15 g; the recharge side matches the thesis",
+    "and the effective saving stays near 0.1 g; the recharge side matches the thesis",
 )
 def test_effective_saving_magnitude_of_thesis(study):
     """Thesis 5.1.2: effective saving 0.78 g (10 % APP) and 0.4 g (20 % APP); at least half."""

@@ -685,6 +685,28 @@ def _log(TR: np.ndarray, ntr: int, row: np.ndarray, A: np.ndarray) -> int:
 
 
 @nb.njit(cache=True)
+def _amend_last_row(TR: np.ndarray, ntr: int, S: np.ndarray, A: np.ndarray) -> None:
+    """Book an instantaneous event at the end of a phase (the closing lock of an upshift or
+    a drive-off, the engine restart before a drive-off's lock) into the phase's last row:
+    its cumulative heat and fuel, its mean fuel rate, a clutch that took up heat as
+    engaged and the engine speed after the event."""
+    if ntr <= 0 or ntr > TR.shape[0]:
+        return
+    j = ntr - 1
+    prev = TR[j - 1] if j > 0 else np.zeros(N_TR)
+    TR[j, 16] = A[A_L_CL1]
+    TR[j, 17] = A[A_L_CL2]
+    TR[j, 20] = A[A_FUEL_G]
+    if TR[j, 16] > prev[16] + 1e-9:
+        TR[j, 18] = 1.0
+    if TR[j, 17] > prev[17] + 1e-9:
+        TR[j, 19] = 1.0
+    if TR[j, 1] > 0.0:
+        TR[j, 12] = (TR[j, 20] - prev[20]) / TR[j, 1]
+    TR[j, 6] = S[S_WE] / RPM
+
+
+@nb.njit(cache=True)
 def _soc_ref(S: np.ndarray, cp: np.ndarray, p: np.ndarray) -> float:
     """SOC reference of the A-ECMS [-]: the target minus the energy the next stop is expected
     to recuperate from the present speed (table ``E_rec(v)`` at 1 m/s steps appended to ``cp``,
@@ -993,7 +1015,10 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
                 m_eq = m_v + p[P_J_E] * i_g * i_g / (r * r)
         else:
             w_e1 = v * _ratio(p, 1) / r
-            if gear == 1 and w_e1 < OPEN_FRACTION * w_idle:
+            # the engine below idle in the locked gear (a firm stop outran the one-gear
+            # downshifts: 0-300 rpm locked in 2nd-4th, review finding)
+            lugging = mode == MODE_LOCKED and v * i_g / r < OPEN_FRACTION * w_idle
+            if (gear == 1 or lugging) and w_e1 < OPEN_FRACTION * w_idle:
                 # too slow for first gear: open the clutch (engine to idle, its kinetic energy lost in the engine)
                 _engine_to_idle(S, A, p)
                 S[S_MODE] = MODE_OPEN
@@ -1008,7 +1033,8 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
                 desired = _within_speed_limits(desired, v, p)
                 forced = v * i_g / r < w_idle * 1.02 or v * i_g / r > p[P_W_ICE_MAX] * 0.95
                 wd = 0.0 if forced else cp[C_WATCHDOG]
-                new_gear = shift_command(gear, desired, S[S_TGEAR], wd, 1)
+                # below idle the downshift goes straight to the gear that runs the engine
+                new_gear = shift_command(gear, desired, S[S_TGEAR], wd, 6 if lugging else 1)
                 if new_gear != gear:
                     if mode == MODE_EMDRIVE:
                         # engine decoupled: the gear changes without clutch work
@@ -1063,7 +1089,12 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
                         and left - h >= START_STOP_MIN_OFF_S
                     )
                 else:  # once off, a creep while the cycle stands does not restart it
-                    engine_off = v_des <= 0.0 and (left >= 2.0 * h or cp[C_EOFF_LAUNCH] > 0.5)
+                    eol = cp[C_EOFF_LAUNCH] > 0.5
+                    # with the electric launch it also stays off while the car coasts after
+                    # a drive-off the driver left unlocked (no traction asked for)
+                    engine_off = (v_des <= 0.0 and (left >= 2.0 * h or eol)) or (
+                        eol and t_req <= 0.0
+                    )
             if engine_off:
                 if S[S_WE] > 0.0:
                     _engine_stop(S, A, p)
@@ -1362,6 +1393,8 @@ def _launch(
                     t_em_c = t_hi * c / (n_cand - 1) if n_cand > 1 else 0.0
                     t_ice_c = max(t_req - t_em_c * k_eq, 0.0)
                     fuel_c = interp2_at(maps, moff[M_FUEL], i_f, w_f, t_ice_c)
+                    if eoff and t_ice_c <= 1e-9:
+                        fuel_c = 0.0  # the engine stays off (a restart is judged only by fuel rate)
                     pdc = 0.0
                     if t_em_c > 0.0:
                         pdc = t_em_c * w_em + interp2_at(maps, moff[M_EM_LOSS], i_m, w_m, t_em_c)
@@ -1371,7 +1404,7 @@ def _launch(
                     cost = (
                         fuel_c * p[P_LHV]
                         + p_soc * lam * pdc / p[P_ETA_BATT]
-                        + p[P_P4] * abs(t_ice_c - t_ice_prev_blk) * w_e
+                        + p[P_P4] * abs(t_ice_c - t_ice_prev_blk) * w_eval
                     )
                     if cost < best:
                         best = cost
@@ -1566,6 +1599,7 @@ def _launch(
         nsh_dummy = np.zeros((1, N_SH))
         S[S_GEAR] = 1.0
         _impulsive_sync(S, A, p, 1, nsh_dummy, 1)  # not logged as a shift
+        _amend_last_row(TR, ntr, S, A)
         A[A_N_SHIFT] -= 1.0
         lock_heat = A[A_L_CL1] - A_cl_before
         A[A_HEAT_SHIFT] -= lock_heat
@@ -1812,6 +1846,7 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
     S[S_GEAR] = g_from
     dummy = np.zeros((1, N_SH))
     _impulsive_sync(S, A, p, g_to, dummy, 1)
+    _amend_last_row(TR, ntr, S, A)
     A[A_N_SHIFT] -= 1.0
     extra = A[A_L_CL1] + A[A_L_CL2] - before
     A[A_HEAT_SHIFT] -= extra
@@ -2040,7 +2075,7 @@ MODES = (
     ("decoupled_moving", "clutches open while moving (electric driving or coasting)"),
     ("idle_standstill", "standing with the engine idling"),
     ("standstill_charging", "standing, the engine charging the battery"),
-    ("engine_off", "standing with the engine off (start-stop)"),
+    ("engine_off", "engine off by start-stop (standing; also coasting after an electric launch)"),
 )
 
 
