@@ -1446,3 +1446,31 @@ def test_a_firm_stop_does_not_lug_the_engine_in_gear(tmp_path, dt_coarse, mode):
     locked = (tr.phase == cycle_sim.PH_COARSE) & (tr.gear > 0)
     assert tr.engine_speed_rpm[locked].min() > 0.7 * 800.0
     assert abs(r.energy["energy_balance_residual_pct"]) < 1e-6
+    # braking, the clutch opens rather than spinning the engine up by a multi-gear downshift
+    sh = r.shifts
+    assert not ((sh.from_gear > 0) & (sh.from_gear - sh.to_gear >= 2)).any()
+
+
+def test_an_engine_left_off_is_restarted_before_it_is_coupled():
+    """A roll downhill from a stop asks for no traction, so start-stop (with the electric
+    launch) keeps the engine off; when the cycle then asks for traction above first-gear
+    speed, the engine is restarted before the impulsive engagement (it was coupled into 3rd
+    at 0 rpm with no restart booked, the missing fuel hidden in 1.7 kJ of clutch heat)."""
+    from _paths import REPO
+
+    c = cycles.load_cycle_csv(REPO / "tests" / "reference" / "cycle_downhill_then_go.csv")
+    runs = {
+        el: cycle_sim.simulate(
+            c, options=cycle_sim.CycleOptions(start_stop=True, electric_launch=el)
+        )
+        for el in (False, True)
+    }
+    for r in runs.values():
+        tr = r.trace
+        assert r.summary["engine_restarts"] == 1
+        assert not (
+            (tr.phase == cycle_sim.PH_COARSE) & (tr.gear > 0) & (tr.engine_speed_rpm < 1)
+        ).any()
+        assert abs(r.energy["energy_balance_residual_pct"]) < 1e-6
+    heat = [r.shifts[r.shifts.from_gear == 0].heat_J.iloc[0] for r in runs.values()]
+    assert heat[1] == pytest.approx(heat[0], rel=1e-9)  # the same engagement from idle

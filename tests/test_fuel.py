@@ -208,9 +208,7 @@ def test_same_subsequent_driving_after_every_drive_off(study):
     spread 1.9 g, direct estimate 1 g off)."""
     t = study.table
     sub0 = t.fuel_subsequent_without_em_g
-    # single runs jump by a few 0.1 g (discrete decisions; 0.70 g before and 0.75 g since the
-    # coarse phase opens the clutch or skips gears when a firm stop lugs the engine below idle)
-    assert sub0.max() - sub0.min() < 0.8
+    assert sub0.max() - sub0.min() < 0.75  # single runs jump by a few 0.1 g (discrete decisions)
     diff = (t.effective_fuel_saving_direct_g - t.effective_fuel_saving_g).abs()
     assert diff.max() < 0.4
     # the recharge seen in the subsequent driving (with minus without EM) has the sign of

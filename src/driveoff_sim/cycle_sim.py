@@ -690,8 +690,8 @@ def _amend_last_row(TR: np.ndarray, ntr: int, S: np.ndarray, A: np.ndarray) -> N
     a drive-off, the engine restart before a drive-off's lock) into the phase's last row:
     its cumulative heat and fuel, its mean fuel rate, a clutch that took up heat as
     engaged and the engine speed after the event."""
-    if ntr <= 0 or ntr > TR.shape[0]:
-        return
+    if ntr <= 0 or TR[ntr - 1, 0] != S[S_T]:
+        return  # the phase's last row was not written (full buffer): nothing to amend
     j = ntr - 1
     prev = TR[j - 1] if j > 0 else np.zeros(N_TR)
     TR[j, 16] = A[A_L_CL1]
@@ -703,6 +703,7 @@ def _amend_last_row(TR: np.ndarray, ntr: int, S: np.ndarray, A: np.ndarray) -> N
         TR[j, 19] = 1.0
     if TR[j, 1] > 0.0:
         TR[j, 12] = (TR[j, 20] - prev[20]) / TR[j, 1]
+    TR[j, 3] = S[S_V]
     TR[j, 6] = S[S_WE] / RPM
 
 
@@ -1005,6 +1006,10 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
                 g_new = _within_speed_limits(
                     map_gear(gmap, vg, ag, v, _map_accel(a_est, grade)), v, p
                 )
+                if S[S_WE] <= 0.0:
+                    # an engine that start-stop left off (a coast after an electric launch,
+                    # a roll downhill) is restarted before it is coupled (review finding)
+                    _engine_restart(S, A, p, f_restart)  # (the row's mean rate holds it)
                 S[S_MODE] = MODE_LOCKED
                 mode = MODE_LOCKED
                 S[S_GEAR] = 0.0  # logged as an engagement from neutral
@@ -1015,10 +1020,14 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
                 m_eq = m_v + p[P_J_E] * i_g * i_g / (r * r)
         else:
             w_e1 = v * _ratio(p, 1) / r
-            # the engine below idle in the locked gear (a firm stop outran the one-gear
-            # downshifts: 0-300 rpm locked in 2nd-4th, review finding)
-            lugging = mode == MODE_LOCKED and v * i_g / r < OPEN_FRACTION * w_idle
-            if (gear == 1 or lugging) and w_e1 < OPEN_FRACTION * w_idle:
+            # the engine below idle in a locked higher gear (a firm stop outran the one-gear
+            # downshifts: 0-300 rpm locked in 2nd-4th, review finding): under traction the
+            # downshift skips gears, braking the clutch opens. Checked at the step's start,
+            # so a coarse step can still end a little below idle.
+            lugging = mode == MODE_LOCKED and gear > 1 and v * i_g / r < OPEN_FRACTION * w_idle
+            if (gear == 1 and w_e1 < OPEN_FRACTION * w_idle) or (
+                lugging and (t_req <= 0.0 or w_e1 < OPEN_FRACTION * w_idle)
+            ):
                 # too slow for first gear: open the clutch (engine to idle, its kinetic energy lost in the engine)
                 _engine_to_idle(S, A, p)
                 S[S_MODE] = MODE_OPEN
