@@ -684,6 +684,33 @@ def _log(TR: np.ndarray, ntr: int, row: np.ndarray, A: np.ndarray) -> int:
     return ntr
 
 
+@nb.njit(cache=True, inline="always")
+def _fill_row(
+    row, t, dt, v_des, v, gear, phase, w_e, t_ice, w_em, t_em, brake, soc, fuel, lam, t_wh, t_cl,
+    c1, c2,
+) -> None:  # fmt: skip
+    """Fill the logged columns of a trace row (:data:`TRACE_COLUMNS`; the cumulative
+    columns are :func:`_log`'s); speeds in rad/s, the SOC as a fraction."""
+    row[0] = t
+    row[1] = dt
+    row[2] = v_des
+    row[3] = v
+    row[4] = gear
+    row[5] = phase
+    row[6] = w_e / RPM
+    row[7] = t_ice
+    row[8] = w_em / RPM
+    row[9] = t_em
+    row[10] = brake
+    row[11] = 100.0 * soc
+    row[12] = fuel
+    row[13] = lam
+    row[14] = t_wh
+    row[15] = t_cl
+    row[18] = c1
+    row[19] = c2
+
+
 @nb.njit(cache=True)
 def _amend_last_row(TR: np.ndarray, ntr: int, S: np.ndarray, A: np.ndarray) -> None:
     """Book an instantaneous event at the end of a phase (the closing lock of an upshift or
@@ -1210,29 +1237,18 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
         S[S_TBRAKE] = brake_used
         S[S_TWREQ] = t_req
         S[S_EMGEAR] = emg
-        row[0] = S[S_T]
-        row[1] = h
-        row[2] = v_des_end
-        row[3] = v_new
-        row[4] = gear if mode != MODE_OPEN else 0.0
-        row[5] = (
+        phase = (
             PH_COARSE
             if locked
             else (PH_CHARGE if charging else (PH_ENGINE_OFF if engine_off else PH_DECOUPLED))
         )
-        row[6] = w_e_mid / RPM
-        row[7] = t_ice
-        row[8] = w_em_mid / RPM
-        row[9] = t_em
-        row[10] = brake_used
-        row[11] = 100.0 * S[S_SOC]
-        row[12] = fuel + fuel_lump / h
-        row[13] = lam
-        row[14] = t_req
-        row[15] = 0.0
         odd = int(gear) % 2 == 1
-        row[18] = 1.0 if locked and odd else 0.0
-        row[19] = 1.0 if (locked and not odd) or charging else 0.0
+        _fill_row(
+            row, S[S_T], h, v_des_end, v_new, gear if mode != MODE_OPEN else 0.0, phase,
+            w_e_mid, t_ice, w_em_mid, t_em, brake_used, S[S_SOC], fuel + fuel_lump / h, lam,
+            t_req, 0.0, 1.0 if locked and odd else 0.0,
+            1.0 if (locked and not odd) or charging else 0.0,
+        )  # fmt: skip
         ntr = _log(TR, ntr, row, A)
     return EV_END, ntr, nsh
 
@@ -1576,25 +1592,13 @@ def _launch(
         # every n-th step and the last one is logged, so the drive-off's rows hold all its
         # time, fuel and heat (its last steps went to the next row, e.g. an engine-off row)
         if k % n_log == 0 or stop or locked:
-            row[0] = S[S_T]
-            row[1] = S[S_T] - t_last_log
+            t_wh_log = wheel_from_shaft(t_ice_cmd, i1, eta) + wheel_from_shaft(t_em, i_em, eta)
+            _fill_row(
+                row, S[S_T], S[S_T] - t_last_log, v_des_end, v_new, 1.0, PH_LAUNCH, w_e, t_e,
+                w_em_mid, t_em, brake_used, S[S_SOC], fuel, lam, t_wh_log, t_fric,
+                1.0 if t_cl > 0.0 else 0.0, 0.0,  # C1 (open in the electric part)
+            )  # fmt: skip
             t_last_log = S[S_T]
-            row[2] = v_des_end
-            row[3] = v_new
-            row[4] = 1.0
-            row[5] = PH_LAUNCH
-            row[6] = w_e / RPM
-            row[7] = t_e
-            row[8] = w_em_mid / RPM
-            row[9] = t_em
-            row[10] = brake_used
-            row[11] = 100.0 * S[S_SOC]
-            row[12] = fuel
-            row[13] = lam
-            row[14] = wheel_from_shaft(t_ice_cmd, i1, eta) + wheel_from_shaft(t_em, i_em, eta)
-            row[15] = t_fric
-            row[18] = 1.0 if t_cl > 0.0 else 0.0  # C1 (open in the electric part)
-            row[19] = 0.0
             ntr = _log(TR, ntr, row, A)
         if stop:
             break
@@ -1825,30 +1829,18 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
             done = True
         # every n-th step and the last one is logged (the shift's rows hold all its fuel)
         if k % n_log == 0 or done:
-            row[0] = S[S_T]
-            row[1] = S[S_T] - t_last_log
-            t_last_log = S[S_T]
-            row[2] = v_des_end
-            row[3] = v_new
-            row[4] = g_from if phase < 2 else g_to
-            row[5] = PH_SHIFT
-            row[6] = w_e / RPM
-            row[7] = t_e
-            row[8] = w_em_mid / RPM
-            row[9] = t_em
-            row[10] = 0.0
-            row[11] = 100.0 * S[S_SOC]
-            row[12] = fuel
-            row[13] = lam
-            row[14] = t_req
-            row[15] = t_on
             # the off-going clutch is pressed until the torque has passed (preparation and
             # torque transfer), the on-coming one from the torque transfer on
             off_odd = g_from % 2 == 1
             c_off = 1.0 if phase < 2 else 0.0
             c_on = 1.0 if phase >= 1 else 0.0
-            row[18] = c_off if off_odd else c_on
-            row[19] = c_on if off_odd else c_off
+            _fill_row(
+                row, S[S_T], S[S_T] - t_last_log, v_des_end, v_new,
+                g_from if phase < 2 else g_to, PH_SHIFT, w_e, t_e, w_em_mid, t_em, 0.0,
+                S[S_SOC], fuel, lam, t_req, t_on, c_off if off_odd else c_on,
+                c_on if off_odd else c_off,
+            )  # fmt: skip
+            t_last_log = S[S_T]
             ntr = _log(TR, ntr, row, A)
     # lock the on-coming clutch (any residual slip: momentum exchange, heat to the same shift)
     before = A[A_L_CL1] + A[A_L_CL2]
