@@ -715,23 +715,14 @@ def _fill_row(
 def _amend_last_row(TR: np.ndarray, ntr: int, S: np.ndarray, A: np.ndarray) -> None:
     """Book an instantaneous event at the end of a phase (the closing lock of an upshift or
     a drive-off, the engine restart before a drive-off's lock) into the phase's last row:
-    its cumulative heat and fuel, its mean fuel rate, a clutch that took up heat as
-    engaged and the engine speed after the event."""
+    the row is logged again (:func:`_log`: cumulative heat and fuel, mean fuel rate, a
+    clutch that took up heat as engaged) with the car and engine speed after the event."""
     if ntr <= 0 or TR[ntr - 1, 0] != S[S_T]:
         return  # the phase's last row was not written (full buffer): nothing to amend
-    j = ntr - 1
-    prev = TR[j - 1] if j > 0 else np.zeros(N_TR)
-    TR[j, 16] = A[A_L_CL1]
-    TR[j, 17] = A[A_L_CL2]
-    TR[j, 20] = A[A_FUEL_G]
-    if TR[j, 16] > prev[16] + 1e-9:
-        TR[j, 18] = 1.0
-    if TR[j, 17] > prev[17] + 1e-9:
-        TR[j, 19] = 1.0
-    if TR[j, 1] > 0.0:
-        TR[j, 12] = (TR[j, 20] - prev[20]) / TR[j, 1]
-    TR[j, 3] = S[S_V]
-    TR[j, 6] = S[S_WE] / RPM
+    row = TR[ntr - 1].copy()
+    row[3] = S[S_V]
+    row[6] = S[S_WE] / RPM
+    _log(TR, ntr - 1, row, A)
 
 
 @nb.njit(cache=True)
@@ -1036,7 +1027,7 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
                 if S[S_WE] <= 0.0:
                     # an engine that start-stop left off (a coast after an electric launch,
                     # a roll downhill) is restarted before it is coupled (review finding)
-                    _engine_restart(S, A, p, f_restart)  # (the row's mean rate holds it)
+                    _engine_restart(S, A, p, f_restart)
                 S[S_MODE] = MODE_LOCKED
                 mode = MODE_LOCKED
                 S[S_GEAR] = 0.0  # logged as an engagement from neutral
@@ -1089,7 +1080,6 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
         # ---- torque split
         v = S[S_V]
         w_wh = v / r
-        fuel_lump = 0.0  # spin-up fuel of a re-coupling [g], logged with this step's rate
         emg = _em_gear_open(v, p) if mode == MODE_OPEN else _em_gear(gear, v, p)
         i_em = _ratio(p, emg) * p[P_I_EM]
         w_em = w_wh * i_em
@@ -1135,7 +1125,7 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
                 if S[S_WE] > 0.0:
                     _engine_stop(S, A, p)
             elif S[S_WE] <= 0.0:
-                fuel_lump += _engine_restart(S, A, p, f_restart)
+                _engine_restart(S, A, p, f_restart)
         else:
             w_g = w_wh * i_g
             ti1, te1, br1, c_cpl = select_split(
@@ -1164,7 +1154,6 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
                 dke = 0.5 * p[P_J_E] * (w_g * w_g - S[S_WE] ** 2)
                 if dke > 0.0:
                     f_g = dke / (0.30 * p[P_LHV])
-                    fuel_lump = f_g
                     A[A_FUEL_G] += f_g
                     A[A_E_FUEL] += f_g * p[P_LHV]
                     A[A_L_ICE] += f_g * p[P_LHV] - dke
@@ -1245,7 +1234,7 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
         odd = int(gear) % 2 == 1
         _fill_row(
             row, S[S_T], h, v_des_end, v_new, gear if mode != MODE_OPEN else 0.0, phase,
-            w_e_mid, t_ice, w_em_mid, t_em, brake_used, S[S_SOC], fuel + fuel_lump / h, lam,
+            w_e_mid, t_ice, w_em_mid, t_em, brake_used, S[S_SOC], fuel, lam,
             t_req, 0.0, 1.0 if locked and odd else 0.0,
             1.0 if (locked and not odd) or charging else 0.0,
         )  # fmt: skip
