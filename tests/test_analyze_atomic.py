@@ -74,3 +74,82 @@ def test_rerun_without_models_removes_the_earlier_model_tables_and_figures(tmp_p
 
     outputs = json.loads((out / "results.json").read_text())["metadata"]["outputs"]
     assert "tables/anova.csv" in outputs and "tables/logistic.csv" not in outputs
+
+
+def _snapshot(folder):
+    return {
+        q.relative_to(folder).as_posix(): q.read_bytes() for q in folder.rglob("*") if q.is_file()
+    }
+
+
+def test_write_failing_half_way_leaves_the_earlier_analysis_unchanged(tmp_path, monkeypatch):
+    """A re-run whose writing fails after some files (disk full, a kill) left a folder that
+    mixed two runs: new tables and results.json beside the old figures and page. Now the
+    outputs are staged and moved in at the end, so the earlier analysis is kept byte for
+    byte and no staging folder is left behind."""
+    import shutil
+
+    src = tmp_path / "studies"
+    for name in ("study1_acc_jerk", "study1_validation"):
+        shutil.copytree(STUDIES / name, src / name)
+    out = tmp_path / "out"
+    analysis.run_analyze(src / "study1_acc_jerk", out)
+    before = _snapshot(out)
+    # a different analysis (one subject fewer) so that every table would change
+    resp = src / "study1_acc_jerk" / "responses.csv"
+    lines = resp.read_text().splitlines(keepends=True)
+    first = lines[1].split(",")[0]
+    resp.write_text("".join(ln for ln in lines if ln.split(",")[0] != first))
+    real = report.atomic_write_bytes
+    calls = []
+
+    def failing(path, data):
+        calls.append(path)
+        if len(calls) == 5:
+            raise OSError(28, "No space left on device")
+        return real(path, data)
+
+    monkeypatch.setattr(report, "atomic_write_bytes", failing)
+    with pytest.raises(OSError, match="No space left"):
+        analysis.run_analyze(src / "study1_acc_jerk", out)
+    assert len(calls) == 5
+    assert _snapshot(out) == before
+    assert not list(out.glob(".stage-*"))
+    monkeypatch.setattr(report, "atomic_write_bytes", real)
+    analysis.run_analyze(src / "study1_acc_jerk", out)
+    after = _snapshot(out)
+    assert after["tables/descriptives.csv"] != before["tables/descriptives.csv"]
+    assert sorted(after) == sorted(before)
+
+
+def test_pipeline_summary_write_failing_keeps_the_earlier_summary(tmp_path, monkeypatch):
+    """The pipeline's summary (summary/*.csv, summary.json, index.html) is staged too: a
+    write failing after the tables kept the earlier summary.json and page beside new
+    tables."""
+    import shutil
+
+    from psychodrive import pipeline
+
+    studies = tmp_path / "studies"
+    for name in ("study1_acc_jerk", "study1_validation"):
+        shutil.copytree(STUDIES / name, studies / name)
+    out = tmp_path / "reports"
+    assert pipeline.run_pipeline(studies, out, progress=False, jobs=1, scoring=False).ok
+    before = {
+        q.relative_to(out).as_posix(): q.read_bytes()
+        for q in [out / "summary.json", out / "index.html", *(out / "summary").glob("*.csv")]
+    }
+    assert len(before) > 3
+    resp = studies / "study1_acc_jerk" / "responses.csv"  # one subject fewer: new tables
+    lines = resp.read_text().splitlines(keepends=True)
+    resp.write_text("".join(ln for ln in lines if not ln.startswith(lines[1].split(",")[0])))
+
+    def failing(path, obj):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(pipeline, "atomic_write_json", failing)
+    res = pipeline.run_pipeline(studies, out, progress=False, jobs=1, scoring=False)
+    assert not res.ok
+    assert any("No space left" in f.message for f in res.failures)
+    assert {k: (out / k).read_bytes() for k in before} == before
+    assert not list(out.glob(".stage-*"))

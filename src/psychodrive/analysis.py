@@ -326,6 +326,7 @@ def run_analyze(
         Including any tables added by the hooks below.
     """
     from psychodrive._io import (
+        StagedOutputs,
         check_foreign_outputs,
         check_out_folder,
         check_replaceable,
@@ -374,10 +375,14 @@ def run_analyze(
     # count: a read-only model file or a user's file beside them is not replaced)
     check_replaceable([out / o for o in outputs])
     result = dataclasses.replace(result, metadata={**result.metadata, "outputs": outputs})
-    write_analysis(result, out)
-    for name, table in report_tables.items():
-        atomic_write_csv(out / "tables" / f"{name}.csv", table)
-    write_report(report, out)
+    # everything is written into a staging folder inside ``out`` and moved in at the end
+    # (results.json and index.html last): a run that fails or is killed while writing
+    # leaves the earlier analysis as it was, not a mix of two runs
+    with StagedOutputs(out, tuple(outputs), last=("results.json", "index.html")) as stage:
+        write_analysis(result, stage)
+        for name, table in report_tables.items():
+            atomic_write_csv(stage / "tables" / f"{name}.csv", table)
+        write_report(report, stage)
     _prune_stale(out, previous, set(outputs))
 
     return result

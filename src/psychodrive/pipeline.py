@@ -512,21 +512,33 @@ def _summary_tables(res: PipelineResult) -> dict[str, pd.DataFrame]:
 
 
 def _write_summary(res: PipelineResult, out: Path) -> Path:
-    from psychodrive._io import check_replaceable
+    from psychodrive._io import StagedOutputs, check_replaceable
     from psychodrive.report import write_report
 
     tables = _summary_tables(res)
     rep = _index_report(res, out, tables)
     # a read-only index.html failed (a traceback) after summary.json and summary/ had been
     # replaced: every file of the summary is checked first
-    check_replaceable(
-        [out / "summary" / f"{n}.csv" for n in tables]
-        + [out / "summary.json", out / "index.html"]
-        + [out / "figures" / f"{f.name}.{e}" for f in rep.figures for e in ("svg", "png")]
+    owned = (
+        [f"summary/{n}.csv" for n in tables]
+        + ["summary.json", "index.html"]
+        + [f"figures/{f.name}.{e}" for f in rep.figures for e in ("svg", "png")]
     )
-    for name, df in tables.items():
-        atomic_write_csv(out / "summary" / f"{name}.csv", df)
-    summary = {
+    check_replaceable([out / o for o in owned])
+    summary = _summary_json(res, out, tables)
+    # staged and moved in at the end (the page last): a failed write keeps the earlier
+    # summary whole
+    with StagedOutputs(out, tuple(owned), last=("summary.json", "index.html")) as stage:
+        for name, df in tables.items():
+            atomic_write_csv(stage / "summary" / f"{name}.csv", df)
+        atomic_write_json(stage / "summary.json", summary)
+        write_report(rep, stage)
+    return out / "index.html"
+
+
+def _summary_json(res: PipelineResult, out: Path, tables: dict[str, pd.DataFrame]) -> dict:
+    """The content of the pipeline's ``summary.json``."""
+    return {
         "psychodrive_version": __version__,
         "studies": [
             {
@@ -560,8 +572,6 @@ def _write_summary(res: PipelineResult, out: Path) -> Path:
         },
         "tables": sorted(f"summary/{n}.csv" for n in tables),
     }
-    atomic_write_json(out / "summary.json", summary)
-    return write_report(rep, out)
 
 
 def _index_report(res: PipelineResult, out: Path, tables: dict[str, pd.DataFrame]) -> Any:
