@@ -457,13 +457,25 @@ def test_a_killed_run_s_staging_folder_is_removed_by_the_next_run(tmp_path):
     alive.mkdir()
     mine = out / "my.stage-notes"
     mine.write_text("user file\n")
+    # the earlier format without a PID: removed only when older than a day
+    legacy = out / ".stage-ixlqcejn"
+    (legacy / "figures").mkdir(parents=True)
+    week = time.time() - 7 * 86400.0
+    os.utime(legacy, (week, week))
+    legacy_young = out / ".stage-k2h_9zqa"
+    legacy_young.mkdir()
+    os.utime(legacy_young, (old, old))
+    other = out / ".stage-notes-of-mine"  # not the earlier format either
+    other.mkdir()
+    os.utime(other, (week, week))
     with StagedOutputs(out, ("a.txt",)) as stage:
         (stage / "a.txt").write_text("a\n")
-    assert not stale.exists()
+    assert not stale.exists() and not legacy.exists()
     assert alive.exists() and mine.exists() and young.exists() and big.exists()
     assert (out / "a.txt").read_text() == "a\n"
     names = sorted(p.name for p in out.iterdir())
-    assert names == sorted(["a.txt", alive.name, mine.name, young.name, big.name])
+    kept = [alive.name, mine.name, young.name, big.name, legacy_young.name, other.name]
+    assert names == sorted(["a.txt", *kept])
 
 
 def test_a_one_file_score_beside_a_report_is_no_score_folder(study, tmp_path, capsys):

@@ -528,15 +528,25 @@ def check_out_outputs(
 
 def _remove_stale_stages(out_dir: Path) -> None:
     """Remove staging folders of runs that were killed (``.stage-<pid>-*`` whose process
-    is gone and that are older than 10 minutes); a live run's staging folder, and any
+    is gone and that are older than 10 minutes, and those of earlier versions without a
+    PID, ``.stage-xxxxxxxx``, older than a day); a live run's staging folder, and any
     other file, are left alone."""
     import re
     import shutil
     import time
 
     for q in out_dir.glob(".stage-*"):
+        if not q.is_dir() or q.is_symlink():
+            continue
         m = re.fullmatch(r"\.stage-(\d+)-.*", q.name)
-        if not m or not q.is_dir() or q.is_symlink():
+        if not m:
+            # the earlier format named no PID: only a day's age tells a killed run's
+            try:
+                old = time.time() - q.stat().st_mtime > 86400.0
+            except OSError:
+                continue
+            if old and re.fullmatch(r"\.stage-[a-z0-9_]{8}", q.name):
+                shutil.rmtree(q, ignore_errors=True)
             continue
         pid = int(m.group(1))
         if pid == os.getpid():
