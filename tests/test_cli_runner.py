@@ -94,3 +94,42 @@ def test_version_option(module, capsys):
 
     _run_ok(importlib.import_module(module).main, ["--version"])
     assert capsys.readouterr().out.strip().endswith("0.1.0")
+
+
+@pytest.mark.parametrize("module", ["driveoff_sim.cli", "psychodrive.cli"])
+def test_command_list_shows_whole_sentences(module, capsys, monkeypatch):
+    """`driveoff-sim --help` listed "cooling  Oil-flow cooling study (Fig." and
+    `psychodrive --help` "plan  Monte-Carlo power of the study's analysis vs." (click cut
+    the docstring at the first period): every command has a short help that is shown whole,
+    and the usage names the arguments as the README does (STUDY_DIR, not study_dir)."""
+    import importlib
+    import re
+
+    monkeypatch.setenv("COLUMNS", "100")
+    mod = importlib.import_module(module)
+    _run_ok(mod.main, ["--help"])
+    out = capsys.readouterr().out
+    listing = out[out.index("Commands") :].splitlines()[1:]
+    rows = [ln.strip() for ln in listing if ln.strip()]
+    names = [c.name for c in typer_commands(mod.app)]
+    text = " ".join(rows)
+    for name in names:
+        assert re.search(rf"(^| ){re.escape(name)} ", text), name
+    assert "..." not in text
+    for entry in re.split(r"(?<=\.) (?=[a-z-]+ )", text):
+        assert entry.endswith("."), entry
+    for name in names:
+        _run_ok(mod.main, [name, "--help"])
+        usage = capsys.readouterr().out.split("\n", 3)[:3]
+        assert not re.search(r"\{[a-z_]+\}", " ".join(usage)), (name, usage)
+
+
+def typer_commands(app):
+    """The registered commands of a typer app with their CLI names."""
+    import types
+
+    out = []
+    for c in app.registered_commands:
+        name = c.name or c.callback.__name__.replace("_", "-")
+        out.append(types.SimpleNamespace(name=name))
+    return out

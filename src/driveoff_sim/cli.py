@@ -148,7 +148,11 @@ def _trace_table(trace, dt: float):
     return trace.iloc[::step].reset_index(drop=True)
 
 
-@app.command("driveoff", context_settings=_EXTRA)
+@app.command(
+    "driveoff",
+    context_settings=_EXTRA,
+    short_help="Simulate drive-offs with and without EM (thesis 5.1).",
+)
 def driveoff_cmd(
     ctx: typer.Context,
     app_pct: Annotated[
@@ -221,10 +225,13 @@ def driveoff_cmd(
     console.print(written_summary(root, staged.written), highlight=False)
 
 
-@app.command("metrics")
+@app.command("metrics", short_help="Drive-off metrics of a measured or simulated trace.")
 def metrics_cmd(
     trace_csv: Annotated[
-        str, typer.Argument(help="Drive-off trace CSV (time_s, acceleration_mps2, ...).")
+        str,
+        typer.Argument(
+            metavar="TRACE_CSV", help="Drive-off trace CSV (time_s, acceleration_mps2, ...)."
+        ),
     ],
     mass_kg: Annotated[
         float | None, typer.Option("--mass-kg", help="Vehicle mass for Eq. 5.1 in kg.")
@@ -280,7 +287,11 @@ def metrics_cmd(
         atomic_write_json(out, met)
 
 
-@app.command("cooling", context_settings=_EXTRA)
+@app.command(
+    "cooling",
+    context_settings=_EXTRA,
+    short_help="Oil-flow cooling study of the clutch (thesis Fig. 5.5).",
+)
 def cooling_cmd(
     ctx: typer.Context,
     app_pct: Annotated[float, typer.Option("--app", help="Pedal position in %.")] = 50.0,
@@ -323,7 +334,7 @@ def cooling_cmd(
 # === cycle / fuel-improvement / upshift / clutch-life (cycles) ===
 
 
-@app.command("clutch-life")
+@app.command("clutch-life", short_help="Clutch ageing: lifetime heat share, remaining useful life.")
 def clutch_life_cmd(
     km_per_year: Annotated[float, typer.Option(help="Annual mileage [km].")] = 15_000.0,
     drive_offs_per_day: Annotated[
@@ -525,12 +536,13 @@ def _cycle_vehicle(vehicle: str | None):
     return load_vehicle(vehicle)
 
 
-@app.command("cycle")
+@app.command("cycle", short_help="Drive a cycle (wltc3b, urban or a CSV) under the EMS.")
 def cycle_cmd(
     cycle: Annotated[
         str,
         typer.Argument(
-            help="'wltc3b', 'urban', or a CSV file (time_s, speed_kmh|speed_mps[, grade_pct])."
+            metavar="CYCLE",
+            help="'wltc3b', 'urban', or a CSV file (time_s, speed_kmh|speed_mps[, grade_pct]).",
         ),
     ],
     mode: Annotated[str, typer.Option(help="hybrid or conventional (motor off).")] = "hybrid",
@@ -726,7 +738,9 @@ def cycle_cmd(
 
 
 @app.command(
-    "fuel-improvement", context_settings={"allow_extra_args": True, "ignore_unknown_options": False}
+    "fuel-improvement",
+    context_settings={"allow_extra_args": True, "ignore_unknown_options": False},
+    short_help="Fuel benefit of EM drive-offs at equal SOC (Table 5.4).",
 )
 def fuel_improvement_cmd(
     ctx: typer.Context,
@@ -790,7 +804,7 @@ def fuel_improvement_cmd(
     console.print(written_summary(out_dir, staged.written), highlight=False)
 
 
-@app.command("upshift")
+@app.command("upshift", short_help="Clutch heat of upshifts with and without EM (Table 5.6).")
 def upshift_cmd(
     acc: Annotated[float, typer.Option(help="Constant acceleration of the run [m/s^2].")] = 0.4,
     soc_start: Annotated[
@@ -864,7 +878,11 @@ def _score_apps(option: list[str] | None, extra: list[str]) -> list[float]:
     return _numbers(option, extra, "--app", (10.0, 20.0, 30.0, 40.0, 50.0))
 
 
-@app.command("score", context_settings={"allow_extra_args": True, "ignore_unknown_options": False})
+@app.command(
+    "score",
+    context_settings={"allow_extra_args": True, "ignore_unknown_options": False},
+    short_help="Simulate drive-offs and score them subjectively and ecologically.",
+)
 def score_cmd(
     ctx: typer.Context,
     model: Annotated[

@@ -33,10 +33,14 @@ err_console = Console(stderr=True)
 # === ingest ===
 
 
-@app.command()
+@app.command(short_help="Merge questionnaire CSVs into STUDY_DIR/responses.csv.")
 def ingest(
-    study_dir: Annotated[Path, typer.Argument(help="Study folder holding study.toml.")],
-    files: Annotated[list[Path], typer.Argument(help="Questionnaire files to merge.")],
+    study_dir: Annotated[
+        Path, typer.Argument(metavar="STUDY_DIR", help="Study folder holding study.toml.")
+    ],
+    files: Annotated[
+        list[Path], typer.Argument(metavar="FILE", help="Questionnaire files to merge.")
+    ],
     replace: Annotated[
         bool,
         typer.Option("--replace", help="Allow re-ingested subjects to replace stored ratings."),
@@ -53,10 +57,13 @@ def ingest(
 # === analyze / edt (statistics) ===
 
 
-@app.command()
+@app.command(short_help="RM statistics, EDTs and the HTML report of a study.")
 def analyze(
     study_dir: Annotated[
-        Path, typer.Argument(help="Study folder holding study.toml and responses.csv.")
+        Path,
+        typer.Argument(
+            metavar="STUDY_DIR", help="Study folder holding study.toml and responses.csv."
+        ),
     ],
     out: Annotated[
         Path | None,
@@ -101,11 +108,14 @@ def analyze(
     )
 
 
-@app.command()
+@app.command(short_help="Print the EDT table of a pairwise-comparison CSV.")
 def edt(
     pairwise_csv: Annotated[
         Path,
-        typer.Argument(help="Pairwise table (criterion, factor, level_a, level_b, p_bonf)."),
+        typer.Argument(
+            metavar="PAIRWISE_CSV",
+            help="Pairwise table (criterion, factor, level_a, level_b, p_bonf).",
+        ),
     ],
     alpha: Annotated[float, typer.Option("--alpha", help="Significance level.")] = 0.05,
 ) -> None:
@@ -149,10 +159,13 @@ def _print_table(table) -> None:
     (console if need <= console.width else Console(width=need)).print(table)
 
 
-@app.command()
+@app.command(short_help="Fit a study's objectivation models (logistic regressions).")
 def fit(
     study_dir: Annotated[
-        Path, typer.Argument(help="Study folder holding study.toml and responses.csv.")
+        Path,
+        typer.Argument(
+            metavar="STUDY_DIR", help="Study folder holding study.toml and responses.csv."
+        ),
     ],
     out: Annotated[
         Path | None,
@@ -222,13 +235,19 @@ def fit(
     console.print(f"model file written: {escape(str(path))}", highlight=False, soft_wrap=True)
 
 
-@app.command()
+@app.command(short_help="Compare model predictions with observed rating shares.")
 def validate(
     model: Annotated[
-        str, typer.Argument(help="'published' or a model file written by 'psychodrive fit'.")
+        str,
+        typer.Argument(
+            metavar="MODEL", help="'published' or a model file written by 'psychodrive fit'."
+        ),
     ],
     validation_study_dir: Annotated[
-        Path, typer.Argument(help="Validation study folder (held-out profiles).")
+        Path,
+        typer.Argument(
+            metavar="VALIDATION_STUDY_DIR", help="Validation study folder (held-out profiles)."
+        ),
     ],
     out: Annotated[Path | None, typer.Option("--out", help="Also write the table as CSV.")] = None,
 ) -> None:
@@ -254,12 +273,13 @@ def validate(
         console.print(f"written: {escape(str(out))}", highlight=False, soft_wrap=True)
 
 
-@app.command()
+@app.command(short_help="Score drive-offs with an objectivation model file.")
 def score(
     metrics_csv: Annotated[
         Path,
         typer.Argument(
-            help="CSV of drive-offs with predictor columns (e.g. max_acceleration_mps2, mean_jerk_mps3)."
+            metavar="METRICS_CSV",
+            help="CSV of drive-offs with predictor columns (e.g. max_acceleration_mps2, mean_jerk_mps3).",
         ),
     ],
     model: Annotated[
@@ -297,9 +317,11 @@ def score(
 # === synth / plan (reconstructed studies, planner) ===
 
 
-@app.command()
+@app.command(short_help="Generate a synthetic study from a SPEC file.")
 def synth(
-    study_dir: Annotated[Path, typer.Argument(help="Study folder holding study.toml.")],
+    study_dir: Annotated[
+        Path, typer.Argument(metavar="STUDY_DIR", help="Study folder holding study.toml.")
+    ],
     spec: Annotated[
         Path, typer.Option("--spec", help="Generator spec TOML (see psychodrive.synth).")
     ],
@@ -315,9 +337,11 @@ def synth(
         console.print(line)
 
 
-@app.command()
+@app.command(short_help="Monte-Carlo power of a study design vs. number of subjects.")
 def plan(
-    study_dir: Annotated[Path, typer.Argument(help="Study folder holding study.toml.")],
+    study_dir: Annotated[
+        Path, typer.Argument(metavar="STUDY_DIR", help="Study folder holding study.toml.")
+    ],
     subjects: Annotated[
         str, typer.Option("--subjects", help="Subject counts START:STOP:STEP, a list 10,20 or N.")
     ] = "10:60:5",
@@ -397,7 +421,7 @@ def plan(
 # === pipeline (reports) ===
 
 
-@app.command()
+@app.command(short_help="Analyse, fit, validate and score every study in a folder.")
 def pipeline(
     studies: Annotated[
         Path, typer.Option("--studies", help="Folder of study folders (each with a study.toml).")
