@@ -106,6 +106,12 @@ def test_rul_edges():
     assert cl.remaining_useful_life(1.0, 1e9).phase == "run-in"
     eol = cl.remaining_useful_life(-1.0, 1e9)
     assert eol.remaining_energy_J == 0.0
+    # the thresholds the README quotes: -1.513e-4 (design life) and 3.9514e-4 (run-in peak)
+    assert cl.remaining_useful_life(-1.513e-4, 1e9).phase == "end of life"
+    assert cl.remaining_useful_life(-1.512e-4, 1e9).phase == "degrading, negative slope"
+    assert cl.remaining_useful_life(3.9514e-4, 1e9).phase == "run-in"
+    assert cl.remaining_useful_life(3.9513e-4, 1e9).phase == "degrading"
+    assert cl.remaining_useful_life(0.0, 1e9).phase == "degrading"  # not "negative"
     with pytest.raises(InputError, match="energy"):
         cl.remaining_useful_life(1e-4, 0.0)
 

@@ -365,7 +365,7 @@ def remaining_useful_life(
     else:
         x = float(brentq(lambda h: float(cof_slope(h)) - slope_per_rad_s, xs[k], 1.0))
         e_life = energy_J / x
-        phase = "degrading" if slope_per_rad_s > 0 else "degrading, negative slope"
+        phase = "degrading" if slope_per_rad_s >= 0 else "degrading, negative slope"
     rem = max(e_life - energy_J, 0.0)
     return RulEstimate(
         health=x,
