@@ -211,16 +211,56 @@ def test_printed_pages_keep_every_table_column(reports, browser, name):
         page = ctx.new_page()
         page.goto(path.resolve().as_uri(), wait_until="load")
         page.emulate_media(media="print")
-        over = page.evaluate(
-            """() => [...document.querySelectorAll('table')].map(t => ({
-                   name: t.dataset.table || t.className,
-                   right: t.getBoundingClientRect().right,
-                   hidden: t.parentElement.scrollWidth > t.parentElement.clientWidth + 1}))
-                 .filter(t => t.right > document.documentElement.clientWidth + 1 || t.hidden)"""
-        )
-        assert not over, over
+        assert _print_problems(page) == {"over": [], "split": [], "collapsed": 0}
         page.emulate_media(media="screen")
         assert page.locator("table").count() > 3
+    finally:
+        ctx.close()
+
+
+#: In print media: tables wider than the page (or clipped by their wrapper), numeric
+#: cells broken over two lines (printed "559 / 6" for 5596 J, "−1 / 20. / 80"), and lists
+#: of APA sentences that stay collapsed (printed as their headings only).
+_PRINT_JS = """() => {
+  const W = document.documentElement.clientWidth;
+  const over = [...document.querySelectorAll('table')].filter(t =>
+      t.getBoundingClientRect().right > W + 1
+      || t.parentElement.scrollWidth > t.parentElement.clientWidth + 1)
+    .map(t => t.dataset.table || t.className);
+  const split = [];
+  for (const td of document.querySelectorAll('td.num')) {
+    const r = document.createRange();
+    r.selectNodeContents(td);
+    const tops = new Set([...r.getClientRects()].map(q => Math.round(q.top)));
+    if (tops.size > 1) split.push(td.textContent.trim());
+  }
+  const collapsed = [...document.querySelectorAll('details.apa')].filter(d =>
+      d.getBoundingClientRect().height < d.querySelector('summary').getBoundingClientRect().height + 10
+    ).length;
+  return {over, split: split.slice(0, 5), collapsed};
+}"""
+
+
+def _print_problems(page) -> dict:
+    return page.evaluate(_PRINT_JS)
+
+
+def test_printed_score_page_keeps_numbers_whole(browser, tmp_path):
+    """driveoff-sim score's page printed its 17-column drive-off table with numbers broken
+    inside cells (browser audit finding): the subjective and the ecological half are two
+    tables now, and printed at A4 every number stays on one line."""
+    from _clirun import run_sim
+
+    out = tmp_path / "score"
+    assert run_sim(["score", "--app", "10", "50", "--with-fuel", "--out", str(out)]) == 0
+    ctx = browser.new_context(viewport={"width": 794, "height": 1123}, service_workers="block")
+    try:
+        page = ctx.new_page()
+        page.goto((out / "index.html").resolve().as_uri(), wait_until="load")
+        for t in ("scores", "scores_ecological", "em_effect"):
+            assert page.locator(f"table[data-table={t}]").count() == 1, t
+        page.emulate_media(media="print")
+        assert _print_problems(page) == {"over": [], "split": [], "collapsed": 0}
     finally:
         ctx.close()
 
@@ -260,11 +300,6 @@ def test_cycle_page_in_chromium(browser, tmp_path):
         assert page.locator("table[data-table=key_figures] thead th").count() == 4
         page.emulate_media(media="print")
         page.set_viewport_size({"width": 794, "height": 1123})
-        over = page.evaluate(
-            """() => [...document.querySelectorAll('table')].filter(t =>
-                   t.getBoundingClientRect().right > document.documentElement.clientWidth + 1
-                   || t.parentElement.scrollWidth > t.parentElement.clientWidth + 1).length"""
-        )
-        assert over == 0
+        assert _print_problems(page) == {"over": [], "split": [], "collapsed": 0}
     finally:
         ctx.close()

@@ -220,6 +220,13 @@ def test_with_fuel_takes_the_saving_from_the_fuel_experiment(tmp_path, monkeypat
     assert list(scores.columns) == list(csv.columns)
     html = (out / "index.html").read_text(encoding="utf-8")
     assert 'data-col="effective_fuel_saving_g"' in html
+    # the without-EM row is the saving's reference, not a saving of 0.000 g (visual review)
+    eco = html.split('data-table="scores_ecological"', 1)[1].split("</table>", 1)[0]
+    cells = re.findall(r'data-col="effective_fuel_saving_g" data-v="[^"]*">([^<]*)<', eco)
+    assert cells[0::2] == ["ref."] * len(APPS)
+    assert "ref." not in cells[1::2]
+    # the page no longer tells a user who ran --with-fuel to run it
+    assert "(driveoff-sim score --with-fuel)" not in html
 
 
 def _study3_like_model(tmp_path) -> object:
@@ -235,6 +242,28 @@ def _study3_like_model(tmp_path) -> object:
     )
     m = ModelSet("study3_like", "binary", preds, crits, study="study3_engine_speed")
     return save_model(m, tmp_path / "m3.json")
+
+
+def test_a_model_without_region_a_gets_no_region_a_card_or_caption(tmp_path):
+    """Scoring pages of the study-2/3 models (no jerkiness criterion) showed an "In region A:
+    0" card and described region A (hatched) in the table note and figure caption, though
+    the model has no region A (visual review)."""
+    from psychodrive.models import load_model
+
+    m = load_model(_study3_like_model(tmp_path))
+    df = thesis_driveoffs()
+    df["engine_speed_plateau_rpm"] = 1500.0
+    df["engine_speed_flare_rpm"] = 100.0
+    scores = S.join_scores(df, m)
+    page = S.build_scores_report(scores, m, make_figures=False)
+    html = page.html
+    assert "In region A" not in html and "Region A = sporty" not in html
+    assert "no region A" in html
+    pub = S.build_scores_report(
+        S.join_scores(thesis_driveoffs(), "published"), "published", make_figures=False
+    )
+    html = pub.html
+    assert "In region A" in html and "Region A = sporty" in html
 
 
 def test_models_with_other_predictors_are_scored_with_their_columns(tmp_path):
@@ -479,6 +508,10 @@ def test_cli_writes_scores_and_page_consistent_with_the_table(tmp_path, capsys, 
     table = html.split('data-table="scores"', 1)[1].split("</table>", 1)[0]
     vals = re.findall(r'data-col="p_comfort" data-v="([^"]+)"', table)
     np.testing.assert_allclose([float(v) for v in vals], csv["p_comfort"], rtol=1e-9)
+    # the ecological half is a table of its own (the one table overflowed a printed page)
+    assert 'data-col="heat_J"' not in table
+    table = html.split('data-table="scores_ecological"', 1)[1].split("</table>", 1)[0]
+    assert 'data-col="p_comfort"' not in table
     heats = re.findall(r'data-col="heat_J" data-v="([^"]+)"', table)
     np.testing.assert_allclose([float(v) for v in heats], csv["heat_J"], rtol=1e-9)
     # Table 5.5's engine and motor efficiencies are on the page (not in scores.csv)

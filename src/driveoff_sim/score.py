@@ -883,11 +883,22 @@ def _header(col: str) -> str:
     return f"{base} [{u}]" if u else base
 
 
-def _summary_table(scores: pd.DataFrame, model: Any) -> Any:
-    """Table 5.5-style summary: dynamics, subjective, ecological criteria per drive-off."""
+#: columns of the ecological half of the page's drive-off table (the rest is subjective)
+_ECO_TABLE_COLUMNS = (*ECOLOGICAL_COLUMNS, *EFFICIENCY_COLUMNS, FUEL_COLUMN)
+
+
+def _summary_table(scores: pd.DataFrame, model: Any, part: str = "subjective") -> Any:
+    """Table 5.5-style summary per drive-off, in two halves that fit a page: ``part`` is
+    ``"subjective"`` (dynamics, P(high rating), region; table ``scores``) or
+    ``"ecological"`` (heat, temperature, fuel, energy, efficiencies; ``scores_ecological``).
+    """
     from psychodrive.report import Cell, Column, Row, Table, num
 
-    cols = list(scores.columns)
+    keys = ("app_pct", "em")
+    eco = part == "ecological"
+    cols = [c for c in scores.columns if c in keys or (c in _ECO_TABLE_COLUMNS) == eco]
+    if eco:  # heat ... overall efficiency, the engine's and motor's, the effective saving
+        cols = [*keys, *(c for c in _ECO_TABLE_COLUMNS if c in cols)]
     columns = [
         Column(c, "APP" if c == "app_pct" else _header(c), "" if c in _TEXT_COLUMNS else "num")
         for c in cols
@@ -913,19 +924,41 @@ def _summary_table(scores: pd.DataFrame, model: Any) -> Any:
                     )
                 )
             elif c == "app_pct":
-                cells.append(Cell(f"{float(v):g} %", f"{float(v):.10g}", "num"))
+                cells.append(Cell(f"{float(v):g}\u00a0%", f"{float(v):.10g}", "num"))
+            elif c == FUEL_COLUMN and r["em"] == "without_em":
+                # the reference of the saving (0 in scores.csv), not a saving of its own
+                cells.append(Cell("ref.", f"{float(v):.10g}", "num muted"))
             else:
                 cells.append(num(v, _DIGITS.get(c, 2)))
         a = r["app_pct"]
         rows.append(Row(cells, "group-start" if prev is not None and a != prev else ""))
         prev = a
+    if eco:
+        note = (
+            "Clutch heat and peak plate temperature of the drive-off, its fuel and electric "
+            "energy, and the efficiencies of Eq. 5.1 (η ICE, η EM: the engine's and the motor's own)."
+        )
+        if FUEL_COLUMN in scores.columns:
+            note += (
+                " Eff. fuel saving: the SOC-neutral saving of the EM at that APP (Table 5.4), on the "
+                "with-EM row; the without-EM row is its reference."
+            )
+        return Table(
+            "scores_ecological",
+            "Ecological evaluation of the simulated drive-offs (as thesis Tables 5.3 and 5.5)",
+            columns,
+            rows,
+            note=note + " Exact values in scores.csv (data-v attributes).",
+        )
+    regions = _region_note(model)
     return Table(
         "scores",
-        "Subjective and ecological evaluation of the simulated drive-offs (as thesis Tables 5.2, 5.3 and 5.5)",
+        "Subjective evaluation of the simulated drive-offs (as thesis Table 5.2)",
         columns,
         rows,
-        note="P(…): probability of a high rating (4–5 of 5) from the objectivation model. Region A = sporty, "
-        "comfortable and not jerky. 'Extrapolated': the drive-off lies outside the predictor range the model was "
+        note="P(…): probability of a high rating (4–5 of 5) from the objectivation model."
+        + regions
+        + " 'Extrapolated': the drive-off lies outside the predictor range the model was "
         "fitted on, so its probabilities are extrapolations. Exact values in scores.csv (data-v attributes).",
     )
 
@@ -971,7 +1004,11 @@ def _em_effect_table(scores: pd.DataFrame, model: Any) -> Any | None:
         columns,
         rows,
         note="pp = percentage points. Drive-off fuel alone does not count the fuel needed to recharge the battery; "
-        "the SOC-neutral effective saving (Table 5.4) does (driveoff-sim score --with-fuel).",
+        + (
+            "the SOC-neutral effective saving (Table 5.4, last column) does."
+            if has_fuel
+            else "the SOC-neutral effective saving (Table 5.4) does (driveoff-sim score --with-fuel)."
+        ),
     )
 
 
@@ -1019,10 +1056,31 @@ def _model_block(model: Any, model_file: tuple[str, str] | None = None) -> Any:
     )
 
 
+def _has_region_a(model: Any) -> bool:
+    """Whether the model has the criteria of region A (sporty, comfortable, not jerky)."""
+    from psychodrive.regions import REGION_A_RULE
+
+    return all(c in model.criterion_names for c in REGION_A_RULE)
+
+
+def _region_note(model: Any) -> str:
+    """How the table's region column is to be read for this model."""
+    if _has_region_a(model):
+        return (
+            " Region A = sporty, comfortable and not jerky; any other region is named by the "
+            "criteria rated high (P ≥ 50 %), e.g. sporty+jerky, or 'none'."
+        )
+    return (
+        " Region: the criteria rated high (P ≥ 50 %), e.g. sporty+comfortable, or 'none' (this "
+        "model has no sportiness, comfort and jerkiness triple, so no region A)."
+    )
+
+
 def _cards(scores: pd.DataFrame, model: Any) -> Any:
     cards = [("Drive-offs", f"{len(scores)}", "")]
-    n_a = int((scores["region"] == "A").sum())
-    cards.append(("In region A", f"{n_a}", f"of {len(scores)}"))
+    if _has_region_a(model):
+        n_a = int((scores["region"] == "A").sum())
+        cards.append(("In region A", f"{n_a}", f"of {len(scores)}"))
     n_x = int(scores["extrapolated"].astype(bool).sum())
     cards.append(("Extrapolated", f"{n_x}", f"of {len(scores)}"))
     red = mean_heat_reduction_pct(scores)
@@ -1175,7 +1233,11 @@ def build_scores_report(
             shown = scores.copy()
             for c in extra:
                 shown[c] = driveoffs[c].to_numpy(dtype=float)
-    blocks = [Block("html", _cards(scores, m)), Block("table", _summary_table(shown, m))]
+    blocks = [
+        Block("html", _cards(scores, m)),
+        Block("table", _summary_table(shown, m)),
+        Block("table", _summary_table(shown, m, "ecological")),
+    ]
     eff = _em_effect_table(scores, m)
     if eff is not None:
         blocks.append(Block("table", eff))
@@ -1212,9 +1274,14 @@ def build_scores_report(
             "driveoffs_on_regions",
             "Simulated drive-offs on the rating regions",
             "Each APP with (filled circles) and without EM (open squares) placed on the model's rating regions "
-            "(50 % boundaries, as thesis Fig 3.6); arrows go from the drive-off without to the one with EM; region A "
-            "(hatched) is sporty, comfortable and not jerky. The dotted box is the predictor range the model was "
-            "fitted on: drive-offs outside it are extrapolations.",
+            "(50 % boundaries, as thesis Fig 3.6); arrows go from the drive-off without to the one with EM"
+            + (
+                "; region A (hatched) is sporty, comfortable and not jerky."
+                if _has_region_a(m)
+                else " (this model has no region A)."
+            )
+            + " The dotted box is the predictor range the model was fitted on: drive-offs outside it are "
+            "extrapolations.",
         )
         if blk:
             fblocks.append(blk)

@@ -1275,19 +1275,30 @@ def _objectivation_section(study: Any, result: Any, model: Any, figs: FigureSink
             "separation": "Separation",
             "converged": "Converged",
         }
-        cols2 = [Column("criterion", "Criterion")] + [
-            Column(c, labels.get(c, c), "num") for c in fit_cols
+        # one column per criterion, one row per statistic (as SPSS's model summary): the
+        # 26 statistics side by side overflowed the page when printed
+        crits = [str(c) for c in fit["criterion"]]
+        cols2 = [Column("statistic", "Statistic")] + [
+            Column(c, pretty_name(c), "num") for c in crits
         ]
         rows2 = []
-        for _, r in fit.iterrows():
-            cells = [text(pretty_name(r["criterion"]))]
-            for c in fit_cols:
-                v = r[c]
+        starts = {
+            "log_likelihood",
+            "aic",
+            "auc",
+            "hosmer_lemeshow_chi2",
+            "cv_log_loss",
+            "separation",
+        }
+        for c in fit_cols:
+            group = "group-start" if c in starts and c != fit_cols[0] else ""
+            cells = [text(labels.get(c, c))]
+            for v in fit[c]:
                 if isinstance(v, bool | np.bool_) or isinstance(v, str):
                     cells.append(text(v if isinstance(v, str) else ("yes" if v else "no"), "num"))
                 else:
                     cells.append(num(v, digits.get(c, 3)))
-            rows2.append(Row(cells))
+            rows2.append(Row(cells, group))
         blocks.append(
             Block(
                 "table",
