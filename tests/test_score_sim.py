@@ -660,3 +660,58 @@ def test_region_map_legend_names_only_boundaries_it_draws():
     assert "P(jerkiness) ≥ 50 % everywhere here" in texts
     assert not any(t in texts for t in ("P(sportiness) = 50 %", "P(jerkiness) = 50 %"))
     plt.close(fig)
+
+
+def _label_boxes(fig):
+    """Display-space boxes of the APP labels of every axes, with the axes' box."""
+    fig.canvas.draw()
+    r = fig.canvas.get_renderer()
+    out = []
+    for ax in fig.axes:
+        texts = [
+            t
+            for t in ax.texts
+            if t.get_text().strip()
+            and "%" in t.get_text()
+            or (t.get_text().replace("/", "").isdigit())
+        ]
+        out.append((ax.get_window_extent(r), [t.get_window_extent(r) for t in texts], texts))
+    return out
+
+
+def _overlaps(a, b) -> bool:
+    return a.x0 < b.x1 - 0.5 and b.x0 < a.x1 - 0.5 and a.y0 < b.y1 - 0.5 and b.y0 < a.y1 - 0.5
+
+
+def test_apps_labels_neither_overlap_nor_leave_the_axes(tmp_path):
+    """Visual review: in the P-vs-heat/fuel figure the 40 and 50 labels stacked into "4050",
+    and on the study-3 model's map drive-offs without flare (on the lower edge) were
+    labelled on the tick labels, below the axes."""
+    import matplotlib.pyplot as plt
+
+    df = thesis_driveoffs()
+    m3 = load_model(_study3_like_model(tmp_path))
+    d3 = df.copy()
+    d3["engine_speed_plateau_rpm"] = [900.0, 905.0, 910.0, 1100.0] * 2 + [915.0, 920.0]
+    d3["engine_speed_flare_rpm"] = 0.0
+    d3["engine_speed_flare_rpm"] = d3["engine_speed_flare_rpm"].where(d3.index % 3 > 0, 20.0)
+    pub = S.join_scores(df, "published")
+    figs = [
+        S.probability_tradeoffs("published", pub),
+        S.tradeoff_map("published", pub),
+        S.tradeoff_map(m3, S.join_scores(d3, m3)),
+    ]
+    for fig in figs:
+        labelled = _label_boxes(fig)
+        assert sum(len(b) for _, b, _ in labelled) >= 3
+        for axbox, boxes, texts in labelled:
+            for b, t in zip(boxes, texts, strict=True):
+                assert axbox.y0 - 1 <= b.y0 and b.y1 <= axbox.y1 + 1, t.get_text()
+                assert axbox.x0 - 1 <= b.x0 and b.x1 <= axbox.x1 + 1, t.get_text()
+            for i in range(len(boxes)):
+                for k in range(i + 1, len(boxes)):
+                    assert not _overlaps(boxes[i], boxes[k]), (
+                        texts[i].get_text(),
+                        texts[k].get_text(),
+                    )
+        plt.close(fig)

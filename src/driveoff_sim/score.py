@@ -695,12 +695,15 @@ def tradeoff_map(model: Any, scores: pd.DataFrame) -> Any:
         for x0, y0, apps in _label_groups(ax, sub, xc, yc):
             label = "/".join(f"{a:g}" for a in apps) + " %"
             base = 4.0 if em == "with_em" else -11.0
-            dy = _free_offset(ax, placed, (x0, y0), label, base, 1.0 if em == "with_em" else -1.0)
+            dx, dy = _free_offset(
+                ax, placed, (x0, y0), label, base, 1.0 if em == "with_em" else -1.0
+            )
             ax.annotate(
                 label,
                 (x0, y0),
-                xytext=(5, dy),
+                xytext=(dx, dy),
                 textcoords="offset points",
+                va="bottom",  # the box _free_offset placed starts at the offset
                 fontsize=8,
                 color="#1f5f99" if em == "with_em" else "#333333",
                 zorder=5,
@@ -726,11 +729,16 @@ def tradeoff_map(model: Any, scores: pd.DataFrame) -> Any:
 
 
 def _label_groups(
-    ax: Any, sub: pd.DataFrame, xc: str, yc: str, px: float = 14.0
+    ax: Any, sub: pd.DataFrame, xc: str, yc: str, px: float = 14.0, draw: bool = True
 ) -> list[tuple[float, float, list[float]]]:
     """Drive-offs of one mode grouped where their markers lie within ``px`` points of the
-    group's first one on the plot; each group is labelled once with all its APPs [%]."""
-    ax.figure.canvas.draw()  # the axis limits are final: data to display coordinates
+    group's first one on the plot; each group is labelled once with all its APPs [%].
+    ``draw=False`` when the layout is fixed (no constrained layout): the autoscaled limits
+    are then enough for the data-to-display transform."""
+    if draw:
+        ax.figure.canvas.draw()  # the axis limits are final: data to display coordinates
+    else:
+        ax.get_xlim(), ax.get_ylim()  # apply the pending autoscale
     to_px = ax.transData.transform
     scale = ax.figure.dpi / 72.0
     groups: list[tuple[float, float, np.ndarray, list[float]]] = []
@@ -755,21 +763,37 @@ def _free_offset(
     label: str,
     dy: float,
     step: float,
-) -> float:
-    """Vertical label offset [points] from ``dy`` on, one line (10 pt) at a time in the
-    direction ``step``, at which the label's box meets none of ``placed`` (then added)."""
+) -> tuple[float, float]:
+    """Label offset ``(dx, dy)`` [points]: ``dy`` from the given one on, one line (10 pt) at
+    a time in the direction ``step``, at which the label's box meets none of ``placed`` and
+    stays inside the axes (then added); failing that side, the other side of the marker is
+    tried (a drive-off on the lower edge, e.g. no flare, is labelled above it, not on the
+    ticks). ``dx`` puts the label right of the marker, or left of it at the right edge."""
     scale = ax.figure.dpi / 72.0
     x, y = ax.transData.transform(xy) / scale  # anchor in points
+    bb = ax.get_window_extent()
+    y_lo, y_hi = bb.y0 / scale, bb.y1 / scale
     w, h = 4.9 * len(label), 9.0  # fontsize 8
-    for _ in range(8):
-        box = (x + 5.0, y + dy, x + 5.0 + w, y + dy + h)
-        if not any(
-            box[0] < b[2] and b[0] < box[2] and box[1] < b[3] and b[1] < box[3] for b in placed
-        ):
-            break
-        dy += 10.0 * step
-    placed.append(box)
-    return dy
+    # right of the marker, or left of it where the label would leave the axes on the right
+    dx = 5.0 if x + 5.0 + w <= bb.x1 / scale else -5.0 - w
+    other = 4.0 if step < 0 else -11.0  # the first line on the other side of the marker
+    cands = [dy + 10.0 * step * k for k in range(8)] + [other - 10.0 * step * k for k in range(8)]
+
+    def box_at(d: float) -> tuple[float, float, float, float]:
+        return (x + dx, y + d, x + dx + w, y + d + h)
+
+    def free(b0: tuple[float, float, float, float]) -> bool:
+        return (
+            b0[1] >= y_lo - 0.5
+            and b0[3] <= y_hi + 0.5
+            and not any(
+                b0[0] < b[2] and b[0] < b0[2] and b0[1] < b[3] and b[1] < b0[3] for b in placed
+            )
+        )
+
+    chosen = next((d for d in cands if free(box_at(d))), dy)
+    placed.append(box_at(chosen))
+    return dx, chosen
 
 
 def _tradeoff_criteria(model: Any) -> list[str]:
@@ -819,6 +843,7 @@ def probability_tradeoffs(model: Any, scores: pd.DataFrame) -> Any:
                         linewidth=0.9,
                         zorder=1,
                     )
+            shown = {}
             for em in ("without_em", "with_em"):
                 sub = scores[scores["em"] == em]
                 if sub.empty:
@@ -834,19 +859,37 @@ def probability_tradeoffs(model: Any, scores: pd.DataFrame) -> Any:
                     zorder=3,
                     label=st["label"],
                 )
-                for _, r in sub.iterrows():
-                    ax.annotate(
-                        f"{r['app_pct']:g}",
-                        (float(r[xcol]) * scale, 100 * float(r[col])),
-                        xytext=(4, 3),
-                        textcoords="offset points",
-                        fontsize=7.5,
-                        color="#555555",
-                    )
+                shown[em] = pd.DataFrame(
+                    {
+                        "app_pct": sub["app_pct"].to_numpy(dtype=float),
+                        "x": sub[xcol].to_numpy(dtype=float) * scale,
+                        "y": 100 * sub[col].to_numpy(dtype=float),
+                    }
+                )
             if not np.isfinite(scores[xcol].to_numpy(dtype=float)).any():
                 ax.text(0.5, 0.5, "no data", transform=ax.transAxes, ha="center", color="#777777")
                 ax.set_xticks([])
             ax.set_ylim(-4, 104)
+            ax.margins(x=0.1)  # room for the labels of the outermost drive-offs
+            # coinciding drive-offs get one label ("40/50"); a label that would overlap one
+            # already placed moves a line up or down (the 40 and 50 labels stacked into "4050")
+            placed: list[tuple[float, float, float, float]] = []
+            for em, pts in shown.items():
+                for x0, y0, apps_here in _label_groups(ax, pts, "x", "y", draw=False):
+                    label = "/".join(f"{a:g}" for a in apps_here)
+                    up = em == "with_em"
+                    dx, dy = _free_offset(
+                        ax, placed, (x0, y0), label, 3.0 if up else -10.0, 1.0 if up else -1.0
+                    )
+                    ax.annotate(
+                        label,
+                        (x0, y0),
+                        xytext=(dx, dy),
+                        textcoords="offset points",
+                        va="bottom",
+                        fontsize=7.5,
+                        color="#1f5f99" if up else "#555555",
+                    )
             ax.set_xlabel(xlabel)
             if j == 0:
                 ax.set_ylabel(f"P({lower_name(crit)} high) [%]")
