@@ -488,6 +488,16 @@ def test_significance_matrix_prints_p_as_the_tables_do():
     assert any(t.startswith("p <.001") for t in texts)
     assert any(t.startswith("p = .032") for t in texts)
     assert not any("p = 1" in t or "−0.00" in t for t in texts), texts
+    legend = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert legend == ["p < .001", "p < .01", "p < .05", "n.s. (p ≥ .05)"]
+    # the legend names the bins used: for alpha <= .01 they are scaled to alpha (the
+    # legend said ".001/.01" for bins at .001/.005 at alpha = .01; visual review)
+    fig = figures.significance_matrix(
+        pd.DataFrame(rows), "mean_jerk", "m/s^3", (5, 7, 9), ["comfort"], alpha=0.01
+    )
+    legend = [t.get_text() for t in fig.legends[0].get_texts()]
+    plt.close(fig)
+    assert legend == ["p < .001", "p < .005", "p < .01", "n.s. (p ≥ .01)"]
 
 
 def test_names_inside_sentences_keep_acronyms():

@@ -53,7 +53,6 @@ __all__ = [
 CRITERION_COLOURS = {"sportiness": "#c0392b", "jerkiness": "#27864a", "comfort": "#2c6fbb"}
 
 _PNG_DPI = 150
-_SIG_BOUNDS_LABELS = ("p < .001", "p < .01", "p < α", "n.s.")
 _SIG_COLOURS = ("#08306b", "#2171b5", "#6baed6", "#eeeeee")
 
 _ACRONYMS = {"app": "APP", "em": "EM", "soc": "SOC", "ice": "ICE", "rpm": "rpm"}
@@ -401,11 +400,16 @@ def significance_matrix(
         ax.set_ylabel(axis_label(factor, unit))
         for side in ("top", "right"):
             ax.spines[side].set_visible(False)
+
+    # the labels follow the bins actually used (for alpha <= .01 the bins are scaled to it)
+    def _bound(b: float) -> str:
+        return f"{b:.6f}".rstrip("0").rstrip(".").removeprefix("0")
+
+    bin_labels = [f"p < {_bound(b)}" for b in bounds[1:4]] + [f"n.s. (p ≥ {_bound(alpha)})"]
     handles = [
         Patch(facecolor=c, edgecolor="#999999", label=lab)
-        for c, lab in zip(_SIG_COLOURS, _SIG_BOUNDS_LABELS, strict=True)
+        for c, lab in zip(_SIG_COLOURS, bin_labels, strict=True)
     ]
-    handles[2].set_label(f"p < {alpha:g}")
     fig.legend(
         handles=handles,
         title="Bonferroni p",
@@ -445,7 +449,9 @@ def _profile_points(
     """Overlay the study's profiles (white circles) on a predictor-plane panel.
 
     ``size`` is the marker area [pt²]; ``kwargs`` go to :meth:`~matplotlib.axes.Axes.scatter`.
+    Profiles on the panel's edge (e.g. no flare) are drawn whole, not cut in half.
     """
+    kwargs.setdefault("clip_on", False)
     ax.scatter(
         points[columns[0]],
         points[columns[1]],
