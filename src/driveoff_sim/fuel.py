@@ -560,10 +560,20 @@ def plot_fuel_improvement(table: pd.DataFrame, details: dict, out_dir) -> list:
         bottom=table["recharge_recuperation_J"] / 1e3,
         label="ICE load-point upshift",
     )
+    # the gross charge of the whole subsequent driving (Fig. 5.7), beside the much smaller
+    # energy the EM drive-off drew, which its SOC-neutral evaluation has to put back
+    ax[1].plot(
+        x,
+        table["electric_energy_J"] / 1e3,
+        "kD",
+        markersize=6,
+        label="electric energy of the EM drive-off",
+    )
     ax[1].set_xticks(x, [f"{a:g} %" for a in table["app_pct"]])
-    ax[1].set_ylabel("battery charge after the EM drive-off [kJ]")
-    ax[1].set_title("Recharge split (Fig. 5.7)")
-    ax[1].margins(y=0.25)  # room above the tallest bar for the legend
+    ax[1].set_xlabel("APP")
+    ax[1].set_ylabel("charge into the battery [kJ]")
+    ax[1].set_title("Recharge in the subsequent driving (Fig. 5.7)")
+    ax[1].margins(y=0.4)  # room above the tallest bar for the legend
     ax[1].legend(fontsize=8, loc="upper left")
     save(fig, "fuel_improvement.png")
 

@@ -75,7 +75,7 @@ def driveoff_figure(results: Sequence[DriveoffResult], title: str) -> dict[str, 
                 ax_t.plot(t, tr["em_torque_Nm"], color=color, ls=":")
         ax_s.set_title(_TITLE[em], fontsize=10)
         ax_s.set_ylabel("speed [rpm]")
-        ax_t.set_ylabel("torque [N m]")
+        ax_t.set_ylabel("torque [N·m]")
         ax_t.set_xlabel("time [s]")
         for ax in (ax_s, ax_t):
             ax.grid(alpha=0.3)
