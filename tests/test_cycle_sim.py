@@ -125,6 +125,14 @@ def test_cli_cycle_page_shows_the_summary_numbers(tmp_path):
     assert len(imgs) == 7 and all(i.startswith("data:image/png;base64,") for i in imgs)
     assert "Start-stop" in html and "Reconstructed simulator maps" in html
     assert "thesis" not in html.split('data-table="key_figures"')[1].split("</table>")[0].lower()
+    # numbers as on the study reports: a real minus sign, no thousands separators (the page
+    # printed "44 819.1" beside "2972", and ASCII "-1.92"; visual review)
+    shown = re.findall(r'class="num"[^>]*data-v="([^"]+)">([^<]*)<', html)
+    assert shown
+    for v, txt in shown:
+        assert not re.search(r"\d \d", txt) and "-" not in txt, txt
+        if float(v) < 0 and txt not in ("0", "0.0", "0.00", "0.000"):
+            assert txt.startswith("−"), (v, txt)
     # the cycle's folder is its own: score would replace its index.html
     from _clirun import run_sim
 

@@ -145,7 +145,8 @@ def _fmt(x: Any, digits: int, scale: float) -> str:
         return "—"
     if round(v, digits) == 0.0:
         v = 0.0  # no "-0.00"
-    return f"{v:,.{digits}f}".replace(",", " ") if digits else f"{round(v):d}"
+    # as the study reports (apa.fmt_num): a real minus sign, no thousands separators
+    return (f"{v:.{digits}f}" if digits else f"{round(v):d}").replace("-", "−")
 
 
 def _num(x: Any, digits: int, scale: float = 1.0, exact: bool = True) -> Any:

@@ -2623,11 +2623,17 @@ def plot_cycle_figures(results: dict, out_dir, vehicle: Vehicle | None = None) -
     def save(fig, name):
         buf = io.BytesIO()
         fig.tight_layout()
-        fig.savefig(buf, format="png", dpi=110)
+        fig.savefig(buf, format="png", dpi=150)  # 110 dpi gave ~9 px text on the page
         plt.close(fig)
         atomic_write_bytes(out / name, buf.getvalue())
         written.append(out / name)
 
+    from matplotlib.colors import ListedColormap
+
+    # the time histograms start at a visible blue / red: the lightest cells of the plain
+    # maps vanished against the yellow of the efficiency map
+    blues = ListedColormap(plt.cm.Blues(np.linspace(0.35, 1.0, 256)))
+    reds = ListedColormap(plt.cm.Reds(np.linspace(0.3, 1.0, 256)))
     n, t, eff, full = _ice_efficiency_grid(veh)
     for label, fname in (
         ("conventional", "ice_operating_points_conventional.png"),
@@ -2647,10 +2653,10 @@ def plot_cycle_figures(results: dict, out_dir, vehicle: Vehicle | None = None) -
             bins=[40, 35],
             weights=on.dt_s,
             cmin=1.0,
-            cmap="Blues",
+            cmap=blues,
             alpha=0.9,
         )
-        fig.colorbar(img, ax=ax, label="time at the operating point [s]", pad=0.01)
+        fig.colorbar(img, ax=ax, label="time at the operating point [s]", pad=0.04)
         neg = tr[(tr.engine_torque_Nm < 0) & ~tr.phase.isin((PH_DECOUPLED, PH_ENGINE_OFF))]
         ax.scatter(neg.engine_speed_rpm, neg.engine_torque_Nm, s=2, c="0.4", label="overrun (drag)")
         ax.set_xlabel("engine speed [rpm]")
@@ -2666,11 +2672,13 @@ def plot_cycle_figures(results: dict, out_dir, vehicle: Vehicle | None = None) -
         for label, color in (("conventional", "C0"), ("hybrid", "C3")):
             tr = results[label].trace
             on = tr[~tr.phase.isin((PH_DECOUPLED, PH_ENGINE_OFF))]
+            # outlines, not translucent bars (their overlap was a third colour)
             ax[0].hist(
                 on.engine_torque_Nm,
                 bins=np.arange(-60, 360, 10),
                 weights=on.dt_s,
-                alpha=0.5,
+                histtype="step",
+                linewidth=1.6,
                 color=color,
                 label=label,
             )
@@ -2678,7 +2686,8 @@ def plot_cycle_figures(results: dict, out_dir, vehicle: Vehicle | None = None) -
                 on.engine_speed_rpm,
                 bins=np.arange(500, 5000, 100),
                 weights=on.dt_s,
-                alpha=0.5,
+                histtype="step",
+                linewidth=1.6,
                 color=color,
                 label=label,
             )
@@ -2703,7 +2712,7 @@ def plot_cycle_figures(results: dict, out_dir, vehicle: Vehicle | None = None) -
                 bins=[np.linspace(0.0, 12000.0, 49), np.linspace(-1.1 * t_max, 1.1 * t_max, 27)],
                 weights=act.dt_s,
                 cmin=0.5,
-                cmap="Reds",
+                cmap=reds,
             )
             fig.colorbar(img, ax=ax, label="time at the operating point [s]", pad=0.01)
         w = np.linspace(1.0, 12000.0, 200)
@@ -2712,7 +2721,7 @@ def plot_cycle_figures(results: dict, out_dir, vehicle: Vehicle | None = None) -
         ax.set_ylim(-1.15 * t_max, 1.15 * t_max)
         ax.set_xlabel("EM speed [rpm]")
         ax.set_ylabel("EM torque [N·m]")
-        ax.set_title("EM operating points, hybrid mode (Fig. 4.23; zero torque not shown)")
+        ax.set_title("EM operating points, hybrid mode (Fig. 4.23; |T| < 0.05 N·m not shown)")
         save(fig, "em_operating_points.png")
     # the requested run's cycle following: desired and simulated speed, gear and phase
     main = next(iter(results.values()))
