@@ -300,9 +300,13 @@ def test_synthetic_notice_only_for_synthetic_studies(study1):
 def test_profiles_design_has_only_design_and_descriptives():
     study = load_study(STUDIES / "study1_validation")
     result = analyze_study(study)
-    page = _parse(report.render_html(report.build_study_report(result, study, figures=False)))
+    html = report.render_html(report.build_study_report(result, study, figures=False))
+    page = _parse(html)
     assert page.sections == ["design", "descriptives", "files"]
     assert len(page.tables["descriptives"]) == len(result.descriptives)
+    # its footer claimed the MANOVA, EDTs and logistic models the page does not run
+    footer = html.split("<footer", 1)[1]
+    assert "MANOVA" not in footer and "Descriptive statistics" in footer
 
 
 def test_run_analyze_writes_report_and_figures(tmp_path):

@@ -1644,6 +1644,9 @@ def build_study_report(
         + (
             ". Statistics: RM MANOVA/ANOVA with Mauchly's test and GG/HF corrections, Bonferroni pairwise "
             "comparisons, EDT extraction and logistic objectivation as in the thesis, chapter 3."
+            if study.design == "factorial"
+            else ". Descriptive statistics of a profiles design (thesis chapter 3); the models it "
+            "validates are fitted on their own study."
         ),
         figures=figs.figures,
     )
