@@ -358,7 +358,10 @@ def _energy_table(energy: dict) -> Any:
             Column("pct", "[% of |fuel| + |battery|]", "num"),
         ],
         rows,
-        f"E_fuel + E_battery = ΔE_kin + Σ losses + E_grade; relative residual {res:.2g} %.",
+        f"E_fuel + E_battery = ΔE_kin + Σ losses + E_grade; relative residual {res:.2g} %. "
+        "The battery's chemical energy is ∫ V_oc·I dt: charge and discharge happen at different "
+        "open-circuit voltages, so its net sign can differ from that of the SOC change (a run "
+        "ending slightly above its start SOC can still show a small net discharge).",
     )
 
 
