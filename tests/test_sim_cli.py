@@ -246,3 +246,24 @@ def test_list_values_anywhere_on_the_line_are_accepted(tmp_path, argv):
 def test_an_unknown_option_is_named_as_such(capsys):
     assert run(["driveoff", "--app", "10", "--em", "off", "--bogus"]) == 2
     assert "no such option '--bogus'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("argv", "heads"),
+    [
+        (["driveoff", "--app", "20"], ["a_max", "T_max", "E_el"]),
+        (["cooling", "--flow", "1", "--t-end", "2"], ["oil flow", "T_end", "drop"]),
+    ],
+)
+def test_terminal_tables_fit_80_columns(tmp_path, capsys, monkeypatch, argv, heads):
+    """`driveoff` and `cooling` printed pandas tables wider than 80 columns that wrapped
+    into pairs of lines (README walkthrough finding): now rich tables with short headers
+    and units that fit an 80-column terminal."""
+    from _clirun import run_sim
+
+    monkeypatch.setenv("COLUMNS", "80")
+    assert run_sim([*argv, "--out", str(tmp_path / "o")]) == 0
+    out = capsys.readouterr().out
+    lines = out.splitlines()
+    assert max(len(ln) for ln in lines) <= 80
+    assert all(h in out for h in heads) and "…" not in out

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich.console import Console
@@ -25,6 +25,38 @@ err_console = Console(stderr=True)
 # === driveoff / metrics / cooling (drive-off simulation) ===
 
 _EXTRA = {"allow_extra_args": True, "ignore_unknown_options": True}
+
+
+def _terminal_table(
+    df: Any, columns: list[tuple[str, str, int]], title: str, group: str | None = None
+) -> Any:
+    """A rich table of ``df`` for an 80-column terminal: ``(column, header, decimals)``
+    per column (the header may hold a line break and a unit), a section per ``group``
+    value; ``em`` reads "with" / "w/o"."""
+    from rich import box
+    from rich.markup import escape as rich_escape
+    from rich.table import Table
+
+    t = Table(
+        title=title, header_style="bold", box=box.SIMPLE_HEAD, padding=(0, 1), show_edge=False
+    )
+    for c, head, _ in columns:
+        t.add_column(rich_escape(head), justify="left" if c == "em" else "right")
+    prev = None
+    for _, r in df.iterrows():
+        cells = []
+        for c, _, digits in columns:
+            v = r[c]
+            if c == "em":
+                cells.append("with" if str(v) in ("with_em", "True", "1") else "w/o")
+            else:
+                fv = float(v)
+                cells.append("–" if fv != fv else f"{fv:.{digits}f}")
+        if group is not None and prev is not None and r[group] != prev:
+            t.add_section()
+        prev = r[group] if group is not None else None
+        t.add_row(*cells)
+    return t
 
 
 def _numbers(
@@ -213,15 +245,18 @@ def driveoff_cmd(
             for fmt, data in blobs.items():
                 atomic_write_bytes(stage / f"{stem}.{fmt}", data)
     cols = [
-        "app_pct",
-        "em",
-        "max_acceleration_mps2",
-        "duration_s",
-        "heat_J",
-        "max_clutch_temperature_C",
-        "fuel_g",
+        ("app_pct", "APP\n[%]", 0),
+        ("em", "EM", 0),
+        ("max_acceleration_mps2", "a_max\n[m/s²]", 2),
+        ("mean_jerk_mps3", "jerk\n[m/s³]", 2),
+        ("duration_s", "duration\n[s]", 2),
+        ("heat_J", "heat\n[J]", 0),
+        ("max_clutch_temperature_C", "T_max\n[°C]", 1),
+        ("fuel_g", "fuel\n[g]", 3),
+        ("electric_energy_J", "E_el\n[J]", 0),
     ]
-    console.print(table[cols].round(3).to_string(index=False))
+    cols = [c for c in cols if c[0] in table.columns]
+    console.print(_terminal_table(table, cols, "Drive-offs (driveoffs.csv)", group="app_pct"))
     console.print(written_summary(root, staged.written), highlight=False)
 
 
@@ -327,7 +362,18 @@ def cooling_cmd(
         atomic_write_csv(stage / "cooling_curves.csv", curves)
         for fmt, data in fig.items():
             atomic_write_bytes(stage / f"fig_5_5_cooling.{fmt}", data)
-    console.print(summary.round(3).to_string(index=False))
+    cols = [
+        ("oil_flow_l_per_min", "oil flow\n[l/min]", 1),
+        ("em", "EM", 0),
+        ("heat_J", "heat\n[J]", 0),
+        ("max_clutch_temperature_C", "T_max\n[°C]", 2),
+        ("time_of_max_s", "at\n[s]", 3),
+        ("end_temperature_C", "T_end\n[°C]", 2),
+        ("cooling_drop_C", "drop\n[°C]", 2),
+    ]
+    cols = [c for c in cols if c[0] in summary.columns]
+    title = f"Oil-flow cooling at {app_pct:g} % APP (cooling.csv)"
+    console.print(_terminal_table(summary, cols, title, group="oil_flow_l_per_min"))
     console.print(written_summary(root, staged.written), highlight=False)
 
 
