@@ -535,3 +535,21 @@ def test_rating_axis_of_long_and_bipolar_scales(lo, hi, n_ticks):
     assert len(ticks) == n_ticks and ticks[0] == lo and ticks[-1] == hi
     assert ax.get_ylim()[0] <= min(lo, 0) and ax.get_ylim()[1] > hi
     plt.close(fig)
+
+
+def test_missing_cells_carry_the_csv_s_empty_value(study1):
+    """Cells shown as "–" carried data-v="nan", which the notes call the exact (CSV) value;
+    the CSV has an empty field there (visual review)."""
+    _, result, *_, page = study1
+    missing = [
+        (txt, raw)
+        for rows in page.tables.values()
+        for row in rows
+        for txt, raw in row.values()
+        if txt == "–"
+    ]
+    assert missing  # study 1 has undefined cells (e.g. the EDTs of a non-significant pair)
+    # (a text cell "–", e.g. the odds ratio of an intercept, carries its text)
+    assert all(raw in ("", None, "–") for _, raw in missing), [m for m in missing if m[1]][:3]
+    assert any(raw == "" for _, raw in missing)
+    assert report._raw(float("nan")) == "" and report._raw(float("inf")) == "inf"

@@ -152,9 +152,9 @@ def _fmt(x: Any, digits: int, scale: float) -> str:
 def _num(x: Any, digits: int, scale: float = 1.0, exact: bool = True) -> Any:
     """A numeric cell: ``x × scale`` to ``digits`` decimals, with the exact unscaled value
     (``data-v``) unless ``exact`` is false (a derived share or ratio)."""
-    from psychodrive.report import Cell
+    from psychodrive.report import Cell, _raw
 
-    return Cell(_fmt(x, digits, scale), f"{float(x):.10g}" if exact else None, "num")
+    return Cell(_fmt(x, digits, scale), _raw(float(x)) if exact else None, "num")
 
 
 def _key_table(runs: Sequence[tuple[str, dict]], thesis: dict | None) -> Any:

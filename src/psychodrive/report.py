@@ -200,7 +200,8 @@ def _raw(x: Any) -> str | None:
     if isinstance(x, int | np.integer):
         return str(int(x))
     if isinstance(x, float | np.floating):
-        return "nan" if not math.isfinite(float(x)) else f"{float(x):.10g}"
+        # as the CSV: a missing value is an empty field (pandas writes NaN as ""), inf "inf"
+        return "" if math.isnan(float(x)) else f"{float(x):.10g}"
     if x is pd.NA:
         return None
     return str(x)
