@@ -1064,7 +1064,9 @@ def test_cycle_page_wltc_phases_modes_and_settings(tmp_path):
         s["co2_g"], rel=0.003
     )
     # the phases' SOC changes (shown to 0.01 pp) add up to the cycle's
-    d_soc = [float(c) for c in re.findall(r'data-col="dsoc">(-?[0-9.]+)<', phases)]
+    d_soc = [  # printed with a real minus sign
+        float(c.replace("−", "-")) for c in re.findall(r'data-col="dsoc">(−?[0-9.]+)<', phases)
+    ]
     assert len(d_soc) == 4
     assert sum(d_soc) == pytest.approx(s["soc_end_pct"] - s["soc_start_pct"], abs=0.021)
     assert sum(s["time_in_mode_s"].values()) == pytest.approx(1800.0, abs=0.6)
