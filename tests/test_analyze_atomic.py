@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from _paths import STUDIES
@@ -153,3 +155,86 @@ def test_pipeline_summary_write_failing_keeps_the_earlier_summary(tmp_path, monk
     assert any("No space left" in f.message for f in res.failures)
     assert {k: (out / k).read_bytes() for k in before} == before
     assert not list(out.glob(".stage-*"))
+
+
+def _other_device_dir(tmp_path):
+    """A folder on another file system than ``tmp_path`` (``/dev/shm``), or skip."""
+    import os
+    import tempfile
+
+    shm = "/dev/shm"
+    if not os.path.isdir(shm) or os.stat(shm).st_dev == os.stat(tmp_path).st_dev:
+        pytest.skip("no second file system (/dev/shm) to link onto")
+    return Path(tempfile.mkdtemp(dir=shm))
+
+
+def test_outputs_through_a_link_onto_another_disk_are_written(tmp_path):
+    """Review finding: with staging, a tables/ (or index.html) that is a symbolic link onto
+    another file system failed with 'Invalid cross-device link' after the figures had been
+    moved in (a mix of two runs); the old code wrote through the link. Now the files are
+    copied next to their destination first, and only then renamed into place."""
+    import shutil
+
+    other = _other_device_dir(tmp_path)
+    try:
+        out = tmp_path / "out"
+        out.mkdir()
+        (other / "tables").mkdir()
+        (out / "tables").symlink_to(other / "tables")
+        (other / "index.html").write_text("old page")
+        (out / "index.html").symlink_to(other / "index.html")
+        analysis.run_analyze(STUDIES / "study1_acc_jerk", out)
+        assert (other / "tables" / "anova.csv").is_file()
+        assert (out / "tables").is_symlink() and (out / "index.html").is_symlink()
+        assert "<html" in (other / "index.html").read_text(encoding="utf-8")
+        assert (out / "results.json").is_file()
+        assert not list(out.glob(".stage-*")) and not list((other / "tables").glob(".*.tmp"))
+    finally:
+        shutil.rmtree(other, ignore_errors=True)
+
+
+def test_a_failing_write_names_the_output_not_the_staging_folder(tmp_path, monkeypatch):
+    """Review finding: a full disk was reported as OUT/.stage-<pid>-xxxx/figures/... ."""
+    from psychodrive._io import atomic_write_bytes as real_write
+    from psychodrive.errors import PsychodriveError
+
+    def full(path, data):
+        if str(path).endswith(".svg"):
+            raise OSError(28, "No space left on device", str(path))
+        return real_write(path, data)
+
+    monkeypatch.setattr(report, "atomic_write_bytes", full)
+    out = tmp_path / "out"
+    with pytest.raises(PsychodriveError) as e:
+        analysis.run_analyze(STUDIES / "study1_acc_jerk", out)
+    msg = str(e.value)
+    assert ".stage-" not in msg and str(out / "figures") in msg and "No space left" in msg
+    assert not out.exists() or not any(out.rglob("*"))
+
+
+def test_pipeline_summary_tables_of_an_earlier_run_are_removed(tmp_path):
+    """Review finding: a re-run whose studies give no summary tables (only a profiles
+    study) left the four summary/*.csv of the earlier run beside a summary.json listing
+    none; a user's own file in summary/ stays."""
+    import json
+    import shutil
+
+    from psychodrive import pipeline
+
+    studies = tmp_path / "studies"
+    for name in ("study1_acc_jerk", "study1_validation"):
+        shutil.copytree(STUDIES / name, studies / name)
+    out = tmp_path / "reports"
+    assert pipeline.run_pipeline(studies, out, progress=False, jobs=1, scoring=False).ok
+    assert sorted(q.name for q in (out / "summary").glob("*.csv")) == [
+        "anova.csv",
+        "edt.csv",
+        "logistic.csv",
+        "manova_wilks.csv",
+    ]
+    (out / "summary" / "notes.csv").write_text("mine\n")
+    only = tmp_path / "only_profiles"
+    shutil.copytree(STUDIES / "study1_validation", only / "study1_validation")
+    pipeline.run_pipeline(only, out, progress=False, jobs=1, scoring=False)
+    assert json.loads((out / "summary.json").read_text())["tables"] == []
+    assert sorted(q.name for q in (out / "summary").glob("*.csv")) == ["notes.csv"]

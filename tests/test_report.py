@@ -502,6 +502,12 @@ def test_significance_matrix_prints_p_as_the_tables_do():
     legend = [t.get_text() for t in fig.legends[0].get_texts()]
     plt.close(fig)
     assert legend == ["p < .001", "p < .005", "p < .01", "n.s. (p ≥ .01)"]
+    fig = figures.significance_matrix(  # tiny alpha: the labels were "p < " (review)
+        pd.DataFrame(rows), "mean_jerk", "m/s^3", (5, 7, 9), ["comfort"], alpha=1e-6
+    )
+    legend = [t.get_text() for t in fig.legends[0].get_texts()]
+    plt.close(fig)
+    assert legend == ["p < .0000001", "p < .0000005", "p < .000001", "n.s. (p ≥ .000001)"]
 
 
 def test_names_inside_sentences_keep_acronyms():

@@ -11,6 +11,7 @@ so a reader sees either the old or the new file, never a half-written one.
 from __future__ import annotations
 
 import contextlib
+import errno
 import fcntl
 import hashlib
 import json
@@ -641,6 +642,16 @@ class StagedOutputs:
         ok = False
         try:
             if exc_type is not None:
+                # a write into the staging folder failed (disk full, ...): name the output
+                # file, not the staging path it was written to
+                name = getattr(exc, "filename", None)
+                if isinstance(exc, OSError) and isinstance(name, str):
+                    with contextlib.suppress(ValueError):
+                        rel = Path(name).relative_to(self.stage)
+                        raise PsychodriveError(
+                            f"cannot write {self.out_dir / rel}: {exc.strerror or exc} "
+                            "(nothing was changed)"
+                        ) from None
                 return False
             # relative paths of every staged file (sub-folders such as traces/ included)
             names = sorted(
@@ -667,12 +678,7 @@ class StagedOutputs:
                     )
             order = [n for n in names if n not in self.last]
             order += [n for n in self.last if n in names]
-            for n in order:
-                dest = self.out_dir / n
-                if dest.is_symlink():  # as atomic_write_bytes: write through the link
-                    dest = Path(os.path.realpath(dest))
-                dest.parent.mkdir(parents=True, exist_ok=True)
-                os.replace(self.stage / n, dest)
+            self._move_in(order)
             produced = set(names)
             self.written = order
             for n in self.owned:
@@ -703,6 +709,52 @@ class StagedOutputs:
             shutil.rmtree(self.stage, ignore_errors=True)
             if not ok:
                 self._remove_created()
+
+    def _move_in(self, order: list[str]) -> None:
+        """Move the staged files ``order`` to their places, in two phases.
+
+        First every file becomes a temporary sibling of its destination (a rename, or a
+        copy when the destination is on another file system: an output folder, a
+        ``tables/`` or an output file that is a symbolic link onto another disk); a failure
+        there removes those siblings and changes nothing. Then each sibling replaces its
+        destination, a rename inside one folder, in ``order``.
+        """
+        import shutil
+
+        from psychodrive.errors import PsychodriveError
+
+        moves: list[tuple[Path, Path]] = []
+        current = self.out_dir
+        try:
+            for n in order:
+                current = dest = self.out_dir / n
+                if dest.is_symlink():  # as atomic_write_bytes: write through the link
+                    dest = Path(os.path.realpath(dest))
+                dest.parent.mkdir(parents=True, exist_ok=True)
+                fd, tmp_name = tempfile.mkstemp(
+                    prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent
+                )
+                os.close(fd)
+                tmp = Path(tmp_name)
+                moves.append((tmp, dest))
+                try:
+                    os.replace(self.stage / n, tmp)
+                except OSError as exc:
+                    if exc.errno != errno.EXDEV:
+                        raise
+                    shutil.copyfile(self.stage / n, tmp)  # onto another file system
+                    with open(tmp, "rb") as fh:
+                        os.fsync(fh.fileno())
+                os.chmod(tmp, 0o666 & ~_UMASK)
+        except OSError as exc:
+            for tmp, _ in moves:
+                with contextlib.suppress(OSError):
+                    tmp.unlink()
+            raise PsychodriveError(
+                f"cannot write {current}: {exc.strerror or exc} (nothing was changed)"
+            ) from None
+        for tmp, dest in moves:
+            os.replace(tmp, dest)
 
     def _remove_created(self) -> None:
         """Remove the folders this run created, deepest first, as long as they are empty."""

@@ -402,8 +402,10 @@ def significance_matrix(
             ax.spines[side].set_visible(False)
 
     # the labels follow the bins actually used (for alpha <= .01 the bins are scaled to it)
-    def _bound(b: float) -> str:
-        return f"{b:.6f}".rstrip("0").rstrip(".").removeprefix("0")
+    def _bound(b: float) -> str:  # .001, .0025, .000001: no leading zero, never empty
+        return np.format_float_positional(b, precision=4, fractional=False, trim="-").removeprefix(
+            "0"
+        )
 
     bin_labels = [f"p < {_bound(b)}" for b in bounds[1:4]] + [f"n.s. (p ≥ {_bound(alpha)})"]
     handles = [

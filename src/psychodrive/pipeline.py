@@ -511,6 +511,10 @@ def _summary_tables(res: PipelineResult) -> dict[str, pd.DataFrame]:
     return out
 
 
+#: The tables of ``summary/`` (``<name>.csv``), written when at least one study has rows.
+SUMMARY_TABLES = ("edt", "manova_wilks", "anova", "logistic")
+
+
 def _write_summary(res: PipelineResult, out: Path) -> Path:
     from psychodrive._io import StagedOutputs, check_replaceable
     from psychodrive.report import write_report
@@ -519,12 +523,15 @@ def _write_summary(res: PipelineResult, out: Path) -> Path:
     rep = _index_report(res, out, tables)
     # a read-only index.html failed (a traceback) after summary.json and summary/ had been
     # replaced: every file of the summary is checked first
-    owned = (
+    written = (
         [f"summary/{n}.csv" for n in tables]
         + ["summary.json", "index.html"]
         + [f"figures/{f.name}.{e}" for f in rep.figures for e in ("svg", "png")]
     )
-    check_replaceable([out / o for o in owned])
+    check_replaceable([out / o for o in written])
+    # every summary table the pipeline can write is its own: one an earlier run wrote and
+    # this one does not (no study with models now) is removed with the move
+    owned = sorted({*written, *(f"summary/{n}.csv" for n in SUMMARY_TABLES)})
     summary = _summary_json(res, out, tables)
     # staged and moved in at the end (the page last): a failed write keeps the earlier
     # summary whole
