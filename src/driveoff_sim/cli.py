@@ -30,33 +30,18 @@ _EXTRA = {"allow_extra_args": True, "ignore_unknown_options": True}
 def _terminal_table(
     df: Any, columns: list[tuple[str, str, int]], title: str, group: str | None = None
 ) -> Any:
-    """A rich table of ``df`` for an 80-column terminal: ``(column, header, decimals)``
-    per column (the header may hold a line break and a unit), a section per ``group``
-    value; ``em`` reads "with" / "w/o"."""
-    from rich import box
-    from rich.markup import escape as rich_escape
-    from rich.table import Table
+    """:func:`driveoff_sim._terminal.terminal_table` with ``(column, header, decimals)``
+    per column; ``em`` reads "with" / "w/o"."""
+    from driveoff_sim._terminal import number_cell, terminal_table
 
-    t = Table(
-        title=title, header_style="bold", box=box.SIMPLE_HEAD, padding=(0, 1), show_edge=False
-    )
-    for c, head, _ in columns:
-        t.add_column(rich_escape(head), justify="left" if c == "em" else "right")
-    prev = None
-    for _, r in df.iterrows():
-        cells = []
-        for c, _, digits in columns:
-            v = r[c]
-            if c == "em":
-                cells.append("with" if str(v) in ("with_em", "True", "1") else "w/o")
-            else:
-                fv = float(v)
-                cells.append("–" if fv != fv else f"{fv:.{digits}f}")
-        if group is not None and prev is not None and r[group] != prev:
-            t.add_section()
-        prev = r[group] if group is not None else None
-        t.add_row(*cells)
-    return t
+    digits = {c: d for c, _, d in columns}
+
+    def cell(c: str, v: Any) -> str:
+        if c == "em":
+            return "with" if str(v) in ("with_em", "True", "1") else "w/o"
+        return number_cell(v, digits[c])
+
+    return terminal_table(df, [(c, h) for c, h, _ in columns], title, cell, group=group)
 
 
 def _numbers(

@@ -1556,10 +1556,9 @@ def rich_scores_tables(scores: pd.DataFrame, title: str = "Scored drive-offs") -
     -------
     list of rich.table.Table
     """
-    from rich import box
     from rich.markup import escape as rich_escape
-    from rich.table import Table
 
+    from driveoff_sim._terminal import number_cell, terminal_table
     from psychodrive.regions import criterion_label
 
     short = {
@@ -1581,41 +1580,31 @@ def rich_scores_tables(scores: pd.DataFrame, title: str = "Scored drive-offs") -
     }
     eco = [c for c in scores.columns if c in ECOLOGICAL_COLUMNS or c == FUEL_COLUMN]
     subj = [c for c in scores.columns if c not in eco]
-    out = []
-    for cols, part in ((subj, "subjective"), (["app_pct", "em", *eco], "ecological")):
-        t = Table(
-            title=f"{title}: {part}",
-            header_style="bold",
-            box=box.SIMPLE_HEAD,
+
+    def head(c: str) -> str:
+        if c.startswith("p_"):
+            return f"P({_TERMINAL_LABELS.get(c[2:], criterion_label(c[2:]))})\n[%]"
+        return short.get(c, c)
+
+    def cell(c: str, v: Any) -> str:
+        if c.startswith("p_"):
+            return f"{100 * float(v):.1f}"
+        if c == "em":
+            return "[blue]with[/]" if v == "with_em" else "w/o"
+        if c == "region":
+            return f"[bold green]{v}[/]" if v == "A" else rich_escape(str(v))
+        if c == "extrapolated":
+            return "[yellow]yes[/]" if bool(v) else "no"
+        return number_cell(v, _DIGITS.get(c, 2))
+
+    return [
+        terminal_table(
+            scores,
+            [(c, head(c)) for c in cols],
+            f"{title}: {part}",
+            cell,
+            group="app_pct",
             padding=(0, 0),
-            show_edge=False,
         )
-        for c in cols:
-            head = (
-                f"P({_TERMINAL_LABELS.get(c[2:], criterion_label(c[2:]))})\n[%]"
-                if c.startswith("p_")
-                else short.get(c, c)
-            )
-            t.add_column(rich_escape(head), justify="left" if c in ("em", "region") else "right")
-        prev = None
-        for _, r in scores.iterrows():
-            cells = []
-            for c in cols:
-                v = r[c]
-                if c.startswith("p_"):
-                    cells.append(f"{100 * float(v):.1f}")
-                elif c == "em":
-                    cells.append("[blue]with[/]" if v == "with_em" else "w/o")
-                elif c == "region":
-                    cells.append(f"[bold green]{v}[/]" if v == "A" else rich_escape(str(v)))
-                elif c == "extrapolated":
-                    cells.append("[yellow]yes[/]" if bool(v) else "no")
-                else:
-                    fv = float(v)
-                    cells.append("–" if not math.isfinite(fv) else f"{fv:.{_DIGITS.get(c, 2)}f}")
-            if prev is not None and r["app_pct"] != prev:
-                t.add_section()
-            prev = r["app_pct"]
-            t.add_row(*cells)
-        out.append(t)
-    return out
+        for cols, part in ((subj, "subjective"), (["app_pct", "em", *eco], "ecological"))
+    ]
