@@ -453,10 +453,17 @@ def _profile_points(
     ``size`` is the marker area [pt²]; ``kwargs`` go to :meth:`~matplotlib.axes.Axes.scatter`.
     Profiles on the panel's edge (e.g. no flare) are drawn whole, not cut in half.
     """
+    # unclipped, so only the profiles inside the panel (1 % tolerance) are drawn: a model
+    # file without fitted ranges gets a default box the profiles may lie outside of
+    xs = points[columns[0]].to_numpy(dtype=float)
+    ys = points[columns[1]].to_numpy(dtype=float)
+    (x0, x1), (y0, y1) = sorted(ax.get_xlim()), sorted(ax.get_ylim())
+    tx, ty = 0.01 * (x1 - x0), 0.01 * (y1 - y0)
+    inside = (xs >= x0 - tx) & (xs <= x1 + tx) & (ys >= y0 - ty) & (ys <= y1 + ty)
     kwargs.setdefault("clip_on", False)
     ax.scatter(
-        points[columns[0]],
-        points[columns[1]],
+        xs[inside],
+        ys[inside],
         s=size,
         facecolor="white",
         edgecolor="black",
