@@ -559,3 +559,31 @@ def test_missing_cells_carry_the_csv_s_empty_value(study1):
     assert all(raw in ("", None, "–") for _, raw in missing), [m for m in missing if m[1]][:3]
     assert any(raw == "" for _, raw in missing)
     assert report._raw(float("nan")) == "" and report._raw(float("inf")) == "inf"
+
+
+def test_the_50_percent_label_keeps_off_the_profile_circles():
+    """Study 2's characteristic maps put the "50 %" contour label on a profile circle
+    (visual review): the label now sits where the contour is farthest from the profiles."""
+    import matplotlib.pyplot as plt
+    import pandas as pd
+
+    from psychodrive import figures
+
+    x = np.linspace(0, 3, 121)
+    y = np.linspace(0, 1400, 101)
+    X, Y = np.meshgrid(x, y)
+    probs = {"agility": 1 / (1 + np.exp(-(X * 400 - Y + 200) / 100))}  # 50 % through (1.5, 800)
+    pts = pd.DataFrame(
+        [(a, r) for a in (1.0, 1.5, 2.0) for r in (250.0, 550.0, 850.0)], columns=["a", "r"]
+    )
+    fig = figures.characteristic_maps(
+        x, y, probs, x_label="a", y_label="r", points=pts, point_columns=("a", "r")
+    )
+    fig.canvas.draw()
+    ax = fig.axes[0]
+    (label,) = [t for t in ax.texts if "50" in t.get_text()]
+    bb = label.get_window_extent(fig.canvas.get_renderer())
+    centre = np.array([(bb.x0 + bb.x1) / 2, (bb.y0 + bb.y1) / 2])
+    dist = np.hypot(*(ax.transData.transform(pts.to_numpy()) - centre).T).min()
+    plt.close(fig)
+    assert dist > 40.0  # display px; the label is ~30 × 25 px, a circle ~8 px across

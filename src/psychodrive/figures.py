@@ -18,6 +18,7 @@ from __future__ import annotations
 import io
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import matplotlib
 
@@ -473,6 +474,38 @@ def _profile_points(
     )
 
 
+def _label_spot(
+    cs: Any,
+    x: np.ndarray,
+    y: np.ndarray,
+    points: pd.DataFrame,
+    columns: tuple[str, str],
+) -> tuple[float, float] | None:
+    """A point of the contour ``cs`` for its label: inside the middle 80 % of the panel and
+    as far as possible from the profile points (distances in panel fractions); ``None``
+    when the contour has no vertex there."""
+    segs = [np.asarray(sg) for sg in cs.allsegs[0] if len(sg)]
+    if not segs:
+        return None
+    v = np.concatenate(segs)
+    span = np.array([x.max() - x.min(), y.max() - y.min()], dtype=float)
+    span[span == 0] = 1.0
+    lo = np.array([x.min(), y.min()], dtype=float)
+    f = (v - lo) / span
+    ok = ((f > 0.1) & (f < 0.9)).all(axis=1)
+    if not ok.any():
+        return None
+    f, v = f[ok], v[ok]
+    pts = points[list(columns)].to_numpy(dtype=float)
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    if not len(pts):
+        return None
+    fp = (pts - lo) / span
+    d = np.sqrt(((f[:, None, :] - fp[None, :, :]) ** 2).sum(axis=2)).min(axis=1)
+    k = int(np.argmax(d))
+    return float(v[k, 0]), float(v[k, 1])
+
+
 def _criterion_colour(name: str, i: int) -> str:
     if name in CRITERION_COLOURS:
         return CRITERION_COLOURS[name]
@@ -521,7 +554,13 @@ def characteristic_maps(
         cf.set_rasterized(True)  # keeps the SVG small; lines and text stay vector
         if np.nanmin(P) < 50 < np.nanmax(P):
             cs = ax.contour(x, y, P, levels=[50], colors="black", linewidths=1.8, linestyles="--")
-            ax.clabel(cs, fmt="50 %%", fontsize=8, inline=True)
+            spot = None
+            if points is not None and point_columns is not None:
+                spot = _label_spot(cs, x, y, points, point_columns)
+            if spot is None:
+                ax.clabel(cs, fmt="50 %%", fontsize=8, inline=True)
+            else:  # away from the profile circles (the label sat on one)
+                ax.clabel(cs, fmt="50 %%", fontsize=8, inline=True, manual=[spot])
         if points is not None and point_columns is not None:
             _profile_points(ax, points, point_columns, 22, label="study profiles")
         ax.set_title(
