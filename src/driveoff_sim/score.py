@@ -1113,9 +1113,12 @@ def _region_note(model: Any) -> str:
             " Region A = sporty, comfortable and not jerky; any other region is named by the "
             "criteria rated high (P ≥ 50 %), e.g. sporty+jerky, or 'none'."
         )
+    from psychodrive.regions import REGION_A_RULE
+
+    lacks = " and ".join(c for c in REGION_A_RULE if c not in model.criterion_names)
     return (
         " Region: the criteria rated high (P ≥ 50 %), e.g. sporty+comfortable, or 'none' (this "
-        "model has no sportiness, comfort and jerkiness triple, so no region A)."
+        f"model has no {lacks} criterion, so there is no region A)."
     )
 
 
