@@ -25,8 +25,7 @@ from psychodrive.errors import InputError
         (b"a,a\n1,2\n", r"row 1: duplicate column\(s\) a"),
         ("a,b\n1,2\n".encode("utf-16"), r"not UTF-8 text \(it looks like UTF-16\)"),
         ("a,b\n# für\n".encode("latin-1"), r"not UTF-8 text at byte"),
-        (b"a;b\n1;2\n", r"looks semicolon- or tab-separated"),
-        (b"a\tb\n1\t2\n", r"looks semicolon- or tab-separated"),
+        (b"a;b\n1;2\n3\n", r"row 3: 1 fields"),  # a ;-file is checked like any other
         (b"", r"empty"),
         (b'a,b\n"unterminated,1\n' + b"x" * 10, None),  # read or refused, never a traceback
     ],
@@ -98,3 +97,42 @@ def test_a_utf16_cycle_file_is_named_as_such(tmp_path):
     f.write_bytes("time_s,speed_kmh\n0,0\n1,5\n".encode("utf-16"))
     with pytest.raises(InputError, match=r"not UTF-8 text \(it looks like UTF-16\)"):
         load_cycle_csv(f)
+
+
+@given(
+    st.lists(
+        st.tuples(
+            st.floats(-1e6, 1e6, allow_nan=False, width=32),
+            st.floats(-1e6, 1e6, allow_nan=False, width=32),
+        ),
+        min_size=1,
+        max_size=20,
+    ),
+    st.sampled_from([";", "\t"]),
+)
+def test_spreadsheet_exports_read_like_comma_csv(tmp_path_factory, rows, delim):
+    """A ``;``- or tab-separated export with decimal commas (German-locale spreadsheets)
+    was refused by score, metrics and cycle while ingest read it: it now reads to the same
+    table as the comma-separated file (round trip)."""
+    d = tmp_path_factory.mktemp("x")
+    plain = d / "p.csv"
+    plain.write_text("a,b\n" + "".join(f"{x!r},{y!r}\n" for x, y in rows))
+    other = d / "o.csv"
+    comma = delim == ";"  # a tab export may use either decimal mark
+    body = "".join(
+        f"{repr(x).replace('.', ',') if comma else repr(x)}{delim}"
+        f"{repr(y).replace('.', ',') if comma else repr(y)}\n"
+        for x, y in rows
+    )
+    other.write_text(f"a{delim}b\n" + body)
+    pd.testing.assert_frame_equal(read_csv_table(other), read_csv_table(plain))
+
+
+def test_a_semicolon_cycle_with_decimal_commas_is_the_comma_cycle(tmp_path):
+    de = tmp_path / "de.csv"
+    de.write_text("time_s;speed_kmh;grade_pct\n0;0;0\n1;3,5;0,5\n2;7,25;-1,0\n3;0;0\n")
+    en = tmp_path / "en.csv"
+    en.write_text("time_s,speed_kmh,grade_pct\n0,0,0\n1,3.5,0.5\n2,7.25,-1.0\n3,0,0\n")
+    a, b = load_cycle_csv(de), load_cycle_csv(en)
+    np.testing.assert_array_equal(a.speed_mps, b.speed_mps)
+    np.testing.assert_array_equal(a.grade_pct, b.grade_pct)

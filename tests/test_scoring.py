@@ -163,12 +163,11 @@ def test_cli_score_errors_exit_2_and_write_nothing(tmp_path, capsys):
     empty.write_text("")
     with pytest.raises(InputError, match="empty metrics file"):
         score_file(empty)
-    semi = tmp_path / "semi.csv"  # a German-locale spreadsheet export
+    semi = tmp_path / "semi.csv"  # a German-locale spreadsheet export: read, not refused
     semi.write_text("max_acceleration_mps2;mean_jerk_mps3\n3,2;5\n")
-    with pytest.raises(
-        InputError, match="looks semicolon- or tab-separated, expected a comma-separated CSV"
-    ):
-        score_file(semi)
+    plain = tmp_path / "plain.csv"
+    plain.write_text("max_acceleration_mps2,mean_jerk_mps3\n3.2,5\n")
+    pd.testing.assert_frame_equal(score_file(semi), score_file(plain))
 
 
 @settings(max_examples=60, deadline=None)

@@ -119,9 +119,10 @@ def test_metrics_command_bad_trace(tmp_path, capsys):
     f.write_text("time_s,speed\n0,1\n", encoding="utf-8")
     assert run(["metrics", str(f)]) == 2
     assert "missing column 'acceleration_mps2'" in capsys.readouterr().err
-    f.write_text("time_s;acceleration_mps2\n0;0\n0.1;1\n", encoding="utf-8")
+    # a ;-separated export is read like a comma CSV (its error is about the content)
+    f.write_text("time_s;speed\n0;1\n", encoding="utf-8")
     assert run(["metrics", str(f)]) == 2
-    assert "looks semicolon- or tab-separated" in capsys.readouterr().err
+    assert "missing column 'acceleration_mps2'" in capsys.readouterr().err
 
 
 def test_cooling_command(tmp_path):

@@ -2,14 +2,15 @@
 given on the command line is read.
 
 The readers refuse what pandas would silently misread (a ragged row shifting every
-column, a repeated header renamed ``name.1``, a semicolon- or tab-separated file read as
-one column, a file that is not UTF-8) with a message naming the file, the row (header =
+column, a repeated header renamed ``name.1``, a file that is not UTF-8; a semicolon- or
+tab-separated file, once read as one column, is read with its decimal commas) with a message naming the file, the row (header =
 row 1, counted in file lines) and what was expected.
 """
 
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
 from typing import Any
 
@@ -52,15 +53,40 @@ def read_utf8_text(path: str | os.PathLike[str], label: str, what: str, advice: 
         raise InputError(f"{label}: not UTF-8 text{hint} at byte {exc.start}; {advice}") from None
 
 
+#: a number written with a decimal comma (``-1,25``, ``3,0e-2``), as spreadsheets in many
+#: locales export it into ``;``-separated files (the convention of ``psychodrive ingest``)
+_DEC_COMMA = re.compile(r"^\s*[+-]?\d+,\d+([eE][+-]?\d+)?\s*$")
+
+
+def _as_comma_csv(text: str) -> str | None:
+    """``text`` re-written as a comma-separated CSV if it is ``;``- or tab-separated (its
+    header splits into more fields on one of them than on commas), with decimal commas
+    made decimal points; ``None`` if it is not."""
+    import csv
+    import io
+
+    first = next((ln for ln in text.splitlines() if ln.strip()), "")
+    counts = {d: len(next(csv.reader([first], delimiter=d), [])) for d in (",", ";", "\t")}
+    delim = max((";", "\t"), key=lambda d: counts[d])
+    if counts[delim] <= max(counts[","], 1):
+        return None
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    for row in csv.reader(io.StringIO(text, newline=""), delimiter=delim):
+        writer.writerow([f.replace(",", ".") if _DEC_COMMA.match(f) else f for f in row])
+    return out.getvalue()
+
+
 def read_csv_table(
     path: str | os.PathLike[str], what: str = "CSV file", **kwargs: Any
 ) -> pd.DataFrame:
-    """Read a comma-separated table with a clear error for what pandas would misread.
+    """Read a CSV table with a clear error for what pandas would misread.
 
     Every row must have as many fields as the header (a row with one field more made
     pandas take the first column as the index and shift the others silently), the header
-    names must be unique (pandas renames a repeated one to ``name.1``), the text must be
-    UTF-8 (a BOM is allowed) and the file must not be ``;``-separated.
+    names must be unique (pandas renames a repeated one to ``name.1``) and the text must be
+    UTF-8 (a BOM is allowed). A ``;``- or tab-separated file (a spreadsheet export) is read
+    too, its decimal commas (``1,5``) as decimal points, as ``psychodrive ingest`` does.
 
     Parameters
     ----------
@@ -90,6 +116,9 @@ def read_csv_table(
     if p.is_dir():
         raise InputError(f"{p}: is a folder; expected a {what}")
     text = read_utf8_text(p, f"{p}", what, f"save the {what} as UTF-8 CSV")
+    converted = _as_comma_csv(text)
+    if converted is not None:
+        text = converted
     csv.field_size_limit(max(csv.field_size_limit(), 1 << 24))
     # (file line where the record starts, record): a quoted field may span lines
     lines: list[tuple[int, list[str]]] = []
