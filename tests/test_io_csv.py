@@ -136,3 +136,10 @@ def test_a_semicolon_cycle_with_decimal_commas_is_the_comma_cycle(tmp_path):
     a, b = load_cycle_csv(de), load_cycle_csv(en)
     np.testing.assert_array_equal(a.speed_mps, b.speed_mps)
     np.testing.assert_array_equal(a.grade_pct, b.grade_pct)
+
+
+def test_a_comma_csv_with_a_semicolon_in_a_quoted_name_stays_a_comma_csv(tmp_path):
+    f = tmp_path / "q.csv"
+    f.write_text('"a;b;c",d\n1.5,2\n')
+    df = read_csv_table(f)
+    assert list(df.columns) == ["a;b;c", "d"] and df.iloc[0].tolist() == [1.5, 2]

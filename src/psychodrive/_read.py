@@ -60,15 +60,15 @@ _DEC_COMMA = re.compile(r"^\s*[+-]?\d+,\d+([eE][+-]?\d+)?\s*$")
 
 def _as_comma_csv(text: str) -> str | None:
     """``text`` re-written as a comma-separated CSV if it is ``;``- or tab-separated (its
-    header splits into more fields on one of them than on commas), with decimal commas
-    made decimal points; ``None`` if it is not."""
+    header is one field for commas and several for one of them), with decimal commas made
+    decimal points; ``None`` if it is not."""
     import csv
     import io
 
     first = next((ln for ln in text.splitlines() if ln.strip()), "")
     counts = {d: len(next(csv.reader([first], delimiter=d), [])) for d in (",", ";", "\t")}
     delim = max((";", "\t"), key=lambda d: counts[d])
-    if counts[delim] <= max(counts[","], 1):
+    if counts[","] != 1 or counts[delim] <= 1:  # a comma CSV (even one with ';' in a name)
         return None
     out = io.StringIO()
     writer = csv.writer(out, lineterminator="\n")
