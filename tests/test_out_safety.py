@@ -556,3 +556,41 @@ def test_a_driveoff_folder_with_low_app_figures_reruns(tmp_path):
     assert _sim(["metrics", str(t), "--out", str(d / "fig_5_2_driveoffs.svg")]) == 2
     assert _sim(["metrics", str(t), "--out", str(d / "shifts.csv")]) == 0
     assert _sim(["driveoff", "--app", "20", "--em", "off", "--out", str(d)]) == 0
+
+
+def test_staged_outputs_write_through_links_onto_another_disk(tmp_path):
+    """StagedOutputs (every staged command): an output file or sub-folder that is a link onto
+    another file system failed with 'Invalid cross-device link' part-way through the move;
+    now each file is first copied beside its destination, then renamed into place."""
+    import os
+    import shutil
+    import tempfile
+
+    from psychodrive._io import StagedOutputs
+
+    shm = "/dev/shm"
+    if not os.path.isdir(shm) or os.stat(shm).st_dev == os.stat(tmp_path).st_dev:
+        pytest.skip("no second file system (/dev/shm) to link onto")
+    other = tempfile.mkdtemp(dir=shm)
+    try:
+        out = tmp_path / "o"
+        (out).mkdir()
+        os.mkdir(os.path.join(other, "traces"))
+        (out / "traces").symlink_to(os.path.join(other, "traces"))
+        with open(os.path.join(other, "summary.json"), "w") as fh:
+            fh.write("old")
+        (out / "summary.json").symlink_to(os.path.join(other, "summary.json"))
+        with StagedOutputs(out, ("summary.json", "a.csv"), last=("summary.json",)) as stage:
+            (stage / "traces").mkdir()
+            (stage / "traces" / "t.csv").write_text("t\n")
+            (stage / "a.csv").write_text("a\n")
+            (stage / "summary.json").write_text("new")
+        with open(os.path.join(other, "summary.json")) as fh:
+            assert fh.read() == "new"
+        with open(os.path.join(other, "traces", "t.csv")) as fh:
+            assert fh.read() == "t\n"
+        assert (out / "a.csv").read_text() == "a\n" and (out / "summary.json").is_symlink()
+        assert not [n for n in os.listdir(other) if n.endswith(".tmp")]
+        assert not list(out.glob(".stage-*"))
+    finally:
+        shutil.rmtree(other, ignore_errors=True)
