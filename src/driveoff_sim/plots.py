@@ -37,9 +37,13 @@ def driveoff_figure(results: Sequence[DriveoffResult], title: str) -> dict[str, 
     """Speed and torque diagrams, without/with EM (columns), one colour per APP (Figs. 5.2/5.3).
 
     Top row: engine (solid) and clutch-output (dashed) speed [rpm]; bottom row: ICE
-    (solid), clutch (dashed) and EM (dotted) torque [N m]; each curve up to one second
-    after the end of its drive-off (marked by a dot on the engine speed).
+    (solid), clutch (dashed) and EM (dotted) torque [N·m]; each curve up to one second
+    after the end of its drive-off (marked by a dot on the engine speed). The style is the
+    study reports' (:func:`psychodrive.figures.apply_style`).
     """
+    from psychodrive.figures import apply_style
+
+    apply_style()
     apps = sorted({r.app_pct for r in results})
     modes = sorted({r.em for r in results})
     # shared axes per row: the modes side by side compare at one scale
@@ -91,6 +95,9 @@ def driveoff_figure(results: Sequence[DriveoffResult], title: str) -> dict[str, 
 
 def cooling_figure(curves: pd.DataFrame, app_pct: float) -> dict[str, bytes]:
     """Clutch temperature over time per oil flow, without (blue) and with (green) EM (Fig. 5.5)."""
+    from psychodrive.figures import apply_style
+
+    apply_style()
     fig, ax = plt.subplots(figsize=(7.5, 4.5))
     flows = sorted(curves["oil_flow_l_per_min"].unique())
     cmaps = {EM_LABELS[False]: plt.get_cmap("Blues"), EM_LABELS[True]: plt.get_cmap("Greens")}
