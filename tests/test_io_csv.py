@@ -143,3 +143,38 @@ def test_a_comma_csv_with_a_semicolon_in_a_quoted_name_stays_a_comma_csv(tmp_pat
     f.write_text('"a;b;c",d\n1.5,2\n')
     df = read_csv_table(f)
     assert list(df.columns) == ["a;b;c", "d"] and df.iloc[0].tolist() == [1.5, 2]
+
+
+@pytest.mark.parametrize(
+    ("content", "pattern"),
+    [
+        # an English tab export: 1,270 rpm was read as 1.27 (review)
+        (
+            "t\ta\tn\n0.1\t0.25\t1,270\n",
+            r"row 2, column 't': '0.1' has a decimal point, but row 2, column 'n': '1,270' a decimal",
+        ),
+        # a German ; export with a thousands dot: 1.393 was read as 1.393
+        ("t;a;n\n0,8;2,0;1.393\n", r"row 2, column 'n': '1.393' has a decimal point"),
+        # grouped in threes and nothing else: 1.27 or 1270?
+        ("t\tn\n1\t1,270\n", r"row 2, column 'n': '1,270': a decimal comma or a thousands"),
+    ],
+)
+def test_an_ambiguous_decimal_mark_is_refused_not_misread(tmp_path, content, pattern):
+    f = tmp_path / "x.csv"
+    f.write_text(content)
+    with pytest.raises(InputError, match=pattern):
+        read_csv_table(f)
+
+
+def test_spreadsheet_quirks_read_like_the_comma_file(tmp_path):
+    """Review: ';;;' rows above the header made the columns 'Unnamed: 0', and a bare CR
+    inside a quoted field of a ;-file split its record."""
+    f = tmp_path / "e.csv"
+    f.write_text(";;\n\n;;\na;b;c\n1,5;2;3\n")
+    df = read_csv_table(f)
+    assert list(df.columns) == ["a", "b", "c"] and df.iloc[0].tolist() == [1.5, 2.0, 3.0]
+    assert df.attrs["lines"] == [5]
+    g = tmp_path / "cr.csv"
+    g.write_bytes(b'a;b\r1;"x\ry"\r2;z\r')
+    df = read_csv_table(g)
+    assert df["b"].tolist() == ["x\ry", "z"] and df["a"].tolist() == [1, 2]

@@ -594,3 +594,48 @@ def test_staged_outputs_write_through_links_onto_another_disk(tmp_path):
         assert not list(out.glob(".stage-*"))
     finally:
         shutil.rmtree(other, ignore_errors=True)
+
+
+def test_an_interrupted_move_leaves_no_temporary_files(tmp_path, monkeypatch):
+    """Review: Ctrl-C during the first phase of the move (a copy onto another disk) left
+    .<name>.*.tmp files for good; a failing rename in the second phase raised a raw
+    PermissionError naming the temporary file."""
+    import os
+
+    from psychodrive import _io
+    from psychodrive._io import StagedOutputs
+    from psychodrive.errors import PsychodriveError
+
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "b.txt").write_text("old b\n")
+    real_replace = os.replace
+    calls = {"n": 0}
+
+    def interrupted(src, dst):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise KeyboardInterrupt
+        return real_replace(src, dst)
+
+    monkeypatch.setattr(_io.os, "replace", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        with StagedOutputs(out, ("a.txt", "b.txt")) as stage:
+            (stage / "a.txt").write_text("a\n")
+            (stage / "b.txt").write_text("b\n")
+    monkeypatch.setattr(_io.os, "replace", real_replace)
+    assert sorted(p.name for p in out.iterdir()) == ["b.txt"]
+    assert (out / "b.txt").read_text() == "old b\n"
+
+    def failing_second_phase(src, dst):
+        if str(dst).endswith("b.txt"):
+            raise PermissionError(1, "Operation not permitted", str(dst))
+        return real_replace(src, dst)
+
+    monkeypatch.setattr(_io.os, "replace", failing_second_phase)
+    with pytest.raises(PsychodriveError, match=r"cannot write .*b\.txt: Operation not permitted"):
+        with StagedOutputs(out, ("a.txt", "b.txt")) as stage:
+            (stage / "a.txt").write_text("a\n")
+            (stage / "b.txt").write_text("b\n")
+    monkeypatch.setattr(_io.os, "replace", real_replace)
+    assert not [p.name for p in out.iterdir() if p.name.endswith(".tmp") or ".stage-" in p.name]

@@ -746,15 +746,29 @@ class StagedOutputs:
                     with open(tmp, "rb") as fh:
                         os.fsync(fh.fileno())
                 os.chmod(tmp, 0o666 & ~_UMASK)
-        except OSError as exc:
+        except BaseException as exc:  # Ctrl-C during a copy too: no temporary file stays
             for tmp, _ in moves:
                 with contextlib.suppress(OSError):
                     tmp.unlink()
+            if not isinstance(exc, OSError):
+                raise
             raise PsychodriveError(
                 f"cannot write {current}: {exc.strerror or exc} (nothing was changed)"
             ) from None
-        for tmp, dest in moves:
-            os.replace(tmp, dest)
+        done = 0
+        try:
+            for tmp, dest in moves:
+                os.replace(tmp, dest)  # a rename inside one folder
+                done += 1
+        except OSError as exc:
+            for tmp, _ in moves[done:]:
+                with contextlib.suppress(OSError):
+                    tmp.unlink()
+            replaced = ", ".join(str(d) for _, d in moves[:done]) or "none"
+            raise PsychodriveError(
+                f"cannot write {moves[done][1]}: {exc.strerror or exc} (already replaced: "
+                f"{replaced}; re-run the command)"
+            ) from None
 
     def _remove_created(self) -> None:
         """Remove the folders this run created, deepest first, as long as they are empty."""

@@ -56,24 +56,69 @@ def read_utf8_text(path: str | os.PathLike[str], label: str, what: str, advice: 
 #: a number written with a decimal comma (``-1,25``, ``3,0e-2``), as spreadsheets in many
 #: locales export it into ``;``-separated files (the convention of ``psychodrive ingest``)
 _DEC_COMMA = re.compile(r"^\s*[+-]?\d+,\d+([eE][+-]?\d+)?\s*$")
+#: a number written with a decimal point (``0.25``, ``1.393``)
+_DEC_POINT = re.compile(r"^\s*[+-]?\d+\.\d+([eE][+-]?\d+)?\s*$")
+#: digits grouped in threes by commas (``1,270``, ``12,500,000``): a thousands separator
+#: as much as a decimal comma
+_GROUPED = re.compile(r"^\s*[+-]?\d{1,3}(,\d{3})+\s*$")
 
 
-def _as_comma_csv(text: str) -> str | None:
+def _as_comma_csv(text: str, label: str) -> str | None:
     """``text`` re-written as a comma-separated CSV if it is ``;``- or tab-separated (its
     header is one field for commas and several for one of them), with decimal commas made
-    decimal points; ``None`` if it is not."""
+    decimal points; ``None`` if it is not.
+
+    The decimal mark is decided once for the file: a file that writes numbers with a
+    decimal comma in one place and a decimal point in another (``0,8`` beside ``1.393``,
+    a thousands dot? ``0.1`` beside ``1,270``, a thousands comma?) is refused, and so is a
+    tab-separated file whose only comma numbers are grouped in threes (``1,270``: 1.27 or
+    1270?), naming the row and the column.
+    """
     import csv
     import io
+
+    from psychodrive.errors import InputError
 
     first = next((ln for ln in text.splitlines() if ln.strip()), "")
     counts = {d: len(next(csv.reader([first], delimiter=d), [])) for d in (",", ";", "\t")}
     delim = max((";", "\t"), key=lambda d: counts[d])
     if counts[","] != 1 or counts[delim] <= 1:  # a comma CSV (even one with ';' in a name)
         return None
+    reader = csv.reader(io.StringIO(text, newline=""), delimiter=delim)
+    rows: list[tuple[int, list[str]]] = []
+    start = 1
+    for r in reader:
+        rows.append((start, r))
+        start = reader.line_num + 1
+    header = next((r for _, r in rows if any(f.strip() for f in r)), [])
+
+    def where(line: int, k: int, value: str) -> str:
+        col = header[k].strip() if k < len(header) else f"field {k + 1}"
+        return f"{label}: row {line}, column {col!r}: {value.strip()!r}"
+
+    comma = next(
+        ((ln, k, f) for ln, r in rows for k, f in enumerate(r) if _DEC_COMMA.match(f)), None
+    )
+    point = next(
+        ((ln, k, f) for ln, r in rows for k, f in enumerate(r) if _DEC_POINT.match(f)), None
+    )
+    if comma is not None and point is not None:
+        raise InputError(
+            f"{where(*point)} has a decimal point, but {where(*comma).split(': ', 1)[1]} a "
+            "decimal comma: use one decimal mark (and no thousands separators) in the file"
+        )
+    if comma is not None and delim == "\t":
+        grouped = [(ln, k, f) for ln, r in rows for k, f in enumerate(r) if _DEC_COMMA.match(f)]
+        if all(_GROUPED.match(f) for _, _, f in grouped):
+            raise InputError(
+                f"{where(*grouped[0])}: a decimal comma or a thousands separator? write the "
+                "number without thousands separators (1270 or 1,27)"
+            )
     out = io.StringIO()
-    writer = csv.writer(out, lineterminator="\n")
-    for row in csv.reader(io.StringIO(text, newline=""), delimiter=delim):
-        writer.writerow([f.replace(",", ".") if _DEC_COMMA.match(f) else f for f in row])
+    # "\r\n" ends the records: a field holding a bare CR is then quoted, not split
+    writer = csv.writer(out, lineterminator="\r\n")
+    for _, r in rows:
+        writer.writerow([f.replace(",", ".") if _DEC_COMMA.match(f) else f for f in r])
     return out.getvalue()
 
 
@@ -116,7 +161,7 @@ def read_csv_table(
     if p.is_dir():
         raise InputError(f"{p}: is a folder; expected a {what}")
     text = read_utf8_text(p, f"{p}", what, f"save the {what} as UTF-8 CSV")
-    converted = _as_comma_csv(text)
+    converted = _as_comma_csv(text, f"{p}")
     if converted is not None:
         text = converted
     csv.field_size_limit(max(csv.field_size_limit(), 1 << 24))
@@ -152,7 +197,9 @@ def read_csv_table(
                 f"{len(names)} columns"
             )
     try:
-        df = pd.read_csv(io.StringIO(text), index_col=False, **kwargs)
+        # rows of empty fields above the header (";;;;" of a spreadsheet) are not the header
+        skip = {"skiprows": hline - 1} if hline > 1 and "skiprows" not in kwargs else {}
+        df = pd.read_csv(io.StringIO(text), index_col=False, **skip, **kwargs)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, ValueError) as exc:
         raise InputError(f"{p}: cannot be read as CSV ({' '.join(str(exc).split())})") from None
     df.columns = [str(c).strip() for c in df.columns]

@@ -501,6 +501,9 @@ def _label_spot(
     if not len(pts):
         return None
     fp = (pts - lo) / span
+    fp = fp[((fp >= -0.01) & (fp <= 1.01)).all(axis=1)]  # the profiles drawn on the panel
+    if not len(fp):
+        return None
     d = np.sqrt(((f[:, None, :] - fp[None, :, :]) ** 2).sum(axis=2)).min(axis=1)
     k = int(np.argmax(d))
     return float(v[k, 0]), float(v[k, 1])
