@@ -178,3 +178,19 @@ def test_spreadsheet_quirks_read_like_the_comma_file(tmp_path):
     g.write_bytes(b'a;b\r1;"x\ry"\r2;z\r')
     df = read_csv_table(g)
     assert df["b"].tolist() == ["x\ry", "z"] and df["a"].tolist() == [1, 2]
+
+
+def test_score_and_metrics_name_the_file_line_of_a_bad_cell(tmp_path):
+    """Review: with a blank line above it, a bad cell on file line 5 was reported as line 3."""
+    from psychodrive.scoring import score_file
+
+    f = tmp_path / "m.csv"
+    f.write_text("max_acceleration_mps2,mean_jerk_mps3\n\n2.5,3\n\nx,4\n")
+    with pytest.raises(InputError, match=r"row 2 \(line 5\), column 'max_acceleration_mps2'"):
+        score_file(f)
+    from driveoff_sim.metrics import driveoff_metrics, read_trace_csv
+
+    t = tmp_path / "t.csv"
+    t.write_text("time_s,acceleration_mps2\n0,0\n\n0.1,oops\n0.2,1\n0.3,1\n0.4,1\n")
+    with pytest.raises(InputError, match=r"column 'acceleration_mps2', row 4"):
+        driveoff_metrics(read_trace_csv(str(t)), source=str(t))

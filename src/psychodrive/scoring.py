@@ -67,8 +67,10 @@ def predictor_values(
                     if pd.isna(cell) or (isinstance(cell, str) and not cell.strip())
                     else shown_value(cell.item() if hasattr(cell, "item") else cell)
                 )
+                lines = df.attrs.get("lines")  # file lines (blank lines, multi-line fields)
+                line = lines[i] if lines is not None and i < len(lines) else i + 2
                 raise InputError(
-                    f"{where}: row {i + 1} (line {i + 2}), column {c!r}: expected a finite number "
+                    f"{where}: row {i + 1} (line {line}), column {c!r}: expected a finite number "
                     f"[{p.unit}], got {shown}"
                 )
             vals.append(v)
