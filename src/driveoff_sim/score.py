@@ -633,7 +633,7 @@ def tradeoff_map(model: Any, scores: pd.DataFrame) -> Any:
     grid = regions.evaluate_grid(m, {yn: yg, xn: xg})
     probs = {c: grid[f"p_{c}"].to_numpy().reshape(len(yg), len(xg)) for c in m.criterion_names}
     poly = None
-    if all(c in m.criterion_names for c in regions.REGION_A_RULE):
+    if _has_region_a(m):
         ext = regions.region_a(m, bounds)
         poly = ext.vertices if ext.exists else None
     xc, yc = m.predictors[0].column, m.predictors[1].column
@@ -1108,13 +1108,13 @@ def _has_region_a(model: Any) -> bool:
 
 def _region_note(model: Any) -> str:
     """How the table's region column is to be read for this model."""
+    from psychodrive.regions import REGION_A_RULE
+
     if _has_region_a(model):
         return (
             " Region A = sporty, comfortable and not jerky; any other region is named by the "
             "criteria rated high (P ≥ 50 %), e.g. sporty+jerky, or 'none'."
         )
-    from psychodrive.regions import REGION_A_RULE
-
     lacks = " and ".join(c for c in REGION_A_RULE if c not in model.criterion_names)
     return (
         " Region: the criteria rated high (P ≥ 50 %), e.g. sporty+comfortable, or 'none' (this "

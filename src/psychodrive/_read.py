@@ -2,9 +2,10 @@
 given on the command line is read.
 
 The readers refuse what pandas would silently misread (a ragged row shifting every
-column, a repeated header renamed ``name.1``, a file that is not UTF-8; a semicolon- or
-tab-separated file, once read as one column, is read with its decimal commas) with a message naming the file, the row (header =
-row 1, counted in file lines) and what was expected.
+column, a repeated header renamed ``name.1``, a file that is not UTF-8, a decimal mark
+that is not one per file) with a message naming the file, the row (header = row 1,
+counted in file lines) and what was expected; a semicolon- or tab-separated file, once
+read as one column, is read with its decimal commas.
 """
 
 from __future__ import annotations
@@ -92,28 +93,29 @@ def _as_comma_csv(text: str, label: str) -> str | None:
         start = reader.line_num + 1
     header = next((r for _, r in rows if any(f.strip() for f in r)), [])
 
-    def where(line: int, k: int, value: str) -> str:
+    def at(line: int, k: int, value: str) -> str:
         col = header[k].strip() if k < len(header) else f"field {k + 1}"
-        return f"{label}: row {line}, column {col!r}: {value.strip()!r}"
+        return f"row {line}, column {col!r}: {value.strip()!r}"
 
-    comma = next(
-        ((ln, k, f) for ln, r in rows for k, f in enumerate(r) if _DEC_COMMA.match(f)), None
-    )
-    point = next(
-        ((ln, k, f) for ln, r in rows for k, f in enumerate(r) if _DEC_POINT.match(f)), None
-    )
-    if comma is not None and point is not None:
+    # one pass over the fields: every decimal-comma number, and the first decimal-point one
+    commas: list[tuple[int, int, str]] = []
+    point = None
+    for ln, r in rows:
+        for k, f in enumerate(r):
+            if _DEC_COMMA.match(f):
+                commas.append((ln, k, f))
+            elif point is None and _DEC_POINT.match(f):
+                point = (ln, k, f)
+    if commas and point is not None:
         raise InputError(
-            f"{where(*point)} has a decimal point, but {where(*comma).split(': ', 1)[1]} a "
-            "decimal comma: use one decimal mark (and no thousands separators) in the file"
+            f"{label}: {at(*point)} has a decimal point, but {at(*commas[0])} a decimal "
+            "comma: use one decimal mark (and no thousands separators) in the file"
         )
-    if comma is not None and delim == "\t":
-        grouped = [(ln, k, f) for ln, r in rows for k, f in enumerate(r) if _DEC_COMMA.match(f)]
-        if all(_GROUPED.match(f) for _, _, f in grouped):
-            raise InputError(
-                f"{where(*grouped[0])}: a decimal comma or a thousands separator? write the "
-                "number without thousands separators (1270 or 1,27)"
-            )
+    if commas and delim == "\t" and all(_GROUPED.match(f) for _, _, f in commas):
+        raise InputError(
+            f"{label}: {at(*commas[0])}: a decimal comma or a thousands separator? write the "
+            "number without thousands separators (1270 or 1,27)"
+        )
     out = io.StringIO()
     # "\r\n" ends the records: a field holding a bare CR is then quoted, not split
     writer = csv.writer(out, lineterminator="\r\n")
