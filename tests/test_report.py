@@ -539,7 +539,13 @@ def test_rating_axis_of_long_and_bipolar_scales(lo, hi, n_ticks):
     ax = fig.axes[0]
     ticks = ax.get_yticks()
     assert len(ticks) == n_ticks and ticks[0] == lo and ticks[-1] == hi
-    assert ax.get_ylim()[0] <= min(lo, 0) and ax.get_ylim()[1] > hi
+    assert ax.get_ylim()[0] == lo and ax.get_ylim()[1] > hi
+    # bars rise from the scale's lowest point, or from a bipolar scale's 0
+    base = 0 if lo <= 0 else lo
+    bars = ax.patches[: len(result.descriptives.query("criterion == 'comfort'"))]
+    means = result.descriptives.query("criterion == 'comfort'").sort_values("profile")["mean"]
+    assert [b.get_y() for b in bars] == [base] * len(bars)
+    np.testing.assert_allclose([b.get_y() + b.get_height() for b in bars], means)
     plt.close(fig)
 
 

@@ -181,6 +181,9 @@ def descriptives_bars(
 ) -> Figure:
     """Bar chart of the mean rating per drive-off profile with ±1 SD whiskers.
 
+    Bars rise from the scale's lowest point (from 0 on a scale that spans 0, e.g. -3..3),
+    so a bar's length is the mean's distance above "lowest rating".
+
     Parameters
     ----------
     descriptives : DataFrame
@@ -228,9 +231,22 @@ def descriptives_bars(
     else:
         levels, colours = [], [palette[0]] * len(d)
 
+    lo, hi = scale
+    # a bar's length is the distance from the scale's lowest point (a mean of 1 on a 1-5
+    # scale is no bar); on a bipolar scale (-3..3) bars start at its neutral 0
+    base = 0 if lo <= 0 <= hi else lo
     width = max(6.4, 0.62 * len(d) + 3.6)
     fig, ax = plt.subplots(figsize=(width, 3.9), layout="constrained")
-    ax.bar(x, d["mean"], width=0.68, color=colours, edgecolor="#333333", linewidth=0.6, zorder=2)
+    ax.bar(
+        x,
+        d["mean"] - base,
+        bottom=base,
+        width=0.68,
+        color=colours,
+        edgecolor="#333333",
+        linewidth=0.6,
+        zorder=2,
+    )
     ax.errorbar(
         x,
         d["mean"],
@@ -249,8 +265,8 @@ def descriptives_bars(
             if not np.array_equal(block[i], block[i - 1]):
                 ax.axvline(i - 0.5, color="#999999", linewidth=0.8, linestyle=(0, (3, 3)), zorder=1)
 
-    lo, hi = scale
-    ax.set_ylim(min(0, lo), hi + 0.75 * max(1, (hi - lo) // 10))
+    # whiskers reaching past the scale's ends are cut at the axis
+    ax.set_ylim(lo, hi + 0.75 * max(1, (hi - lo) // 10))
     # anchors on the end ticks keep the axis label short enough for any anchor words; a
     # long scale (0-100) gets a tick every 2, 5, 10, ... points
     step = next(s for s in (1, 2, 5, 10, 20, 25, 50, 100) if (hi - lo) / s <= 10)

@@ -573,6 +573,8 @@ def _descriptives_section(study: Any, result: Any, figs: FigureSink) -> Section:
     factors = [(f.name, f.unit) for f in study.factors]
     anchors = {c.name: (c.low, c.high) for c in study.criteria}
     crits = [c for c in study.criterion_names if c in set(desc["criterion"])]
+    lo, hi = study.scale.min, study.scale.max
+    base_text = "0" if lo <= 0 <= hi else f"the scale's lowest point, {lo}"
     for crit in crits:
         from psychodrive.figures import descriptives_bars
 
@@ -589,7 +591,8 @@ def _descriptives_section(study: Any, result: Any, figs: FigureSink) -> Section:
             ),
             f"descriptives_{crit}",
             f"Mean {crit} rating per drive-off profile",
-            f"Descriptive statistics of the {crit} ratings: mean rating per drive-off profile, whiskers ±1 SD "
+            f"Descriptive statistics of the {crit} ratings: mean rating per drive-off profile "
+            f"(bars from {base_text}), whiskers ±1 SD "
             f"({_n_text(desc, crit, _get(result, 'n'))}). Tick labels give the profile number and "
             "its factor levels.",
         )
