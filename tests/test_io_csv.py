@@ -194,3 +194,41 @@ def test_score_and_metrics_name_the_file_line_of_a_bad_cell(tmp_path):
     t.write_text("time_s,acceleration_mps2\n0,0\n\n0.1,oops\n0.2,1\n0.3,1\n0.4,1\n")
     with pytest.raises(InputError, match=r"column 'acceleration_mps2', row 4"):
         driveoff_metrics(read_trace_csv(str(t)), source=str(t))
+
+
+def test_only_number_columns_of_a_spreadsheet_export_get_decimal_points(tmp_path):
+    """'2,10' in a column of names (a driver or a version) became '2.10'; a p-value bound
+    '<0,001' stayed '<0,001' beside converted p-values (noticed in session 9)."""
+    f = tmp_path / "e.csv"
+    f.write_text("driver;p;x\nA;<0,001;1,5\n2,10;0,25;NA\n")
+    df = read_csv_table(f, dtype=str, keep_default_na=False)
+    assert df["driver"].tolist() == ["A", "2,10"]
+    assert df["p"].tolist() == ["<0.001", "0.25"]
+    assert df["x"].tolist() == ["1.5", "NA"]
+    # the one-mark rule looks at the number columns only: '1.2' in a text column is text
+    g = tmp_path / "g.csv"
+    g.write_text("label;x\nv1.2;0,5\n1.2 beta;1,5\n")
+    assert read_csv_table(g)["x"].tolist() == [0.5, 1.5]
+
+
+def test_an_edt_pairwise_export_with_decimal_commas_and_bounds_is_read(tmp_path):
+    from psychodrive.edt import edt_from_csv
+
+    src = tmp_path / "en.csv"
+    de = tmp_path / "de.csv"
+    rows = [
+        ("criterion", "factor", "level_a", "level_b", "p_bonf"),
+        ("sportiness", "max_acceleration", "2.5", "3", "<0.001"),
+        ("sportiness", "max_acceleration", "3", "3.5", "0.412"),
+        ("sportiness", "max_acceleration", "2.5", "3.5", "<0.001"),
+    ]
+    src.write_text("".join(",".join(r) + "\n" for r in rows))
+    de.write_text("".join(";".join(c.replace(".", ",") for c in r) + "\n" for r in rows))
+    pd.testing.assert_frame_equal(edt_from_csv(de), edt_from_csv(src))
+
+
+def test_a_ragged_row_under_a_semicolon_header_with_a_comma_hints_at_quoting(tmp_path):
+    f = tmp_path / "h.csv"
+    f.write_text("time_s;speed, km/h\n0;0\n1;2,5\n")
+    with pytest.raises(InputError, match=r"row 2: 1 fields.*splits at semicolons.*quotes"):
+        read_csv_table(f)

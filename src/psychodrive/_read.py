@@ -56,12 +56,30 @@ def read_utf8_text(path: str | os.PathLike[str], label: str, what: str, advice: 
 
 #: a number written with a decimal comma (``-1,25``, ``3,0e-2``), as spreadsheets in many
 #: locales export it into ``;``-separated files (the convention of ``psychodrive ingest``)
-_DEC_COMMA = re.compile(r"^\s*[+-]?\d+,\d+([eE][+-]?\d+)?\s*$")
+_DEC_COMMA = re.compile(r"^\s*[<>]?\s*[+-]?\d+,\d+([eE][+-]?\d+)?\s*$")
 #: a number written with a decimal point (``0.25``, ``1.393``)
 _DEC_POINT = re.compile(r"^\s*[+-]?\d+\.\d+([eE][+-]?\d+)?\s*$")
 #: digits grouped in threes by commas (``1,270``, ``12,500,000``): a thousands separator
 #: as much as a decimal comma
 _GROUPED = re.compile(r"^\s*[+-]?\d{1,3}(,\d{3})+\s*$")
+#: a field of a number column: a number with either mark, an integer, a bound
+#: (``<0,001``) or a missing value
+_NUMBERISH = re.compile(r"^\s*[<>]?\s*[+-]?(\d+([.,]\d*)?|[.,]\d+)([eE][+-]?\d+)?\s*$")
+_MISSING = frozenset({"", "na", "nan", "n/a", "#n/a", "null", "none", "<na>"})
+
+
+def _number_columns(rows: list[list[str]]) -> set[int]:
+    """Indices of the columns whose every field in ``rows`` is a number or missing: only
+    their decimal commas are decimal marks (``2,10`` in a ``driver`` column of names is
+    text)."""
+    width = max((len(r) for r in rows), default=0)
+    text = {
+        k
+        for r in rows
+        for k, f in enumerate(r)
+        if f.strip().lower() not in _MISSING and not _NUMBERISH.match(f)
+    }
+    return set(range(width)) - text
 
 
 def _as_comma_csv(text: str, label: str) -> str | None:
@@ -69,7 +87,9 @@ def _as_comma_csv(text: str, label: str) -> str | None:
     header is one field for commas and several for one of them), with decimal commas made
     decimal points; ``None`` if it is not.
 
-    The decimal mark is decided once for the file: a file that writes numbers with a
+    Only the columns of numbers (every field a number, a bound such as ``<0,001`` or
+    missing) have decimal commas; a text column keeps ``2,10`` as it is written. The
+    decimal mark is decided once for the file: a file that writes numbers with a
     decimal comma in one place and a decimal point in another (``0,8`` beside ``1.393``,
     a thousands dot? ``0.1`` beside ``1,270``, a thousands comma?) is refused, and so is a
     tab-separated file whose only comma numbers are grouped in threes (``1,270``: 1.27 or
@@ -91,7 +111,9 @@ def _as_comma_csv(text: str, label: str) -> str | None:
     for r in reader:
         rows.append((start, r))
         start = reader.line_num + 1
-    header = next((r for _, r in rows if any(f.strip() for f in r)), [])
+    hi = next((i for i, (_, r) in enumerate(rows) if any(f.strip() for f in r)), len(rows))
+    header = rows[hi][1] if hi < len(rows) else []
+    numeric = _number_columns([r for _, r in rows[hi + 1 :]])
 
     def at(line: int, k: int, value: str) -> str:
         col = header[k].strip() if k < len(header) else f"field {k + 1}"
@@ -100,8 +122,10 @@ def _as_comma_csv(text: str, label: str) -> str | None:
     # one pass over the fields: every decimal-comma number, and the first decimal-point one
     commas: list[tuple[int, int, str]] = []
     point = None
-    for ln, r in rows:
+    for ln, r in rows[hi + 1 :]:
         for k, f in enumerate(r):
+            if k not in numeric:
+                continue
             if _DEC_COMMA.match(f):
                 commas.append((ln, k, f))
             elif point is None and _DEC_POINT.match(f):
@@ -119,8 +143,13 @@ def _as_comma_csv(text: str, label: str) -> str | None:
     out = io.StringIO()
     # "\r\n" ends the records: a field holding a bare CR is then quoted, not split
     writer = csv.writer(out, lineterminator="\r\n")
-    for _, r in rows:
-        writer.writerow([f.replace(",", ".") if _DEC_COMMA.match(f) else f for f in r])
+    for i, (_, r) in enumerate(rows):
+        writer.writerow(
+            [
+                f.replace(",", ".") if i > hi and k in numeric and _DEC_COMMA.match(f) else f
+                for k, f in enumerate(r)
+            ]
+        )
     return out.getvalue()
 
 
@@ -194,9 +223,17 @@ def read_csv_table(
         raise InputError(f"{p}: row {hline}: duplicate column(s) {', '.join(dupes)}")
     for line, r in lines[1:]:
         if len(r) != len(names):
+            hint = ""
+            for d, name in ((";", "semicolon"), ("\t", "tab")):
+                if len(next(csv.reader([",".join(header)], delimiter=d))) > 1:
+                    hint = (
+                        f"; the header also splits at {name}s: if the file is "
+                        f"{name}-separated, put the header names that hold a comma in quotes"
+                    )
+                    break
             raise InputError(
                 f"{p}: row {line}: {len(r)} fields, but the header (row {hline}) names "
-                f"{len(names)} columns"
+                f"{len(names)} columns{hint}"
             )
     try:
         # rows of empty fields above the header (";;;;" of a spreadsheet) are not the header
