@@ -303,3 +303,33 @@ def test_cycle_page_in_chromium(browser, tmp_path):
         assert _print_problems(page) == {"over": [], "split": [], "collapsed": 0}
     finally:
         ctx.close()
+
+
+def test_a_table_wider_than_the_screen_fades_where_columns_are_scrolled_away(reports, browser):
+    """Wide tables scrolled with no visible cue below ~1100 px (visual review): a wrapper
+    that overflows fades at the side with hidden columns; a table that fits, and the
+    printed page, are not masked."""
+    ctx = browser.new_context(viewport={"width": 900, "height": 900}, service_workers="block")
+    try:
+        page = ctx.new_page()
+        page.goto((reports / "study1_acc_jerk" / "index.html").resolve().as_uri())
+        js = """w => [w.scrollWidth > w.clientWidth + 1,
+                      getComputedStyle(w).getPropertyValue('--fade-l'),
+                      getComputedStyle(w).getPropertyValue('--fade-r')]"""
+        wraps = page.locator(".table-wrap")
+        states = [wraps.nth(i).evaluate(js) for i in range(wraps.count())]
+        over = [i for i, s in enumerate(states) if s[0]]
+        assert over and len(over) < len(states)
+        assert all(s[1:] == ["0px", "0px"] for s in states if not s[0])
+        w = wraps.nth(over[0])
+        assert w.evaluate(js)[1:] == ["0px", "36px"]  # more columns to the right
+        w.evaluate("e => { e.scrollLeft = (e.scrollWidth - e.clientWidth) / 2; }")
+        page.wait_for_timeout(50)
+        assert w.evaluate(js)[1:] == ["36px", "36px"]
+        w.evaluate("e => { e.scrollLeft = e.scrollWidth; }")
+        page.wait_for_timeout(50)
+        assert w.evaluate(js)[1:] == ["36px", "0px"]
+        page.emulate_media(media="print")
+        assert w.evaluate("e => getComputedStyle(e).maskImage") == "none"
+    finally:
+        ctx.close()
