@@ -40,6 +40,16 @@ def test_driveoff_writes_table_traces_and_figures(tmp_path, capsys):
     for stem in ("fig_5_2_driveoffs", "fig_5_3_driveoffs"):
         assert (out / f"{stem}.png").stat().st_size > 1000
         assert (out / f"{stem}.svg").exists()
+    # the EM curves at the torque limit lay on each other unnamed: the limit line's legend
+    # names the APPs whose EM torque is on it (at 40 %: most of the drive-off, per trace)
+    on = tr.loc[
+        tr["time_s"]
+        <= table.set_index("em").loc["with_em"].query("app_pct == 40")["duration_s"].iloc[0],
+        "em_torque_Nm",
+    ]
+    assert (on >= 25.3 - 0.05).mean() > 0.5
+    assert "EM limit 25.3 N·m: APP 40 % on it" in (out / "fig_5_3_driveoffs.svg").read_text()
+    assert "EM limit 25.3 N·m -->" in (out / "fig_5_2_driveoffs.svg").read_text()
 
 
 def test_driveoff_rerun_leaves_no_files_of_the_earlier_run(tmp_path):

@@ -208,9 +208,13 @@ def driveoff_cmd(
     high = [r for r in results if r.app_pct > 20.0]
     figs = {}
     if low:
-        figs["fig_5_2_driveoffs"] = driveoff_figure(low, "Drive-offs at low APP (cf. Fig. 5.2)")
+        figs["fig_5_2_driveoffs"] = driveoff_figure(
+            low, "Drive-offs at low APP (cf. Fig. 5.2)", veh.em.max_torque_Nm
+        )
     if high:
-        figs["fig_5_3_driveoffs"] = driveoff_figure(high, "Drive-offs at higher APP (cf. Fig. 5.3)")
+        figs["fig_5_3_driveoffs"] = driveoff_figure(
+            high, "Drive-offs at higher APP (cf. Fig. 5.3)", veh.em.max_torque_Nm
+        )
     root = Path(out)
     owned = (
         *DRIVEOFF_TABLES,

@@ -33,13 +33,26 @@ def _render(fig: plt.Figure) -> dict[str, bytes]:
     return out
 
 
-def driveoff_figure(results: Sequence[DriveoffResult], title: str) -> dict[str, bytes]:
+def driveoff_figure(
+    results: Sequence[DriveoffResult], title: str, em_limit_Nm: float | None = None
+) -> dict[str, bytes]:
     """Speed and torque diagrams, without/with EM (columns), one colour per APP (Figs. 5.2/5.3).
 
     Top row: engine (solid) and clutch-output (dashed) speed [rpm]; bottom row: ICE
     (solid), clutch (dashed) and EM (dotted) torque [N·m]; each curve up to one second
     after the end of its drive-off (marked by a dot on the engine speed). The style is the
     study reports' (:func:`psychodrive.figures.apply_style`).
+
+    Parameters
+    ----------
+    results : sequence of DriveoffResult
+        The drive-offs (one per APP and mode).
+    title : str
+        First line of the figure title.
+    em_limit_Nm : float, optional
+        The EM's torque limit [N·m]: drawn as a grey line on the with-EM torque panel and
+        labelled with the APPs whose EM torque lies on it (their dotted curves coincide
+        there).
     """
     from psychodrive.figures import apply_style
 
@@ -52,6 +65,7 @@ def driveoff_figure(results: Sequence[DriveoffResult], title: str) -> dict[str, 
     )
     for j, em in enumerate(modes):
         ax_s, ax_t = axes[0, j], axes[1, j]
+        at_limit: list[float] = []
         for k, app in enumerate(apps):
             r = next((x for x in results if x.app_pct == app and x.em == em), None)
             if r is None:
@@ -77,6 +91,17 @@ def driveoff_figure(results: Sequence[DriveoffResult], title: str) -> dict[str, 
             ax_t.plot(t, tr["clutch_torque_Nm"], color=color, ls="--")
             if em:
                 ax_t.plot(t, tr["em_torque_Nm"], color=color, ls=":")
+                during = tr["em_torque_Nm"][t <= (end if end == end else t_max)]
+                if em_limit_Nm is not None and (during >= em_limit_Nm - 0.05).mean() > 0.25:
+                    at_limit.append(app)
+        if em and em_limit_Nm is not None:
+            ax_t.axhline(em_limit_Nm, color="0.55", lw=0.8, zorder=0)
+            on = f": APP {', '.join(f'{a:g}' for a in at_limit)} % on it" if at_limit else ""
+            # a legend entry, not a label on the line: the curves crowd the line
+            limit = plt.Line2D([], [], color="0.55", lw=0.8)
+            ax_t.legend(
+                [limit], [f"EM limit {em_limit_Nm:g} N·m{on}"], fontsize=8, loc="upper left"
+            )
         ax_s.set_title(_TITLE[em], fontsize=10)
         ax_s.set_ylabel("speed [rpm]")
         ax_t.set_ylabel("torque [N·m]")
