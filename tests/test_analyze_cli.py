@@ -242,6 +242,32 @@ def test_unfittable_objectivation_does_not_block_the_rm_analysis(tmp_path, capsy
     assert (tmp_path / "o2" / "tables" / "logistic.csv").is_file()
 
 
+def test_an_effect_without_error_variance_is_undefined_and_warned(tmp_path, capsys):
+    """Jerkiness = subject offset + an acceleration pattern, no jerk effect at all: the
+    jerk effect was reported as F(2, 44) = 11.7, p < .001 from rounding noise (stats
+    review). Now every jerkiness effect is NaN with a warning naming it, and the other
+    criteria are analysed as before."""
+    tidy = reference("synth_3x3x3")
+    base = {s: k % 3 + 1 for k, s in enumerate(sorted(pd.unique(tidy["subject"])))}
+    m = tidy["criterion"] == "jerkiness"
+    tidy.loc[m, "rating"] = [
+        base[s] + (a == 3.5) for s, a in zip(tidy.loc[m, "subject"], tidy.loc[m, "A"], strict=True)
+    ]
+    study = write_study(tmp_path, tidy=tidy)
+    out = tmp_path / "o"
+    assert run_cli(["analyze", str(study), "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    an = pd.read_csv(out / "tables" / "anova.csv")
+    jerk = an[an.criterion == "jerkiness"].set_index("effect")
+    assert jerk["F"].isna().all() and jerk["p"].isna().all()
+    assert jerk.loc["mean_jerk", "ss"] == 0 and jerk.loc["max_acceleration", "ss"] > 0
+    for effect in jerk.index:
+        assert f"RM ANOVA undefined for criterion 'jerkiness', effect {effect}" in err
+    assert an[an.criterion != "jerkiness"]["F"].notna().all()
+    meta = json.loads((out / "results.json").read_text())["metadata"]
+    assert sum("RM ANOVA undefined" in w for w in meta["warnings"]) == 3
+
+
 def test_bad_responses_exit_2_and_write_nothing(tmp_path, capsys):
     tidy = reference("synth_3x3x3")
     study = write_study(tmp_path, tidy=tidy)

@@ -408,3 +408,53 @@ def test_huynh_feldt_of_two_subjects_is_undefined():
     rng = np.random.default_rng(2)
     Z = rng.normal(size=(200, 2, 5))
     assert np.isnan(univariate_rm(Z)["eps_hf"]).all()
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.integers(3, 30),
+    st.lists(st.integers(1, 3), min_size=30, max_size=30),
+    st.lists(st.integers(0, 2), min_size=3, max_size=3),
+    st.lists(st.integers(0, 2), min_size=3, max_size=3),
+    st.floats(0.1, 10),
+)
+def test_no_error_variance_gives_undefined_F_not_rounding_noise(n, base, pa, pb, scale):
+    """Every subject rating the same additive pattern up to a shift leaves every effect
+    without error. Rounding noise (~1e-31) divided by noise gave F(2,44) = 11.7, p < .001
+    for an effect that is exactly absent, and F = 568 for the interaction (stats review).
+    Now the error is exactly 0, F and p are NaN, an absent effect has SS 0, and MANOVA
+    calls the covariance singular."""
+    Y = scale * (
+        np.asarray(base[:n], float)[:, None, None]
+        + np.asarray(pa, float)[None, :, None]
+        + np.asarray(pb, float)[None, None, :]
+    )
+    mats = effect_matrices(3, 3)
+    for key, M in mats.items():
+        r = univariate_rm(transform_scores(Y, M))
+        assert r["ss_error"] == 0.0 and np.isnan(r["F"]) and np.isnan(r["p"]), key
+        assert np.isnan(r["eps_gg"]) and np.isnan(r["mauchly_W"]), key
+    assert univariate_rm(transform_scores(Y, mats["A:B"]))["ss"] == 0.0  # additive
+    if len(set(pb)) == 1:  # no B effect at all
+        assert univariate_rm(transform_scores(Y, mats["B"]))["ss"] == 0.0
+    two = rm_batch(np.stack([Y, 2.0 * Y + 1.0], axis=-1))  # two criteria, neither with error
+    assert np.isnan(two["manova_F"]).all() and np.isnan(two["anova_F"]).all()
+
+
+def test_a_real_effect_beside_no_error_elsewhere_is_unchanged():
+    """The noise floor only removes rounding noise: random data give the same F as the
+    textbook sums of squares (relative 1e-12), even when one criterion of the batch has
+    no error."""
+    Y = random_Y(3, 12, 3, 3, 2)
+    Y[..., 1] = np.arange(12)[:, None, None] + np.array([0.0, 1.0, 3.0])[None, :, None]
+    r = rm_batch(Y)
+    # textbook two-way RM ANOVA of criterion 0, effect A
+    y = Y[..., 0]
+    gm = y.mean()
+    ma, ms_ = y.mean(axis=(0, 2)), y.mean(axis=(1, 2))
+    msa = y.mean(axis=2)
+    ss_a = 12 * 3 * ((ma - gm) ** 2).sum()
+    ss_as = 3 * ((msa - ma[None, :] - ms_[:, None] + gm) ** 2).sum()
+    F = (ss_a / 2) / (ss_as / 22)
+    np.testing.assert_allclose(r["anova_F"][0, 0], F, rtol=1e-12)
+    assert np.isnan(r["anova_F"][1]).all()  # criterion 1: no error in any effect

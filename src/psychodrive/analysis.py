@@ -231,6 +231,13 @@ def analyze_study(study: Any) -> AnalysisResult:
         }
         n, excluded, reasons = rm.n, rm.excluded, dict(rm.exclusion_reasons)
         incomplete = {}  # listwise: incomplete subjects are the excluded ones
+        for row in tabs["anova"].itertuples():
+            if row.F != row.F:  # NaN: the effect's error sum of squares is 0
+                warn_msgs.append(
+                    f"RM ANOVA undefined for criterion {row.criterion!r}, effect {row.effect}: "
+                    "every subject rated the same pattern over its levels (error sum of "
+                    "squares 0); F, p and epsilon = NaN"
+                )
     for t in tabs.values():
         t.attrs.clear()
     metadata = {

@@ -59,6 +59,16 @@ __all__ = [
 EFFECT_KEYS: tuple[str, str, str] = ("A", "B", "A:B")
 
 _RTOL_RANK = 1e-10  # eigenvalues below this fraction of the largest count as zero
+#: contrast scores below this fraction of the largest centred rating are rounding noise
+#: (a contrast of an exactly flat pattern comes out ~1e-16, not 0)
+_RTOL_SCORE = 1e-12
+#: a sum of squares below this fraction of the total (effect + error) is rounding noise
+_RTOL_SS = 1e-20
+
+
+def _drop_noise(Z: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """``Z`` with the entries at rounding-noise level of ``scale`` set to exactly 0."""
+    return np.where(np.abs(Z) <= _RTOL_SCORE * scale, 0.0, Z)
 
 
 def _f_sf(f: np.ndarray, d1: np.ndarray, d2: np.ndarray) -> np.ndarray:
@@ -173,7 +183,10 @@ def transform_scores(Y: np.ndarray, M: np.ndarray) -> np.ndarray:
     # the contrasts are orthogonal to 1: centring each subject first changes nothing
     # mathematically but makes within-subject-constant data give exact zeros
     flat = flat - flat.mean(axis=-1, keepdims=True)
-    return np.einsum("...k,qk->...q", flat, M)
+    # a contrast of a pattern that is exactly flat along it is 0, not 1e-16: rounding noise
+    # divided by rounding noise gave "significant" F tests (stats review)
+    scale = np.abs(flat).max(axis=(-2, -1), keepdims=True)
+    return _drop_noise(np.einsum("...k,qk->...q", flat, M), scale)
 
 
 def _centred_cov(Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -312,7 +325,8 @@ def univariate_rm(Z: np.ndarray) -> dict[str, np.ndarray]:
     dict
         ``ss`` (effect sum of squares ``n·‖z̄‖²``), ``ss_error`` (``Σ‖z − z̄‖²``),
         ``df1 = q``, ``df2 = q(n−1)``, ``ms``, ``F``, ``p``, ``p_gg``, ``p_hf``
-        (``F`` on ε-scaled degrees of freedom), ``partial_eta_sq`` and the
+        (``F`` on ε-scaled degrees of freedom; ``F`` is NaN where ``ss_error`` is 0,
+        every subject showing the same pattern), ``partial_eta_sq`` and the
         sphericity statistics of :func:`sphericity_stats` (keys prefixed
         ``mauchly_`` for ``W``, ``chi2``, ``df``, ``p``).
     """
@@ -321,11 +335,19 @@ def univariate_rm(Z: np.ndarray) -> dict[str, np.ndarray]:
     zbar, S = _centred_cov(Z)
     ss = n * (zbar**2).sum(axis=-1)
     ss_err = (n - 1) * np.trace(S, axis1=-2, axis2=-1)
+    # either sum at rounding-noise level of the other is 0: an effect whose every subject
+    # shows the same pattern has no error, not an error of 1e-31 (stats review)
+    total = ss + ss_err
+    ss = np.where(ss <= _RTOL_SS * total, 0.0, ss)
+    no_error = ss_err <= _RTOL_SS * total
+    ss_err = np.where(no_error, 0.0, ss_err)
+    S = np.where(no_error[..., None, None], 0.0, S)
     df1 = float(q)
     df2 = float(q * (n - 1))
     with np.errstate(divide="ignore", invalid="ignore"):
         ms = ss / df1
-        F = ms / (ss_err / df2)
+        # no error variance: F is undefined (SPSS leaves F and Sig. empty)
+        F = np.where(no_error, np.nan, ms / (ss_err / df2))
         eta = ss / (ss + ss_err)
     sph = sphericity_stats(S, n)
     return {
@@ -396,6 +418,9 @@ def hotelling_one_sample(Z: np.ndarray) -> dict[str, np.ndarray]:
     proj = np.einsum("...ji,...j->...i", V, zbar)
     wmax = w[..., -1:]
     good = w > _RTOL_RANK * np.maximum(wmax, np.finfo(float).tiny)
+    # a covariance of rounding noise only (every subject the same scores) is zero
+    ref = (Z**2).mean(axis=(-2, -1))[..., None]
+    good &= wmax > _RTOL_SS * ref
     singular = ~good.all(axis=-1)
     with np.errstate(divide="ignore", invalid="ignore"):
         t2 = n * np.where(good, proj**2 / np.where(good, w, 1.0), 0.0).sum(axis=-1)
@@ -447,6 +472,7 @@ def manova_effects(Y: np.ndarray, kind: str = "polynomial") -> dict[str, dict[st
         # (..., n, a, b, c) -> (..., n, q, c) -> (..., n, q*c)
         Yc = Y - Y.mean(axis=(-3, -2), keepdims=True)  # see transform_scores
         Z = np.einsum("...ijc,qij->...qc", Yc, M.reshape(M.shape[0], a, b))
+        Z = _drop_noise(Z, np.abs(Yc).max(axis=(-4, -3, -2))[..., None, None, :])
         Z = Z.reshape(*Z.shape[:-2], Z.shape[-2] * Z.shape[-1])
         out[key] = hotelling_one_sample(Z)
     return out
