@@ -152,6 +152,22 @@ def test_cluster_se_matches_hand_sandwich(small, criterion):
     np.testing.assert_allclose(tab["odds_ratio"], np.exp(b), rtol=1e-8)
 
 
+@pytest.mark.parametrize("criterion", CRITERIA)
+def test_spss_wald_columns_match_statsmodels_ordinary_logit(small, criterion):
+    """z and p use the clustered SE, so a user comparing with SPSS's Variables in the
+    Equation saw p = .041 where SPSS prints .187 (study 2 comfort; stats review): SPSS's
+    Wald chi2 and its p on the ordinary SE are columns of their own, whatever se_type is."""
+    import statsmodels.api as sm
+
+    df, res = small
+    y, X, _ = design(df, criterion)
+    sm_fit = sm.Logit(y, X).fit(disp=0, tol=1e-12)
+    tab = res.coefficients[res.coefficients["criterion"] == criterion]
+    np.testing.assert_allclose(tab["wald"], (sm_fit.params / sm_fit.bse) ** 2, rtol=1e-6)
+    np.testing.assert_allclose(tab["p_wald"], sm_fit.pvalues, rtol=1e-6)
+    assert not np.allclose(tab["p_wald"], tab["p"])  # the clustered p differs
+
+
 def test_ordinary_se_option_uses_model_based_se():
     df = simulate(23, seed=4, sd_subject=0.5)
     res = fit_models(df, PREDICTORS, criteria=CRITERIA, se_type="ordinary", cv=False)

@@ -88,6 +88,8 @@ COEFFICIENT_COLUMNS = [
     "odds_ratio",
     "odds_ratio_ci_low",
     "odds_ratio_ci_high",
+    "wald",
+    "p_wald",
 ]
 
 #: Columns of ``tables/logistic_fit.csv`` (one row per criterion).
@@ -399,7 +401,8 @@ def _coef_rows(
     level: float,
 ) -> list[dict]:
     """Coefficient table rows (terms ``intercept`` then the predictors); z, p and CIs
-    from the clustered or the ordinary SE (``se_type``)."""
+    from the clustered or the ordinary SE (``se_type``); ``wald``/``p_wald`` are SPSS's
+    Wald χ² (1 df) on the ordinary SE whatever ``se_type`` is."""
     terms = ["intercept", *predictors]
     se, se_c = _se(cov, len(est)), _se(cov_c, len(est))
     used = se_c if se_type == "cluster" else se
@@ -411,6 +414,9 @@ def _coef_rows(
         lo, hi = b - zq * su, b + zq * su
         with np.errstate(over="ignore"):
             odds = np.exp([b, lo, hi])
+        # SPSS's "Variables in the Equation": Wald = (B / S.E.)² on 1 df, ordinary S.E.
+        wald = (b / s) ** 2 if s > 0 else math.nan
+        p_wald = float(stats.chi2.sf(wald, 1)) if math.isfinite(wald) else math.nan
         rows.append(
             {
                 "criterion": criterion,
@@ -425,6 +431,8 @@ def _coef_rows(
                 "odds_ratio": float(odds[0]),
                 "odds_ratio_ci_low": float(odds[1]),
                 "odds_ratio_ci_high": float(odds[2]),
+                "wald": float(wald),
+                "p_wald": p_wald,
             }
         )
     return rows

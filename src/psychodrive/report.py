@@ -1192,7 +1192,9 @@ def _objectivation_section(study: Any, result: Any, model: Any, figs: FigureSink
     intro = Markup(
         f"Binary logistic regression per criterion (thesis Eq. 2.2): ratings {escape(high)} count as high (1), the "
         f"others as low (0); P(high) = 1 / (1 + e<sup>−z</sup>) with z linear in the predictors {escape(pred_txt)}. "
-        "Standard errors are clustered by subject (repeated measures); z, p and the 95 % CIs use them."
+        "Standard errors are clustered by subject (repeated measures); z, p and the 95 % CIs use them. "
+        "The last two columns are SPSS's Wald test (ordinary SE, χ² on 1 df), which treats the "
+        "rows as independent: compare them with SPSS's <i>Variables in the Equation</i>."
     )
     eqs = equation_list(
         (c, table_equation(coefs, c, preds))
@@ -1214,6 +1216,12 @@ def _objectivation_section(study: Any, result: Any, model: Any, figs: FigureSink
     has_or = "odds_ratio" in coefs.columns
     if has_or:
         cols.append(Column("odds_ratio", "Odds ratio", "num"))
+    has_wald = "wald" in coefs.columns
+    if has_wald:
+        cols += [
+            Column("wald", "Wald (SPSS, SE)", "num"),
+            Column("p_wald", "p (SPSS)", "num"),
+        ]
     rows = []
     for (_, r), group in zip(coefs.iterrows(), group_starts(coefs["criterion"]), strict=True):
         term = str(r["term"])
@@ -1230,6 +1238,8 @@ def _objectivation_section(study: Any, result: Any, model: Any, figs: FigureSink
         ]
         if has_or:
             cells.append(coef(r["odds_ratio"]) if term != "intercept" else text("–", "num"))
+        if has_wald:
+            cells += [num(r["wald"], 2), pcell(r["p_wald"], study.alpha)]
         rows.append(Row(cells, group))
     blocks.append(
         Block(
