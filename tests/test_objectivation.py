@@ -630,3 +630,31 @@ def test_hosmer_lemeshow_is_calibrated_for_a_correct_model():
         rej_wrong += hosmer_lemeshow(y2, p2)["p"] < 0.05
     assert 0.025 <= rej / sims <= 0.08
     assert rej_wrong / sims > 0.9
+
+
+def test_hosmer_lemeshow_with_too_few_groups_is_undefined_and_says_why():
+    """Thirteen profiles, one rated 200 times and the rest twice: the dominant block of equal
+    probabilities spans deciles 1-9, so the deciles of risk form 2 groups. HL is NaN and the
+    warning names the criterion and the reason (a blank cell with no reason before)."""
+    rng = np.random.default_rng(3)
+    rows = []
+    for k, j in enumerate(np.linspace(4.0, 10.0, 13)):
+        a = 2.5 + 0.1 * (k % 3)
+        p = 1.0 / (1.0 + np.exp(-(j - 7.0)))
+        for i in range(200 if k == 6 else 2):
+            rating = 4 if rng.uniform() < p else 2
+            rows.append((f"s{i % 20}", k + 1, "sportiness", rating, a, j))
+    df = pd.DataFrame(
+        rows, columns=["subject", "profile", "criterion", "rating", "max_acceleration", "mean_jerk"]
+    )
+    res = fit_models(df, PREDICTORS, criteria=["sportiness"], cv=False)
+    st = res.statistics.iloc[0]
+    assert st["hosmer_lemeshow_groups"] == 2
+    assert np.isnan(st["hosmer_lemeshow_chi2"]) and np.isnan(st["hosmer_lemeshow_p"])
+    msg = [w for w in res.warnings if "Hosmer-Lemeshow" in w]
+    assert len(msg) == 1 and "'sportiness'" in msg[0] and "2 group(s)" in msg[0]
+    # the same profiles rated evenly form their groups and get no such warning
+    even = df.groupby("profile", group_keys=False).head(2)
+    res2 = fit_models(even, PREDICTORS, criteria=["sportiness"], cv=False)
+    assert res2.statistics.iloc[0]["hosmer_lemeshow_groups"] >= 3
+    assert not any("Hosmer-Lemeshow" in w for w in res2.warnings)

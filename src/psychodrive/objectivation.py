@@ -531,6 +531,13 @@ def _binary_criterion(
     if sep is not None:  # fitted probabilities of a diverging fit: no goodness-of-fit test
         for key in ("chi2", "df", "p"):
             st[f"hosmer_lemeshow_{key}"] = math.nan
+    elif st["hosmer_lemeshow_groups"] < 3:
+        # an empty HL cell needs its reason (stats review)
+        warn.append(
+            f"criterion {crit!r}: Hosmer-Lemeshow test undefined: the deciles of risk form "
+            f"only {st['hosmer_lemeshow_groups']:g} group(s), it needs 3 (tied rows share a "
+            "group, and a block of equal predicted probabilities spans most deciles)"
+        )
     rows = _coef_rows(crit, predictors, est, cov, cov_c, se_type, level)
     cm = CriterionModel(
         crit, float(est[0]), tuple(float(v) for v in est[1:]), cov, cov_c, None, dict(st)
