@@ -222,6 +222,12 @@ def test_not_estimable_manova_is_printed_with_its_note(tmp_path, capsys):
     printed = capsys.readouterr().out
     line = next(x for x in printed.splitlines() if "MANOVA max_acceleration:mean_jerk:" in x)
     assert "[not estimable: 12 transformed variables >= 10 subjects" in line
+    # no negative or NaN degrees of freedom (it printed "F(12, -2) = nan")
+    assert "undefined" in line and "F(" not in line and "nan" not in line
+    man = pd.read_csv(tmp_path / "o" / "tables" / "manova.csv")
+    inter = man[man["effect"] == "max_acceleration:mean_jerk"]
+    assert len(inter) == 4 and inter["df2"].isna().all() and (inter["df1"] == 12).all()
+    assert (man.loc[man["effect"] != "max_acceleration:mean_jerk", "df2"] > 0).all()
 
 
 def test_unfittable_objectivation_does_not_block_the_rm_analysis(tmp_path, capsys):

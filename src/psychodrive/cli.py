@@ -7,6 +7,7 @@ into a one-line message and exit status 2 by :func:`main`.
 
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -89,10 +90,15 @@ def analyze(
         wilks = man[man["statistic"] == "wilks"]
         for row in wilks.itertuples(index=False):
             # plain text: an effect "A:B:" or a note "[...]" is no rich markup/emoji
+            if math.isfinite(row.F) and math.isfinite(row.df2):
+                stat = (
+                    f"Wilks = {row.value:.4g}, "
+                    f"F({row.df1:g}, {row.df2:g}) = {row.F:.4g}, p = {row.p:.4g}"
+                )
+            else:  # it printed "F(12, -2) = nan" for too few subjects
+                stat = "Wilks, F and p undefined"
             console.print(
-                f"  MANOVA {row.effect}: Wilks = {row.value:.4g}, "
-                f"F({row.df1:g}, {row.df2:g}) = {row.F:.4g}, p = {row.p:.4g}"
-                + (f" [{row.note}]" if row.note else ""),
+                f"  MANOVA {row.effect}: {stat}" + (f" [{row.note}]" if row.note else ""),
                 markup=False,
                 emoji=False,
                 highlight=False,

@@ -408,7 +408,7 @@ def hotelling_one_sample(Z: np.ndarray) -> dict[str, np.ndarray]:
             "roy": nan,
             "F": nan,
             "df1": np.full(shape, float(p)),
-            "df2": np.full(shape, float(n - p)),
+            "df2": nan,  # n - p <= 0: no error degrees of freedom (it showed F(12, -2))
             "p": nan,
             "partial_eta_sq": nan,
             "status": status,
