@@ -230,6 +230,26 @@ def test_not_estimable_manova_is_printed_with_its_note(tmp_path, capsys):
     assert (man.loc[man["effect"] != "max_acceleration:mean_jerk", "df2"] > 0).all()
 
 
+def test_mauchly_with_fewer_subjects_than_contrasts_is_warned(tmp_path, capsys):
+    """Four subjects give 3 error df for the interaction's 4 contrasts: W = 0 by
+    construction. The warning names the effect and the subjects needed; the main effects
+    (2 contrasts) keep their test and no warning."""
+    tidy = reference("synth_3x3x3")
+    keep = sorted(pd.unique(tidy["subject"]))[:4]
+    study = write_study(tmp_path, tidy=tidy[tidy["subject"].isin(keep)])
+    assert run_cli(["analyze", str(study), "--out", str(tmp_path / "o")]) == 0
+    err = capsys.readouterr().err
+    msgs = [x for x in err.splitlines() if "Mauchly's test undefined" in x]
+    assert len(msgs) == 1
+    assert "effect max_acceleration:mean_jerk" in msgs[0]
+    assert "4 subjects give 3 error df for its 4 contrasts (needs at least 5" in msgs[0]
+    sph = pd.read_csv(tmp_path / "o" / "tables" / "sphericity.csv")
+    inter = sph[sph["effect"] == "max_acceleration:mean_jerk"]
+    assert len(inter) == 3 and (inter["W"] == 0).all() and inter["p"].isna().all()
+    main = sph[sph["effect"] != "max_acceleration:mean_jerk"]
+    assert ((main["W"] > 0) & main["p"].between(0, 1)).all()
+
+
 def test_unfittable_objectivation_does_not_block_the_rm_analysis(tmp_path, capsys):
     tidy = reference("synth_3x3x3")
     tidy.loc[tidy["criterion"] == "comfort", "rating"] = 2  # no high comfort rating at all

@@ -238,6 +238,22 @@ def analyze_study(study: Any) -> AnalysisResult:
                     "every subject rated the same pattern over its levels (error sum of "
                     "squares 0); F, p and epsilon = NaN"
                 )
+        # too few subjects for the effect's contrasts: the covariance is rank deficient
+        # and Mauchly's W is 0 by construction (it was a silent blank p; stats review)
+        short: dict[str, list[str]] = {}
+        q_of = {(r.criterion, r.effect): int(r.df1) for r in tabs["anova"].itertuples()}
+        for row in tabs["sphericity"].itertuples():
+            q = q_of.get((row.criterion, row.effect), 0)
+            if q >= 2 and n - 1 < q:
+                short.setdefault(str(row.effect), []).append(str(row.criterion))
+        for effect, crits in short.items():
+            q = next(v for (c, e), v in q_of.items() if e == effect)
+            warn_msgs.append(
+                f"Mauchly's test undefined for effect {effect} (criteria {', '.join(crits)}): "
+                f"{n} subjects give {n - 1} error df for its {q} contrasts (needs at least "
+                f"{q + 1} subjects); W = 0 by construction and its p is blank, and the "
+                "Greenhouse-Geisser/Huynh-Feldt epsilon come from a rank-deficient covariance"
+            )
     for t in tabs.values():
         t.attrs.clear()
     metadata = {
