@@ -639,3 +639,36 @@ def test_an_interrupted_move_leaves_no_temporary_files(tmp_path, monkeypatch):
             (stage / "b.txt").write_text("b\n")
     monkeypatch.setattr(_io.os, "replace", real_replace)
     assert not [p.name for p in out.iterdir() if p.name.endswith(".tmp") or ".stage-" in p.name]
+
+
+def test_a_failed_first_move_phase_removes_the_sub_folders_it_created(tmp_path, monkeypatch):
+    """The first phase made traces/ (and traces/deep/) for its temporary siblings; a failure
+    there removed the temporary files but left the empty folders in the output folder."""
+    import os
+
+    from psychodrive import _io
+    from psychodrive._io import StagedOutputs
+    from psychodrive.errors import PsychodriveError
+
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "keep.txt").write_text("user\n")
+    (out / "old").mkdir()  # an existing sub-folder stays
+    real_replace = os.replace
+
+    def full_disk(src, dst):
+        if str(dst).endswith(".tmp") and "z.txt" in str(dst):
+            raise OSError(28, "No space left on device", str(dst))
+        return real_replace(src, dst)
+
+    monkeypatch.setattr(_io.os, "replace", full_disk)
+    owned = ("traces/deep/a.csv", "old/b.csv", "z.txt")
+    with pytest.raises(PsychodriveError, match=r"z\.txt: No space left on device"):
+        with StagedOutputs(out, owned) as stage:
+            (stage / "traces" / "deep").mkdir(parents=True)
+            (stage / "traces" / "deep" / "a.csv").write_text("a\n")
+            (stage / "old").mkdir()
+            (stage / "old" / "b.csv").write_text("b\n")
+            (stage / "z.txt").write_text("z\n")
+    assert sorted(p.name for p in out.iterdir()) == ["keep.txt", "old"]
+    assert list((out / "old").iterdir()) == []

@@ -724,13 +724,20 @@ class StagedOutputs:
         from psychodrive.errors import PsychodriveError
 
         moves: list[tuple[Path, Path]] = []
+        made: list[Path] = []  # sub-folders this phase creates (removed again on failure)
         current = self.out_dir
         try:
             for n in order:
                 current = dest = self.out_dir / n
                 if dest.is_symlink():  # as atomic_write_bytes: write through the link
                     dest = Path(os.path.realpath(dest))
+                q = dest.parent
+                new_dirs = []
+                while not q.exists() and q.parent != q:
+                    new_dirs.append(q)
+                    q = q.parent
                 dest.parent.mkdir(parents=True, exist_ok=True)
+                made = new_dirs + made  # deepest first
                 fd, tmp_name = tempfile.mkstemp(
                     prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent
                 )
@@ -750,6 +757,9 @@ class StagedOutputs:
             for tmp, _ in moves:
                 with contextlib.suppress(OSError):
                     tmp.unlink()
+            for d in made:  # an empty traces/ stayed behind
+                with contextlib.suppress(OSError):
+                    d.rmdir()
             if not isinstance(exc, OSError):
                 raise
             raise PsychodriveError(
