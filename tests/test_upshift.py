@@ -181,3 +181,20 @@ def test_cli_upshift_errors_name_the_option_before_simulating(tmp_path, capsys, 
     assert exc.value.code == 2
     assert message in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def test_cli_upshift_names_the_run_that_lacks_a_shift(tmp_path, capsys):
+    """At 3 m/s^2 the run without EM shifts into 5th before 30 m/s, the run with EM does
+    not: the message named 'highest gear reached 5' for the gear it said was missing."""
+    import pandas as pd
+
+    from driveoff_sim.cli import main
+
+    main(["upshift", "--acc", "3", "--out", str(tmp_path)])
+    up = pd.read_csv(tmp_path / "upshifts.csv").set_index("gear")
+    out = " ".join(capsys.readouterr().out.split())
+    for g in (5, 6, 7):
+        line = out.split(f"into gear {g} ")[1].split("into gear")[0]
+        for col, label in (("heat_without_em_J", "without EM"), ("heat_with_em_J", "with EM")):
+            named = f"run {label}" in line or f"and {label}" in line
+            assert named == bool(np.isnan(up.loc[g, col])), (g, label, line)

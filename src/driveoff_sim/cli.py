@@ -885,12 +885,24 @@ def upshift_cmd(
         atomic_write_csv(stage / "upshifts.csv", tab)
         atomic_write_csv(stage / "load_point_upshift.csv", lpu)
     for _, r in tab.iterrows():
-        if math.isnan(r.heat_without_em_J) or math.isnan(r.heat_with_em_J):
-            top = int(max(res[False].trace.gear.max(), res[True].trace.gear.max()))
+        missing = [
+            (em, label)
+            for em, label, heat in (
+                (False, "without EM", r.heat_without_em_J),
+                (True, "with EM", r.heat_with_em_J),
+            )
+            if math.isnan(heat)
+        ]
+        if missing:
+            why = "; ".join(
+                f"{label}: highest gear reached {int(res[em].trace.gear.max())}, "
+                f"Δv_ACA {res[em].summary['dv_aca_mps']:.2f} m/s"
+                for em, label in missing
+            )
+            runs = " and ".join(label for _, label in missing)
             console.print(
-                f"into gear {int(r.gear)} ({r.clutch}): no power-on upshift into this gear in "
-                f"the run (highest gear reached {top}; Δv_ACA without EM "
-                f"{res[False].summary['dv_aca_mps']:.2f} m/s) -- NaN in the table",
+                f"into gear {int(r.gear)} ({r.clutch}): no power-on upshift from gear "
+                f"{int(r.gear) - 1} into this gear in the run {runs} ({why}) -- NaN in the table",
                 highlight=False,
             )
             continue
