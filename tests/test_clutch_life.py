@@ -190,3 +190,17 @@ def test_cli_clutch_life_out_under_a_file_fails_before_any_result(tmp_path, caps
     with pytest.raises(SystemExit):
         main(["clutch-life", "--out", str(f / "sub")])
     assert "lifetime" not in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(("energy_kj", "warned"), [("1000", True), ("3000000", False)])
+def test_cli_rul_warns_when_the_implied_lifetime_is_far_from_nominal(capsys, energy_kj, warned):
+    """A slope near the zero crossing (~80 % health) with 1 MJ (an energy given in J read
+    as kJ, or a test-rig clutch) implied a 1.25 MJ lifetime, 0.03 % of the nominal
+    3.84 GJ, and printed 'remaining 0.2 MJ ≈ 16 km' without comment."""
+    from driveoff_sim.cli import main
+
+    main(["clutch-life", "--slope", "0", "--energy-kj", energy_kj])
+    out = " ".join(capsys.readouterr().out.split())
+    assert ("imply a lifetime energy" in out) == warned
+    h = cl.remaining_useful_life(0.0, float(energy_kj) * 1e3)
+    assert h.lifetime_energy_J == pytest.approx(float(energy_kj) * 1e3 / h.health)

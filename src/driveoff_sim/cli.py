@@ -468,8 +468,17 @@ def clutch_life_cmd(
         r = result["remaining_useful_life"]
         console.print(
             f"health {100 * r['health']:.1f} % of lifetime ({r['phase']}); remaining "
-            f"{r['remaining_energy_J'] / 1e6:.1f} MJ ≈ {r['remaining_km']:.0f} km"
+            f"{r['remaining_energy_J'] / 1e6:.4g} MJ ≈ {r['remaining_km']:.0f} km"
         )
+        ratio = r["lifetime_energy_J"] / share.lifetime_energy_J
+        if r["phase"].startswith("degrading") and not (1 / 3 <= ratio <= 3):
+            console.print(
+                f"[yellow]warning:[/] the slope and energy imply a lifetime energy of "
+                f"{r['lifetime_energy_J'] / 1e9:.4g} GJ, {ratio:.3g} x the nominal "
+                f"{share.lifetime_energy_J / 1e9:.4g} GJ (--lifetime-km x --heat-per-km-kj): "
+                "check that --energy-kj is in kJ and --slope in 1/(rad/s)",
+                highlight=False,
+            )
     if out is not None:
         from pathlib import Path
 
