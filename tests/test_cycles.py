@@ -177,3 +177,54 @@ def test_blank_lines_above_the_header_are_skipped_and_counted(tmp_path):
     p = _write(tmp_path, "\n \ntime_s,speed_kmh\n0,0\n1,-2\n")
     with pytest.raises(InputError, match="row 5, column speed_kmh"):
         cycles.load_cycle_csv(p)
+
+
+@pytest.mark.parametrize(
+    ("text", "pattern"),
+    [
+        # a grade column under another name was ignored: the road was flat, 4x less fuel
+        (
+            "time_s,speed_kmh,grade\n0,0,25\n1,5,25\n",
+            r"column 'grade': expected the name grade_pct",
+        ),
+        (
+            "time_s,speed_kmh,Grade_pct\n0,0,25\n1,5,25\n",
+            r"column 'Grade_pct': expected .*grade_pct",
+        ),
+        ("time_s,speed_kmh,slope_pct\n0,0,5\n1,5,5\n", r"column 'slope_pct': expected .*grade_pct"),
+        ("Time_s,speed_kmh\n0,0\n1,5\n", r"column 'Time_s': expected the name time_s"),
+        ("time_s,Speed_kmh\n0,0\n1,5\n", r"column 'Speed_kmh': expected the name speed_kmh"),
+        # no header row: 'duplicate column(s) 0'
+        ("0,0\n1,5\n2,0\n", r"row 1 holds numbers \(0, 0\), not column names"),
+        ("0,0.5\n1,5\n", r"row 1 holds numbers"),
+        # limits named in the file's units, with the digits that break them
+        ("time_s,speed_mps\n0,0\n1,100\n", r"row 3, column speed_mps: 100 m/s exceeds 69.4 m/s"),
+        ("time_s,speed_kmh\n0,0\n1,250.00001\n", r"250.00001 km/h exceeds 250 km/h"),
+        ("time_s,speed_kmh\n0,0\n10.000001,5\n", r"gap of 10.000001 s"),
+        ("time_s,speed_kmh,grade_pct\n0,0,0\n1,5,30.00001\n", r"30.00001 % outside ±30 %"),
+        # a 150 ns cycle ran and wrote a one-row trace
+        ("time_s,speed_kmh\n0,0\n1e-7,5\n1.5e-7,0\n", r"row 3, column time_s: step of 1e-07 s"),
+        # in a ';' export, 12.000 is twelve thousand as much as twelve
+        ("time_s;speed_kmh\n0;0\n1;12.000\n2;0\n", r"row 3, column 'speed_kmh': '12.000'"),
+    ],
+)
+def test_csv_near_miss_columns_headers_and_limits(tmp_path, text, pattern):
+    p = _write(tmp_path, text)
+    with pytest.raises(InputError, match=pattern):
+        cycles.load_cycle_csv(p)
+
+
+@pytest.mark.parametrize(
+    ("text", "speeds_kmh"),
+    [
+        # another decimal in the file decides the mark; a leading 0 is no thousands group
+        ("time_s;speed_kmh\n0;0\n1;12.000\n2;12.5\n", [0.0, 12.0, 12.5]),
+        ("time_s;speed_kmh\n0;0\n1;0.125\n", [0.0, 0.125]),
+        # other columns are ignored, a grade column named grade_pct is used
+        ("time_s,speed_kmh,note,grade_pct\n0,0,a,1\n1,3.6,b,2\n", [0.0, 3.6]),
+        ("time_s,speed_kmh,upgrade_flag\n0,0,1\n1,3.6,0\n", [0.0, 3.6]),
+    ],
+)
+def test_csv_that_is_not_ambiguous_still_reads(tmp_path, text, speeds_kmh):
+    c = cycles.load_cycle_csv(_write(tmp_path, text))
+    assert np.allclose(c.speed_mps * 3.6, speeds_kmh)

@@ -39,6 +39,8 @@ __all__ = [
 URBAN_SLICE_S: tuple[int, int] = (130, 310)
 #: Largest admissible time step of a user cycle [s]; a longer step is reported as a gap.
 MAX_GAP_S: float = 10.0
+#: Smallest admissible time step of a cycle [s]: the simulator's fine step (1 ms).
+MIN_STEP_S: float = 0.001
 #: Largest admissible speed of a cycle [m/s] (250 km/h).
 MAX_SPEED_MPS: float = 250.0 / 3.6
 #: Largest admissible road grade magnitude [%].
@@ -84,6 +86,12 @@ class Cycle:
         v = self.speed_mps
         idx = np.nonzero((v[1:] > 0.0) & (v[:-1] <= 0.0))[0]
         return self.time_s[idx]
+
+
+def _num(x: float, digits: int = 12) -> str:
+    """``x`` with enough significant digits that a value just past a limit shows it
+    (``250.00001``, not ``250``), without the float noise of ``repr``."""
+    return f"{float(x):.{digits}g}"
 
 
 def cycle_from_arrays(
@@ -140,25 +148,37 @@ def cycle_from_arrays(
     if bad.size:
         i = bad[0] + 1
         raise InputError(
-            f"{where}: row {row(i)}, column time_s: gap of {dt[i - 1]:g} s after t = {t[i - 1]:g} s "
-            f"(expected steps of at most {MAX_GAP_S:g} s)"
+            f"{where}: row {row(i)}, column time_s: gap of {_num(dt[i - 1])} s after "
+            f"t = {_num(t[i - 1])} s (expected steps of at most {MAX_GAP_S:g} s)"
         )
+    bad = np.nonzero(dt < MIN_STEP_S * (1.0 - 1e-9))[0]
+    if bad.size:
+        i = bad[0] + 1
+        raise InputError(
+            f"{where}: row {row(i)}, column time_s: step of {_num(dt[i - 1])} s after "
+            f"t = {_num(t[i - 1])} s (expected steps of at least {MIN_STEP_S:g} s, the "
+            "simulator's step; are the times in seconds?)"
+        )
+    unit = "km/h" if speed_unit_factor == 3.6 else "m/s"
     bad = np.nonzero(v < 0.0)[0]
     if bad.size:
         raise InputError(
             f"{where}: row {row(bad[0])}, column {speed_column}: expected a non-negative "
-            f"speed, got {v[bad[0]] * speed_unit_factor:g}"
+            f"speed, got {_num(v[bad[0]] * speed_unit_factor)}"
         )
     bad = np.nonzero(v > MAX_SPEED_MPS)[0]
     if bad.size:
         raise InputError(
-            f"{where}: row {row(bad[0])}, column {speed_column}: {v[bad[0]] * 3.6:g} km/h exceeds "
-            f"{MAX_SPEED_MPS * 3.6:g} km/h"
+            f"{where}: row {row(bad[0])}, column {speed_column}: "
+            f"{_num(v[bad[0]] * speed_unit_factor)} {unit} exceeds "
+            f"{_num(MAX_SPEED_MPS * speed_unit_factor, 3)} {unit}"
+            + ("" if unit == "km/h" else f" ({MAX_SPEED_MPS * 3.6:g} km/h)")
         )
     bad = np.nonzero(np.abs(g) > MAX_GRADE_PCT)[0]
     if bad.size:
         raise InputError(
-            f"{where}: row {row(bad[0])}, column grade_pct: {g[bad[0]]:g} % outside ±{MAX_GRADE_PCT:g} %"
+            f"{where}: row {row(bad[0])}, column grade_pct: {_num(g[bad[0]])} % outside "
+            f"±{MAX_GRADE_PCT:g} %"
         )
     return Cycle(name=name, time_s=t - t[0], speed_mps=v.copy(), grade_pct=g.copy(), source=source)
 
@@ -231,6 +251,29 @@ def constant_acceleration(
     )
 
 
+#: The columns a cycle CSV may have; others are ignored, except near misses of these.
+CYCLE_COLUMNS: tuple[str, ...] = ("time_s", "speed_kmh", "speed_mps", "grade_pct")
+
+
+def _check_cycle_columns(path: Path, cols: list[str]) -> None:
+    """Refuse columns that nearly name a cycle column: ``Grade_pct``, ``grade`` or
+    ``slope_pct`` was ignored, so the road was flat."""
+    for c in cols:
+        name = str(c).strip()
+        if name in CYCLE_COLUMNS:
+            continue
+        low = name.lower().replace(" ", "_").replace("-", "_")
+        near = next((k for k in CYCLE_COLUMNS if low == k), None)
+        if near is None and {"grade", "slope", "gradient", "incline"} & set(low.split("_")):
+            near = "grade_pct"
+        if near is not None and near not in cols:
+            extra = " (road grade in %, rise over run x 100)" if near == "grade_pct" else ""
+            raise InputError(
+                f"{path}: column {name!r}: expected the name {near}{extra}; column names are "
+                f"exact (cycle columns: {', '.join(CYCLE_COLUMNS)}; others are ignored)"
+            )
+
+
 def load_cycle_csv(path: str | Path) -> Cycle:
     """Read a user cycle CSV: ``time_s`` and ``speed_kmh`` or ``speed_mps``, optional ``grade_pct``.
 
@@ -255,6 +298,7 @@ def load_cycle_csv(path: str | Path) -> Cycle:
     keep = ~(df.apply(lambda c: c.str.strip()).eq("").all(axis=1)).to_numpy()
     lines = lines_all[keep]
     df = df[keep].reset_index(drop=True)
+    _check_cycle_columns(path, cols)
     if "time_s" not in cols:
         raise InputError(
             f"{path}: missing column time_s (columns found: {', '.join(cols) or 'none'})"

@@ -62,6 +62,9 @@ _DEC_POINT = re.compile(r"^\s*[+-]?\d+\.\d+([eE][+-]?\d+)?\s*$")
 #: digits grouped in threes by commas (``1,270``, ``12,500,000``): a thousands separator
 #: as much as a decimal comma
 _GROUPED = re.compile(r"^\s*[+-]?\d{1,3}(,\d{3})+\s*$")
+#: digits grouped in threes by dots (``12.000``, ``1.270.500``): in a ``;``-separated
+#: export a thousands separator as much as a decimal point (never with a leading 0)
+_GROUPED_DOT = re.compile(r"^\s*[+-]?[1-9]\d{0,2}(\.\d{3})+\s*$")
 #: a field of a number column: a number with either mark, an integer, a bound
 #: (``<0,001``) or a missing value
 _NUMBERISH = re.compile(r"^\s*[<>]?\s*[+-]?(\d+([.,]\d*)?|[.,]\d+)([eE][+-]?\d+)?\s*$")
@@ -93,7 +96,8 @@ def _as_comma_csv(text: str, label: str) -> str | None:
     decimal comma in one place and a decimal point in another (``0,8`` beside ``1.393``,
     a thousands dot? ``0.1`` beside ``1,270``, a thousands comma?) is refused, and so is a
     tab-separated file whose only comma numbers are grouped in threes (``1,270``: 1.27 or
-    1270?), naming the row and the column.
+    1270?), or a ``;``-separated one whose only decimal-point numbers are grouped in
+    threes (``12.000``: 12 or 12000?), naming the row and the column.
     """
     import csv
     import io
@@ -122,14 +126,18 @@ def _as_comma_csv(text: str, label: str) -> str | None:
     # one pass over the fields: every decimal-comma number, and the first decimal-point one
     commas: list[tuple[int, int, str]] = []
     point = None
+    points_grouped = True  # every decimal-point number grouped in threes (12.000)
     for ln, r in rows[hi + 1 :]:
         for k, f in enumerate(r):
             if k not in numeric:
                 continue
             if _DEC_COMMA.match(f):
                 commas.append((ln, k, f))
-            elif point is None and _DEC_POINT.match(f):
-                point = (ln, k, f)
+            elif _DEC_POINT.match(f):
+                if point is None:
+                    point = (ln, k, f)
+                if points_grouped and not _GROUPED_DOT.match(f):
+                    points_grouped = False
     if commas and point is not None:
         raise InputError(
             f"{label}: {at(*point)} has a decimal point, but {at(*commas[0])} a decimal "
@@ -139,6 +147,12 @@ def _as_comma_csv(text: str, label: str) -> str | None:
         raise InputError(
             f"{label}: {at(*commas[0])}: a decimal comma or a thousands separator? write the "
             "number without thousands separators (1270 or 1,27)"
+        )
+    if point is not None and not commas and delim == ";" and points_grouped:
+        raise InputError(
+            f"{label}: {at(*point)}: a decimal point or a thousands separator? in a "
+            "';'-separated file every number with a point is grouped in threes; write it "
+            "without thousands separators (12000) or with another decimal digit (12.0 or 12,0)"
         )
     out = io.StringIO()
     # "\r\n" ends the records: a field holding a bare CR is then quoted, not split
@@ -217,6 +231,12 @@ def read_csv_table(
         raise InputError(
             f"{p}: one column {names[0]!r}; the file looks semicolon- or tab-separated, "
             "expected a comma-separated CSV"
+        )
+    if names and all(_NUMBERISH.match(h) for h in names):
+        # a file without a header row: its first data row was taken for the names
+        raise InputError(
+            f"{p}: row {hline} holds numbers ({', '.join(names)}), not column names: "
+            f"expected a header row naming the columns of the {what}"
         )
     dupes = sorted({h for h in names if names.count(h) > 1})
     if dupes:
