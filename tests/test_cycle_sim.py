@@ -479,8 +479,15 @@ def test_vehicle_file_road_grade_applies_to_the_cycle(tmp_path):
     assert a.summary["fuel_g"] == pytest.approx(b.summary["fuel_g"], rel=1e-9)
     f.write_text("[vehicle]\nroad_grade_pct = 25.0\n")
     steep = cycles.cycle_from_arrays("u10", u.time_s, u.speed_mps, np.full_like(u.speed_mps, 10.0))
-    with pytest.raises(PsychodriveError, match="road_grade_pct = 25 % plus the cycle's grade"):
+    with pytest.raises(
+        PsychodriveError, match=r"road_grade_pct = 25 % plus the grade of cycle arrays reaches 35 %"
+    ):
         cycle_sim.simulate(steep, load_vehicle(f), opt)
+    # downhill: the sign is kept ('reaches 60 %' for -60 %)
+    f.write_text("[vehicle]\nroad_grade_pct = -30.0\n")
+    down = cycles.cycle_from_arrays("d", u.time_s, u.speed_mps, np.full_like(u.speed_mps, -30.0))
+    with pytest.raises(PsychodriveError, match=r"reaches -60 % at t = 0 s"):
+        cycle_sim.simulate(down, load_vehicle(f), opt)
 
 
 def test_cli_cycle_out_on_another_file_system(tmp_path):
@@ -1500,3 +1507,34 @@ def test_an_engine_left_off_is_restarted_before_it_is_coupled():
         assert abs(r.energy["energy_balance_residual_pct"]) < 1e-6
     heat = [r.shifts[r.shifts.from_gear == 0].heat_J.iloc[0] for r in runs.values()]
     assert heat[1] == pytest.approx(heat[0], rel=1e-9)  # the same engagement from idle
+
+
+@pytest.mark.skipif(not __import__("os").path.isdir("/proc/self"), reason="needs Linux /proc")
+def test_cli_cycle_unwritable_out_fails_before_simulating(tmp_path, monkeypatch, capsys):
+    """--out on a folder no one can write into (/proc, a read-only mount) was found only
+    after the simulation runs (3 of them; up to 80 shooting runs with --soc-neutral)."""
+    from driveoff_sim.cli import main
+
+    def no_sim(*a, **k):
+        raise AssertionError("simulated before checking --out")
+
+    monkeypatch.setattr(cycle_sim, "simulate", no_sim)
+    with pytest.raises(SystemExit) as exc:
+        main(["cycle", "urban", "--out", "/proc/psychodrive-out"])
+    assert exc.value.code == 2
+    assert "--out /proc/psychodrive-out: cannot write into /proc" in capsys.readouterr().err
+
+
+def test_cli_cycle_standing_still_prints_no_nan(tmp_path, capsys):
+    """A cycle without distance printed 'fuel 5.1 g = nan l/100 km (nan g CO2/km)'."""
+    import json
+
+    from driveoff_sim.cli import main
+
+    f = tmp_path / "idle.csv"
+    f.write_text("time_s,speed_kmh\n" + "".join(f"{i},0\n" for i in range(31)))
+    main(["cycle", str(f), "--no-compare", "--out", str(tmp_path / "o")])
+    out = " ".join(capsys.readouterr().out.split())
+    assert "nan" not in out and "n/a per km (the car did not move)" in out
+    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert s["distance_m"] == 0.0 and s["fuel_l_per_100km"] is None and s["fuel_g"] > 0.0

@@ -639,6 +639,7 @@ def cycle_cmd(
 ) -> None:
     """Drive a cycle with the hybrid forward/backward approach: OUT/summary.json, OUT/trace.csv,
     OUT/shifts.csv, OUT/driveoffs.csv, the figures of Figs. 4.20-4.24 and the page OUT/index.html."""
+    import math
     from dataclasses import replace
     from pathlib import Path
 
@@ -761,10 +762,18 @@ def cycle_cmd(
             highlight=False,
             soft_wrap=True,
         )
+
+    def finite(x) -> bool:
+        return x is not None and math.isfinite(x)
+
+    per_km = (
+        f"{s['fuel_l_per_100km']:.2f} l/100 km ({s['co2_g_per_km']:.0f} g CO₂/km)"
+        if finite(s["fuel_l_per_100km"]) and finite(s["co2_g_per_km"])
+        else "n/a per km (the car did not move)"
+    )
     console.print(
         f"{cyc.name}: {s['distance_m'] / 1e3:.3f} km, Δv_ACA {s['dv_aca_mps']:.3f} m/s, "
-        f"fuel {s['fuel_g']:.1f} g = {s['fuel_l_per_100km']:.2f} l/100 km "
-        f"({s['co2_g_per_km']:.0f} g CO₂/km), SOC {s['soc_start_pct']:.2f} → "
+        f"fuel {s['fuel_g']:.1f} g = {per_km}, SOC {s['soc_start_pct']:.2f} → "
         f"{s['soc_end_pct']:.2f} % (max dev. {s['soc_max_deviation_pct']:.2f} pp), "
         f"{s['shifts']} shifts, clutch heat {s['clutch_heat_J'] / 1e3:.1f} kJ, "
         f"{s['shooting_iterations']} shooting runs, {s['compute_time_s'] * 1e3:.0f} ms",

@@ -2242,9 +2242,11 @@ def simulate(
     # the vehicle file's road grade (a drive-off scenario key) adds to the cycle's grade
     cg = np.ascontiguousarray(cycle.grade_pct + veh.vehicle.road_grade_pct, dtype=float)
     if veh.vehicle.road_grade_pct != 0.0 and np.abs(cg).max() > 30.0:
+        k = int(np.argmax(np.abs(cg)))
         raise PsychodriveError(
-            f"road grade: the vehicle file's road_grade_pct = {veh.vehicle.road_grade_pct:g} % plus the "
-            f"cycle's grade reaches {np.abs(cg).max():g} % (expected within ±30 %)"
+            f"road grade: the vehicle file's road_grade_pct = {veh.vehicle.road_grade_pct:g} % plus "
+            f"the grade of cycle {cycle.source} reaches {cg[k]:.12g} % at t = {ct[k]:.12g} s "
+            "(expected within ±30 %)"
         )
     t_end = float(ct[-1])
     S = np.zeros(N_S)

@@ -51,7 +51,7 @@ __all__ = [
 def check_out_folder(
     path: str | os.PathLike[str], option: str = "--out", shown: str | None = None
 ) -> None:
-    """Fail before any work if ``path`` cannot be (or become) a folder.
+    """Fail before any work if ``path`` cannot be (or become) a folder that can be written.
 
     ``shown`` is the path the message names after ``option`` (default: ``path``).
 
@@ -60,6 +60,8 @@ def check_out_folder(
     InputError
         Naming ``option`` and the path in the way (a file, or a broken symbolic link).
     """
+    import tempfile
+
     from psychodrive.errors import InputError
 
     p = Path(path)
@@ -70,6 +72,14 @@ def check_out_folder(
         if q.exists():
             if not q.is_dir():
                 raise InputError(f"{label}: {q} is a file, not a folder")
+            # a real write, not os.access: a read-only mount, /proc or /sys, or a folder of
+            # another user's was found only after the simulation (or analysis) before it
+            try:
+                os.rmdir(tempfile.mkdtemp(prefix=".probe-", dir=q))
+            except OSError as exc:
+                raise InputError(
+                    f"{label}: cannot write into {q}: {exc.strerror or exc} (nothing was changed)"
+                ) from None
             return
 
 
