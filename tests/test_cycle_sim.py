@@ -1412,8 +1412,10 @@ def test_a_cycle_ending_in_a_shift_keeps_the_shifts_lock_heat():
 
 
 def test_dv_aca_of_a_cycle_ending_in_a_shift_averages_over_the_simulated_span():
-    """The upshift under way at the cycle's end (14.5 s) is completed past it (15.02 s); its
-    speed error was integrated but divided by the cycle's 14.5 s (3.6 % too high)."""
+    """The upshift under way at the cycle's end is completed past it (found with a 14.5 s
+    cycle, completed at 15.02 s; the fixture now ends at 13.5 s, the shift 1.1 s later, since
+    the EM's current limit moved the shifts); its speed error was integrated but divided by
+    the cycle's duration (3.6 % too high)."""
     from _paths import REPO
     from driveoff_sim.backward import dv_aca
 

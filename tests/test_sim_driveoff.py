@@ -286,3 +286,41 @@ def test_slow_driveoff_without_lockup_has_nan_duration():
     r = simulate_driveoff(1.0, False, t_end=3.0)
     assert math.isnan(r.metrics["duration_s"])
     assert r.metrics["max_acceleration_mps2"] > 0
+
+
+@pytest.mark.parametrize("app", [40.0, 50.0, 60.0])
+def test_battery_current_stays_within_its_limits(runs, app):
+    """The drive-off ECMS judged the current as P/V_oc (342 A where the battery drew 425 A
+    against the 350 A limit, right after lock-up at 50 % APP), and its 20 ms decision hold
+    let a rising motor speed draw 1.3 % more: the inverter now derates on the limits."""
+    from driveoff_sim.params import load_vehicle
+
+    bat = load_vehicle().battery
+    cur = runs[1][(app, True)].trace.battery_current_A
+    # the limit holds at the step's start; the mid-step speed may add a hair
+    assert cur.max() <= bat.max_discharge_current_A * 1.001
+    assert cur.min() >= -bat.max_charge_current_A * 1.001
+
+
+def test_current_limited_torque_sits_on_the_limit():
+    """Second method: the derated torque's current, from the plant's own quadratic, is the
+    limit; a torque within the limits is left alone."""
+    from driveoff_sim import aecms, maps
+    from driveoff_sim.battery import battery_current, internal_resistance, open_circuit_voltage
+    from driveoff_sim.params import load_vehicle
+
+    ms = maps.build_maps(load_vehicle())
+    m, off = ms.maps, ms.moff
+    w = 5500.0 * math.pi / 30.0
+    ocv = open_circuit_voltage(m, off, 0.49)
+    r = internal_resistance(m, off, 0.49, 300.0)
+
+    def current(t):
+        return battery_current(aecms.em_dc_power(t, w, m, off[maps.M_EM_LOSS]), ocv, r, 0.98)
+
+    for t_in, lim in ((25.3, 300.0), (-25.3, 100.0), (10.0, 350.0)):
+        t = aecms.current_limited_em_torque(t_in, w, m, off[maps.M_EM_LOSS], ocv, r, 0.98, lim, lim)
+        if abs(current(t_in)) <= lim:
+            assert t == t_in
+        else:
+            assert abs(t) < abs(t_in) and abs(current(t)) == pytest.approx(lim, rel=1e-6)

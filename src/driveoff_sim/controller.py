@@ -33,7 +33,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from driveoff_sim.battery import open_circuit_voltage
+from driveoff_sim.battery import battery_current, internal_resistance, open_circuit_voltage
 from driveoff_sim.blocks import clip
 from driveoff_sim.engine import drag_torque, fuel_flow, full_load_torque
 from driveoff_sim.maps import (
@@ -49,6 +49,7 @@ from driveoff_sim.maps import (
 )
 from driveoff_sim.motor import em_dc_power, em_torque_limit
 from driveoff_sim.params import (
+    P_BATT_TEMP_K,
     P_ECMS_AP,
     P_ETA_BATT,
     P_I_CHG_MAX,
@@ -174,7 +175,9 @@ def ecms_cost(
     c2 = dp * dp / C2_POWER_SCALE_W
     c3 = 0.0
     v_oc = open_circuit_voltage(maps, moff, soc)
-    cur = p_chem / v_oc
+    # the plant's current (Eqs. 4.4-4.5 with the internal resistance): P/V_oc passed 342 A
+    # where the battery gave 425 A against the 350 A limit (physics review)
+    cur = battery_current(p_dc, v_oc, internal_resistance(maps, moff, soc, p[P_BATT_TEMP_K]), eta_b)
     if cur > p[P_I_DIS_MAX] or cur < -p[P_I_CHG_MAX]:
         c3 = 1.0
     if abs(t_em) > t_em_max + 1e-9 or t_ice > t_ice_max + 1e-9:
@@ -260,6 +263,7 @@ def ecms_split(
     # candidate-independent parts of the cost (hoisted out of the loops)
     pen = soc_penalty(soc, p[P_SOC_TARGET], p[P_SOC_MIN], p[P_SOC_MAX], p[P_ECMS_AP])
     v_oc = open_circuit_voltage(maps, moff, soc)
+    r_b = internal_resistance(maps, moff, soc, p[P_BATT_TEMP_K])
     # the engine and motor speeds are fixed within one decision: locate them once
     t_drag = drag_torque(maps, moff, w_ice)
     fi, fw = locate_x(maps, moff[M_FUEL], w_ice)
@@ -283,7 +287,7 @@ def ecms_split(
         p_dc = t_em * w_em + interp2_at(maps, moff[M_EM_LOSS], ei, ew, abs(t_em))  # em_dc_power
         p_chem = p_dc / eta_b if p_dc >= 0.0 else p_dc * eta_b
         c_em = pen * lam * p_chem
-        cur = p_chem / v_oc
+        cur = battery_current(p_dc, v_oc, r_b, eta_b)
         if (
             cur > p[P_I_DIS_MAX]
             or cur < -p[P_I_CHG_MAX]

@@ -85,6 +85,7 @@ import pandas as pd
 from driveoff_sim import clutch_life
 from driveoff_sim.aecms import (
     battery_current,
+    current_limited_em_torque,
     em_dc_power,
     equivalence_factor,
     penalty,
@@ -1735,13 +1736,25 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
                 i_em = i_em_to
                 t_em_max = interp1(maps, moff[M_EM_TMAX], abs(v * i_em / r))
                 t_em = min(max(t_em_hold, -t_em_max), t_em_max)
+            w_em_blk = v * i_em / r
+            ocv = interp1(maps, moff[M_OCV], S[S_SOC])
+            r_b = interp2(maps, moff[M_RBATT], S[S_SOC], p[P_BATT_TEMP_K])
+            if em_on:
+                t_em = current_limited_em_torque(
+                    t_em,
+                    w_em_blk,
+                    maps,
+                    moff[M_EM_LOSS],
+                    ocv,
+                    r_b,
+                    p[P_ETA_BATT],
+                    p[P_I_DIS_MAX],
+                    p[P_I_CHG_MAX],
+                )
             t_wh_em = wheel_from_shaft(t_em, i_em, eta)
             t_full = interp1(maps, moff[M_FULL_LOAD], max(w_e, p[P_W_IDLE]))
             t_drag = interp1(maps, moff[M_DRAG], w_e)
-            w_em_blk = v * i_em / r
             p_dc = em_dc_power(t_em, w_em_blk, maps, moff[M_EM_LOSS]) if em_on else 0.0
-            ocv = interp1(maps, moff[M_OCV], S[S_SOC])
-            r_b = interp2(maps, moff[M_RBATT], S[S_SOC], p[P_BATT_TEMP_K])
             i_b = battery_current(p_dc, ocv, r_b, p[P_ETA_BATT])
             soc_ref = _soc_ref(S, cp, p)
         v_des_now = v_des + a_des_blk * (S[S_T] - (t_next_slow - max(h, dt_slow)))
