@@ -278,3 +278,31 @@ def test_terminal_tables_fit_80_columns(tmp_path, capsys, monkeypatch, argv, hea
     lines = out.splitlines()
     assert max(len(ln) for ln in lines) <= 80
     assert all(h in out for h in heads) and "…" not in out
+
+
+def test_driveoff_that_never_locks_up_is_warned(tmp_path, capsys):
+    """On a 12 % grade at 20 % APP the pedal's torque does not climb the hill: the car
+    rolls back ~1 m/s and never locks up; the table showed '–' and 51 kJ without comment.
+    A drive-off that locks up is not warned."""
+    from driveoff_sim.cli import main
+
+    f = tmp_path / "hill.toml"
+    f.write_text("[vehicle]\nroad_grade_pct = 12.0\n")
+    main(
+        [
+            "driveoff",
+            "--app",
+            "20",
+            "30",
+            "--em",
+            "off",
+            "--vehicle",
+            str(f),
+            "--out",
+            str(tmp_path / "o"),
+        ]
+    )
+    err = " ".join(capsys.readouterr().err.split())
+    assert "APP 20 % without EM: no lock-up within the 10.0 s simulated" in err
+    assert "rolled back up to" in err and "12 % grade" in err
+    assert "APP 30 %" not in err

@@ -246,7 +246,36 @@ def driveoff_cmd(
     ]
     cols = [c for c in cols if c[0] in table.columns]
     console.print(_terminal_table(table, cols, "Drive-offs (driveoffs.csv)", group="app_pct"))
+    for note in _unfinished_driveoffs(results, veh):
+        err_console.print(f"warning: {note}", highlight=False, soft_wrap=True)
     console.print(written_summary(root, staged.written), highlight=False)
+
+
+def _unfinished_driveoffs(results, veh) -> list[str]:
+    """Why a drive-off has no duration: it did not lock up within the simulated time (a
+    12 % grade at 20 % APP: the table showed '–' and 51 kJ of heat without comment)."""
+    import math
+
+    notes = []
+    for r in results:
+        if not math.isnan(r.metrics.get("duration_s", math.nan)):
+            continue
+        v = r.trace.speed_mps.to_numpy()
+        back = max(-float(v.min()), 0.0)
+        grade = veh.vehicle.road_grade_pct
+        why = (
+            f"; the pedal's drive torque may not climb the vehicle file's {grade:g} % grade"
+            if grade > 0.0
+            else ""
+        )
+        notes.append(
+            f"APP {r.app_pct:g} % {'with' if r.em else 'without'} EM: no lock-up within the "
+            f"{float(r.trace.time_s.iloc[-1]):.1f} s simulated (speed at the end "
+            f"{float(v[-1]):.2f} m/s"
+            + (f", rolled back up to {back:.2f} m/s" if back > 0.01 else "")
+            + f"){why}; its metrics cover the whole run"
+        )
+    return notes
 
 
 @app.command("metrics", short_help="Drive-off metrics of a measured or simulated trace.")
