@@ -401,14 +401,25 @@ def test_trace_dt_adds_up_to_the_cycle_and_integrates_the_fuel(mode):
     assert (tr.fuel_rate_gps * tr.dt_s).sum() == pytest.approx(r.summary["fuel_g"], rel=1e-9)
 
 
-def test_cli_cycle_soc_neutral_survives_a_failing_comparison(tmp_path, capsys):
-    """On the urban slice the plain ECMS comparison cannot be made SOC-neutral; that used to
-    fail the whole command (exit 2, nothing written) though the requested A-ECMS run
-    converges. Now the requested run is written and the comparison is flagged."""
+def test_cli_cycle_soc_neutral_survives_a_failing_comparison(tmp_path, capsys, monkeypatch):
+    """On the urban slice the plain ECMS comparison could not be made SOC-neutral; that used
+    to fail the whole command (exit 2, nothing written) though the requested A-ECMS run
+    converges. Now the requested run is written and the comparison is flagged. (Since the
+    friction brake acts within upshifts the ECMS converges there, so its failure is forced.)"""
     import json
 
+    from driveoff_sim import fuel
     from driveoff_sim.cli import main
+    from psychodrive.errors import PsychodriveError
 
+    real = fuel.soc_neutral
+
+    def shoot(cycle, vehicle=None, options=None, **kw):
+        if options is not None and options.strategy == "ecms":
+            raise PsychodriveError("plain ECMS: the shooting method did not converge (forced)")
+        return real(cycle, vehicle, options, **kw)
+
+    monkeypatch.setattr(fuel, "soc_neutral", shoot)
     main(["cycle", "urban", "--soc-neutral", "--out", str(tmp_path)])
     s = json.loads((tmp_path / "summary.json").read_text())
     assert abs(s["soc_end_pct"] - s["soc_start_pct"]) <= 0.05
@@ -1540,3 +1551,22 @@ def test_cli_cycle_standing_still_prints_no_nan(tmp_path, capsys):
     assert "nan" not in out and "n/a per km (the car did not move)" in out
     s = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert s["distance_m"] == 0.0 and s["fuel_l_per_100km"] is None and s["fuel_g"] > 0.0
+
+
+@pytest.mark.parametrize("mode", ["conventional", "hybrid"])
+def test_the_friction_brake_acts_within_an_upshift(mode):
+    """An upshift under way when the cycle turns to braking coasted: at 1146-1147 s of WLTC
+    3b (conventional) -245 to -1050 N m were asked and none given, the speed error grew to
+    0.63 m/s and the next step braked at -2.6 m/s2 (the cycle's strongest deceleration is
+    -1.5 m/s2). The brake now takes the braking request in the shift's rows."""
+    r = cycle_sim.simulate(cycles.wltc3b(), options=cycle_sim.CycleOptions(mode=mode))
+    tr = r.trace
+    sh = tr[tr.phase == cycle_sim.PH_SHIFT]
+    braking = sh[sh.wheel_torque_request_Nm < 0.0]
+    assert len(braking) > 100
+    # the brake gives what the request asks beyond the drive torque (no drive torque then)
+    assert (braking.brake_torque_Nm <= 1e-9).all() and braking.brake_torque_Nm.min() < -500.0
+    assert (sh.v_des_mps - sh.v_mps).abs().max() < 0.3
+    a = np.diff(tr.v_mps.to_numpy()) / np.diff(tr.time_s.to_numpy())
+    assert a.min() > -2.0
+    assert abs(r.summary["energy_balance_residual_pct"]) < 1e-9

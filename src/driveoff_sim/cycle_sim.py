@@ -1708,6 +1708,7 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
     t_on = 0.0
     fuel = 0.0
     w_em_mid = 0.0
+    brake_used = 0.0
     # phase clock of its own: S[S_T] - t0 loses the 1e-12 s resolution the phase
     # boundaries need once t > 2^15 s (the preparation step then stopped advancing)
     tau = 0.0
@@ -1773,8 +1774,11 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
                 t_on = t_e
             t_off = t_e - t_on
             t_wh = wheel_from_shaft(t_off, i_f, eta) + wheel_from_shaft(t_on, i_t, eta) + t_wh_em
-            v_mid, v_new, _b = _integrate_vehicle(
-                S, A, p, h, m_v + j_e * i_f * i_f / (r * r), t_wh, 0.0, grade
+            # the driver brakes while the gearbox shifts: a braking request is the friction
+            # brake's (it coasted: -1050 N m asked, none given, then -2.6 m/s2 to catch up)
+            brake = min(t_req - t_wh, 0.0) if t_req < 0.0 else 0.0
+            v_mid, v_new, brake_used = _integrate_vehicle(
+                S, A, p, h, m_v + j_e * i_f * i_f / (r * r), t_wh, brake, grade
             )
             w_e_mid = v_mid * i_f / r
             w_on_mid = v_mid * i_t / r
@@ -1793,7 +1797,8 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
             t_e = t_on - j_e * slip / t_left + p[P_D_CS] * w_e
             t_e = min(max(t_e, t_drag), t_full)
             t_wh = wheel_from_shaft(t_on, i_t, eta) + t_wh_em
-            v_mid, v_new, _b = _integrate_vehicle(S, A, p, h, m_v, t_wh, 0.0, grade)
+            brake = min(t_req - t_wh, 0.0) if t_req < 0.0 else 0.0
+            v_mid, v_new, brake_used = _integrate_vehicle(S, A, p, h, m_v, t_wh, brake, grade)
             w_e_new = w_e + h * (t_e - t_on - p[P_D_CS] * w_e) / j_e
             w_e_mid = 0.5 * (w_e + w_e_new)
             w_on_mid = v_mid * i_t / r
@@ -1838,7 +1843,7 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
             c_on = 1.0 if phase >= 1 else 0.0
             _fill_row(
                 row, S[S_T], S[S_T] - t_last_log, v_des_end, v_new,
-                g_from if phase < 2 else g_to, PH_SHIFT, w_e, t_e, w_em_mid, t_em, 0.0,
+                g_from if phase < 2 else g_to, PH_SHIFT, w_e, t_e, w_em_mid, t_em, brake_used,
                 S[S_SOC], fuel, lam, t_req, t_on, c_off if off_odd else c_on,
                 c_on if off_odd else c_off,
             )  # fmt: skip
