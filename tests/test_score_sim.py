@@ -715,3 +715,17 @@ def test_apps_labels_neither_overlap_nor_leave_the_axes(tmp_path):
                         texts[k].get_text(),
                     )
         plt.close(fig)
+
+
+def test_cli_score_warns_about_a_drive_off_that_never_locks_up(tmp_path, capsys):
+    """On a 12 % grade at 20 % APP without EM the car rolls back and never locks up; the
+    score rated the run 99.9 % comfortable without comment."""
+    from driveoff_sim.cli import main
+
+    f = tmp_path / "hill.toml"
+    f.write_text("[vehicle]\nroad_grade_pct = 12.0\n")
+    main(["score", "--app", "20", "30", "--em", "off", "--vehicle", str(f), "--quiet",
+          "--out", str(tmp_path / "o")])  # fmt: skip
+    err = " ".join(capsys.readouterr().err.split())
+    assert "warning: APP 20 % without EM: no lock-up within the simulated time" in err
+    assert "APP 30 %" not in err

@@ -1044,6 +1044,21 @@ def score_cmd(
     if not quiet:
         for table in rich_scores_tables(scores, f"Scored drive-offs ({m.name} model)"):
             console.print(table)
+    from driveoff_sim.score import simulate_driveoffs
+
+    # the drive-offs just scored (cached: no second simulation)
+    sim = simulate_driveoffs(apps, em, vehicle, dt=dt)
+    if "duration_s" in sim.columns:
+        # a drive-off that never locked up (a hill the pedal's torque does not climb) was
+        # scored 99.9 % comfortable without comment
+        for _, row in sim[sim.duration_s.isna()].iterrows():
+            err_console.print(
+                f"warning: APP {row.app_pct:g} % {str(row.em).replace('_em', ' EM')}: no lock-up "
+                "within the simulated time; its metrics and scores cover the whole run, not a "
+                "drive-off (see driveoff-sim driveoff for its trace)",
+                highlight=False,
+                soft_wrap=True,
+            )
     console.print(
         f"wrote {out_dir / 'scores.csv'}, {out_dir / 'index.html'} and its figures/",
         highlight=False,
