@@ -1564,9 +1564,31 @@ def test_the_friction_brake_acts_within_an_upshift(mode):
     sh = tr[tr.phase == cycle_sim.PH_SHIFT]
     braking = sh[sh.wheel_torque_request_Nm < 0.0]
     assert len(braking) > 100
-    # the brake gives what the request asks beyond the drive torque (no drive torque then)
-    assert (braking.brake_torque_Nm <= 1e-9).all() and braking.brake_torque_Nm.min() < -500.0
+    # the brake gives what the request asks beyond the drive torque (and engine drag)
+    assert (braking.brake_torque_Nm <= 1e-9).all() and braking.brake_torque_Nm.min() < -150.0
+    assert (braking.brake_torque_Nm >= braking.wheel_torque_request_Nm - 1e-6).all()
     assert (sh.v_des_mps - sh.v_mps).abs().max() < 0.3
+    # the motor does not drive into the brake (its held +16 N m met -533 N m of brake)
+    assert (braking.em_torque_Nm <= 1e-9).all()
     a = np.diff(tr.v_mps.to_numpy()) / np.diff(tr.time_s.to_numpy())
     assert a.min() > -2.0
+    assert abs(r.summary["energy_balance_residual_pct"]) < 1e-9
+
+
+@pytest.mark.parametrize("dec", [4.0, 5.0])
+def test_a_stop_within_an_upshift_abandons_it(dec):
+    """Braked to a stop while shifting 1-2 (a ramp at 1.5 m/s2, then -4 or -5 m/s2): the
+    shift ran to its timeout and locked 2nd onto the stopped wheels, pulling the engine to
+    83 (36) rpm and pushing the car to 0.27 m/s while the cycle stood. Now the shift is
+    abandoned below idle: the clutches open and the engine idles."""
+    t = np.arange(0.0, 12.0001, 0.05)
+    v = np.where(t < 2.0, 0.0, np.where(t <= 5.5, 1.5 * (t - 2.0), 5.25 - dec * (t - 5.5)))
+    c = cycles.cycle_from_arrays("stop", t, np.maximum(v, 0.0))
+    r = cycle_sim.simulate(c, options=cycle_sim.CycleOptions(mode="conventional"))
+    tr = r.trace
+    assert len(r.shifts) >= 1 and r.shifts.from_gear.iloc[0] == 1
+    running = tr.engine_speed_rpm[tr.engine_speed_rpm > 1.0]
+    assert running.min() >= 0.95 * 800.0 - 1e-6
+    stood = tr[(tr.time_s > 8.0)]
+    assert stood.v_mps.abs().max() < 1e-9
     assert abs(r.summary["energy_balance_residual_pct"]) < 1e-9

@@ -1709,6 +1709,7 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
     fuel = 0.0
     w_em_mid = 0.0
     brake_used = 0.0
+    aborted = False
     # phase clock of its own: S[S_T] - t0 loses the 1e-12 s resolution the phase
     # boundaries need once t > 2^15 s (the preparation step then stopped advancing)
     tau = 0.0
@@ -1740,6 +1741,10 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
             w_em_blk = v * i_em / r
             ocv = interp1(maps, moff[M_OCV], S[S_SOC])
             r_b = interp2(maps, moff[M_RBATT], S[S_SOC], p[P_BATT_TEMP_K])
+            if t_req < 0.0 and t_em > 0.0:
+                # the driver brakes: the held motoring torque is cut (it drove into the brake,
+                # 7 kJ of motor work over 1.5 s of WLTC 3b)
+                t_em = 0.0
             if em_on:
                 t_em = current_limited_em_torque(
                     t_em,
@@ -1834,6 +1839,12 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
             done = True
         if tau > t_prep + t_tt + 3.0 * t_sa:
             done = True
+        if t_req <= 0.0 and v_new * i_f / r < OPEN_FRACTION * p[P_W_IDLE]:
+            # braked below idle even in the gear shifted from (a stop within the shift): the
+            # shift is abandoned and the clutches open; locking the target gear onto the
+            # stopped wheels pulled the engine to 36-83 rpm and pushed the car off
+            done = True
+            aborted = True
         # every n-th step and the last one is logged (the shift's rows hold all its fuel)
         if k % n_log == 0 or done:
             # the off-going clutch is pressed until the torque has passed (preparation and
@@ -1849,16 +1860,23 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
             )  # fmt: skip
             t_last_log = S[S_T]
             ntr = _log(TR, ntr, row, A)
-    # lock the on-coming clutch (any residual slip: momentum exchange, heat to the same shift)
-    before = A[A_L_CL1] + A[A_L_CL2]
-    S[S_GEAR] = g_from
-    dummy = np.zeros((1, N_SH))
-    _impulsive_sync(S, A, p, g_to, dummy, 1)
-    _amend_last_row(TR, ntr, S, A)
-    A[A_N_SHIFT] -= 1.0
-    extra = A[A_L_CL1] + A[A_L_CL2] - before
-    A[A_HEAT_SHIFT] -= extra
-    heat += extra
+    if aborted:
+        # both clutches open, the engine returns to idle (its kinetic energy difference is an
+        # engine loss), the gearbox stays in the gear shifted from
+        S[S_GEAR] = g_from
+        _engine_to_idle(S, A, p)
+        _amend_last_row(TR, ntr, S, A)
+    else:
+        # lock the on-coming clutch (any residual slip: momentum exchange, heat to the shift)
+        before = A[A_L_CL1] + A[A_L_CL2]
+        S[S_GEAR] = g_from
+        dummy = np.zeros((1, N_SH))
+        _impulsive_sync(S, A, p, g_to, dummy, 1)
+        _amend_last_row(TR, ntr, S, A)
+        A[A_N_SHIFT] -= 1.0
+        extra = A[A_L_CL1] + A[A_L_CL2] - before
+        A[A_HEAT_SHIFT] -= extra
+        heat += extra
     A[A_HEAT_SHIFT] += heat
     A[A_N_SHIFT] += 1.0
     A[A_T_FINE] += S[S_T] - t0
@@ -1870,9 +1888,9 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
         SH[nsh, 4] = heat
         SH[nsh, 5] = 1.0
         nsh += 1
-    S[S_TICE] = t_e
+    S[S_TICE] = 0.0 if aborted else t_e
     S[S_TGEAR] = 0.0
-    S[S_MODE] = MODE_LOCKED
+    S[S_MODE] = MODE_OPEN if aborted else MODE_LOCKED
     return ntr, nsh
 
 
