@@ -232,3 +232,33 @@ def test_a_ragged_row_under_a_semicolon_header_with_a_comma_hints_at_quoting(tmp
     f.write_text("time_s;speed, km/h\n0;0\n1;2,5\n")
     with pytest.raises(InputError, match=r"row 2: 1 fields.*splits at semicolons.*quotes"):
         read_csv_table(f)
+
+
+@pytest.mark.parametrize(
+    "body",
+    [
+        "comfort;APP;20;30;1.000\ncomfort;APP;20;40;.012\ncomfort;APP;30;40;.000\n",
+        "comfort;APP;20;30;1.000\ncomfort;APP;20;40;<0.001\n",
+    ],
+)
+def test_semicolon_file_with_p_of_1_000_beside_other_decimals_reads(tmp_path, body):
+    """SPSS writes p = 1.000 beside .012 or <0.001: those are decimals, so 1.000 is one too
+    (review finding: the file was refused as '1.000: a thousands separator?')."""
+    from psychodrive._read import read_csv_table
+
+    f = tmp_path / "pairwise.csv"
+    f.write_text("criterion;factor;level_a;level_b;p_bonf\n" + body)
+    df = read_csv_table(f, dtype=str)
+    assert df.p_bonf.iloc[0] == "1.000"
+
+
+def test_semicolon_file_of_only_thousands_grouped_points_is_refused(tmp_path):
+    from psychodrive._read import read_csv_table
+    from psychodrive.errors import InputError
+
+    f = tmp_path / "m.csv"
+    f.write_text("a;b\n1.250;12.000\n2.500;3\n")
+    with pytest.raises(
+        InputError, match=r"row 2, column 'a': '1.250': a decimal point or a thousands"
+    ):
+        read_csv_table(f)

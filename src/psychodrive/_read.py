@@ -133,8 +133,10 @@ def _as_comma_csv(text: str, label: str) -> str | None:
                 continue
             if _DEC_COMMA.match(f):
                 commas.append((ln, k, f))
-            elif _DEC_POINT.match(f):
-                if point is None:
+            elif "." in f:
+                # a number with a point: .012, 0.25, <0.001 and 1.5 are decimals whatever the
+                # rest; only a file whose every point number is grouped in threes is in doubt
+                if point is None and _DEC_POINT.match(f):
                     point = (ln, k, f)
                 if points_grouped and not _GROUPED_DOT.match(f):
                     points_grouped = False
