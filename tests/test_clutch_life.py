@@ -202,5 +202,7 @@ def test_cli_rul_warns_when_the_implied_lifetime_is_far_from_nominal(capsys, ene
     main(["clutch-life", "--slope", "0", "--energy-kj", energy_kj])
     out = " ".join(capsys.readouterr().out.split())
     assert ("imply a lifetime energy" in out) == warned
+    # second method: the health found reproduces the measured slope on the model's curve
     h = cl.remaining_useful_life(0.0, float(energy_kj) * 1e3)
-    assert h.lifetime_energy_J == pytest.approx(float(energy_kj) * 1e3 / h.health)
+    assert float(cl.cof_slope(h.health)) == pytest.approx(0.0, abs=1e-9)
+    assert 0.75 < h.health < 0.85

@@ -192,6 +192,10 @@ def test_blank_lines_above_the_header_are_skipped_and_counted(tmp_path):
             r"column 'Grade_pct': expected .*grade_pct",
         ),
         ("time_s,speed_kmh,slope_pct\n0,0,5\n1,5,5\n", r"column 'slope_pct': expected .*grade_pct"),
+        (
+            "time_s,speed_kmh,road_grade_deg\n0,0,5\n1,5,5\n",
+            r"'road_grade_deg': expected .*grade_pct",
+        ),
         ("Time_s,speed_kmh\n0,0\n1,5\n", r"column 'Time_s': expected the name time_s"),
         ("time_s,Speed_kmh\n0,0\n1,5\n", r"column 'Speed_kmh': expected the name speed_kmh"),
         # no header row: 'duplicate column(s) 0'
@@ -223,6 +227,9 @@ def test_csv_near_miss_columns_headers_and_limits(tmp_path, text, pattern):
         # other columns are ignored, a grade column named grade_pct is used
         ("time_s,speed_kmh,note,grade_pct\n0,0,a,1\n1,3.6,b,2\n", [0.0, 3.6]),
         ("time_s,speed_kmh,upgrade_flag\n0,0,1\n1,3.6,0\n", [0.0, 3.6]),
+        # columns that mention a grade but are not one (review finding: they were refused)
+        ("time_s,speed_kmh,grade_source\n0,0,x\n1,3.6,y\n", [0.0, 3.6]),
+        ("time_s,speed_kmh,downhill_grade_pct\n0,0,1\n1,3.6,2\n", [0.0, 3.6]),
     ],
 )
 def test_csv_that_is_not_ambiguous_still_reads(tmp_path, text, speeds_kmh):

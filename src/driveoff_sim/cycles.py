@@ -255,6 +255,21 @@ def constant_acceleration(
 CYCLE_COLUMNS: tuple[str, ...] = ("time_s", "speed_kmh", "speed_mps", "grade_pct")
 
 
+def _names_a_grade(low: str) -> bool:
+    """``grade``, ``slope_pct``, ``road_grade_deg``: a road grade under another name or unit
+    (a word for grade, optionally after ``road`` and before a unit); ``grade_source`` or
+    ``downhill_grade_pct`` are other columns."""
+    words = [w for w in low.split("_") if w]
+    if words[:1] == ["road"]:
+        words = words[1:]
+    units = {"pct", "percent", "%", "deg", "degree", "degrees", "rad"}
+    return (
+        bool(words)
+        and words[0] in {"grade", "slope", "gradient", "incline", "steigung"}
+        and set(words[1:]) <= units
+    )
+
+
 def _check_cycle_columns(path: Path, cols: list[str]) -> None:
     """Refuse columns that nearly name a cycle column: ``Grade_pct``, ``grade`` or
     ``slope_pct`` was ignored, so the road was flat."""
@@ -264,7 +279,7 @@ def _check_cycle_columns(path: Path, cols: list[str]) -> None:
             continue
         low = name.lower().replace(" ", "_").replace("-", "_")
         near = next((k for k in CYCLE_COLUMNS if low == k), None)
-        if near is None and {"grade", "slope", "gradient", "incline"} & set(low.split("_")):
+        if near is None and _names_a_grade(low):
             near = "grade_pct"
         if near is not None and near not in cols:
             extra = " (road grade in %, rise over run x 100)" if near == "grade_pct" else ""
