@@ -244,8 +244,6 @@ def test_a_ragged_row_under_a_semicolon_header_with_a_comma_hints_at_quoting(tmp
 def test_semicolon_file_with_p_of_1_000_beside_other_decimals_reads(tmp_path, body):
     """SPSS writes p = 1.000 beside .012 or <0.001: those are decimals, so 1.000 is one too
     (review finding: the file was refused as '1.000: a thousands separator?')."""
-    from psychodrive._read import read_csv_table
-
     f = tmp_path / "pairwise.csv"
     f.write_text("criterion;factor;level_a;level_b;p_bonf\n" + body)
     df = read_csv_table(f, dtype=str)
@@ -253,9 +251,6 @@ def test_semicolon_file_with_p_of_1_000_beside_other_decimals_reads(tmp_path, bo
 
 
 def test_semicolon_file_of_only_thousands_grouped_points_is_refused(tmp_path):
-    from psychodrive._read import read_csv_table
-    from psychodrive.errors import InputError
-
     f = tmp_path / "m.csv"
     f.write_text("a;b\n1.250;12.000\n2.500;3\n")
     with pytest.raises(

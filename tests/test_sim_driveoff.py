@@ -307,6 +307,7 @@ def test_current_limited_torque_sits_on_the_limit():
     limit; a torque within the limits is left alone."""
     from driveoff_sim import aecms, maps
     from driveoff_sim.battery import battery_current, internal_resistance, open_circuit_voltage
+    from driveoff_sim.motor import current_limited_em_torque
     from driveoff_sim.params import load_vehicle
 
     ms = maps.build_maps(load_vehicle())
@@ -319,7 +320,7 @@ def test_current_limited_torque_sits_on_the_limit():
         return battery_current(aecms.em_dc_power(t, w, m, off[maps.M_EM_LOSS]), ocv, r, 0.98)
 
     for t_in, lim in ((25.3, 300.0), (-25.3, 100.0), (10.0, 350.0)):
-        t = aecms.current_limited_em_torque(t_in, w, m, off[maps.M_EM_LOSS], ocv, r, 0.98, lim, lim)
+        t = current_limited_em_torque(m, off, t_in, w, ocv, r, 0.98, lim, lim)
         if abs(current(t_in)) <= lim:
             assert t == t_in
         else:

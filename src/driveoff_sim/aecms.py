@@ -59,7 +59,6 @@ __all__ = [
     "c1_cost",
     "equivalence_factor",
     "battery_current",
-    "current_limited_em_torque",
     "em_electric_power",
     "em_dc_power",
     "wheel_from_shaft",
@@ -166,40 +165,6 @@ def em_dc_power(t_em: float, w_em: float, maps: np.ndarray, off_loss: int) -> fl
     ``η = P_mech / (P_mech + P_loss)`` resp. ``(|P_mech| − P_loss) / |P_mech|``.
     """
     return t_em * w_em + map_interp2(maps, off_loss, abs(w_em), abs(t_em))
-
-
-@nb.njit(cache=True)
-def current_limited_em_torque(
-    t_em: float,
-    w_em: float,
-    maps: np.ndarray,
-    off_loss: int,
-    ocv_V: float,
-    r_ohm: float,
-    eta_batt: float,
-    i_dis_max: float,
-    i_chg_max: float,
-) -> float:
-    """EM torque [N m] reduced so that the battery current stays within ``-i_chg_max …
-    i_dis_max`` [A] (the inverter derating on the BMS limits, C3 of Eq. 4.50).
-
-    An upshift holds the last EMS torque while the motor speeds up or moves to the
-    target gear's ratio; held unchecked it drew up to 376 A against 350 A. Bisection on
-    :func:`battery_current` of :func:`em_dc_power`, monotonic in the torque."""
-    cur = battery_current(em_dc_power(t_em, w_em, maps, off_loss), ocv_V, r_ohm, eta_batt)
-    if -i_chg_max <= cur <= i_dis_max:
-        return t_em
-    lim = i_dis_max if cur > 0.0 else -i_chg_max
-    lo = 0.0
-    hi = t_em
-    for _ in range(40):
-        mid = 0.5 * (lo + hi)
-        c = battery_current(em_dc_power(mid, w_em, maps, off_loss), ocv_V, r_ohm, eta_batt)
-        if (c > lim) == (lim > 0.0):
-            hi = mid
-        else:
-            lo = mid
-    return lo
 
 
 @nb.njit(cache=True)

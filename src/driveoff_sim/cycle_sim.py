@@ -85,7 +85,6 @@ import pandas as pd
 from driveoff_sim import clutch_life
 from driveoff_sim.aecms import (
     battery_current,
-    current_limited_em_torque,
     em_dc_power,
     equivalence_factor,
     penalty,
@@ -115,6 +114,7 @@ from driveoff_sim.maps import (
     interp2_at,
     locate_x,
 )
+from driveoff_sim.motor import current_limited_em_torque
 from driveoff_sim.params import (
     P_AREA,
     P_BATT_TEMP_K,
@@ -1747,10 +1747,10 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
                 t_em = 0.0
             if em_on:
                 t_em = current_limited_em_torque(
+                    maps,
+                    moff,
                     t_em,
                     w_em_blk,
-                    maps,
-                    moff[M_EM_LOSS],
                     ocv,
                     r_b,
                     p[P_ETA_BATT],

@@ -278,7 +278,7 @@ def _check_cycle_columns(path: Path, cols: list[str]) -> None:
         if name in CYCLE_COLUMNS:
             continue
         low = name.lower().replace(" ", "_").replace("-", "_")
-        near = next((k for k in CYCLE_COLUMNS if low == k), None)
+        near = low if low in CYCLE_COLUMNS else None
         if near is None and _names_a_grade(low):
             near = "grade_pct"
         if near is not None and near not in cols:

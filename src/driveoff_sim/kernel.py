@@ -79,7 +79,7 @@ from driveoff_sim.engine import (
     turbo_torque_step,
 )
 from driveoff_sim.maps import M_EMRATE, M_RAMP, M_TRATE, interp1
-from driveoff_sim.motor import em_loss, em_torque_limit
+from driveoff_sim.motor import current_limited_em_torque, em_loss, em_torque_limit
 from driveoff_sim.params import (
     P_AREA,
     P_AREA_CONV_CLOSED,
@@ -429,36 +429,6 @@ def initial_state(
 
 
 @nb.njit(cache=True)
-def battery_limited_em_torque(
-    p: np.ndarray, maps: np.ndarray, moff: np.ndarray, t_em: float, w_em: float, soc: float
-) -> float:
-    """EM torque [N m] reduced so that the battery current stays within its discharge and
-    charge limits (the inverter derates on the BMS's current limits, C3 of Eq. 4.50).
-
-    The ECMS holds its decision for a sample period while the motor speeds up, so its
-    torque drew up to 1.3 % over the limit before the next decision; an ECMS that ignored
-    the internal resistance drew 425 A against 350 A. The torque at the limit is found by
-    bisection on ``battery_current(T w + P_loss(w, T))``, monotonic in T."""
-    v_oc = open_circuit_voltage(maps, moff, soc)
-    r_b = internal_resistance(maps, moff, soc, p[P_BATT_TEMP_K])
-    eta = p[P_ETA_BATT]
-    cur = battery_current(t_em * w_em + em_loss(maps, moff, w_em, t_em), v_oc, r_b, eta)
-    if -p[P_I_CHG_MAX] <= cur <= p[P_I_DIS_MAX]:
-        return t_em
-    lim = p[P_I_DIS_MAX] if cur > 0.0 else -p[P_I_CHG_MAX]
-    lo = 0.0
-    hi = t_em
-    for _ in range(40):
-        mid = 0.5 * (lo + hi)
-        c = battery_current(mid * w_em + em_loss(maps, moff, w_em, mid), v_oc, r_b, eta)
-        if (c > lim) == (lim > 0.0):
-            hi = mid
-        else:
-            lo = mid
-    return lo
-
-
-@nb.njit(cache=True)
 def plant_step(
     x: np.ndarray,
     p: np.ndarray,
@@ -510,7 +480,17 @@ def plant_step(
         t_em = clip(
             pt1_step(x[X_TEM], clip(x[X_TEM_CMD], -tlim, tlim), p[P_TAU_EM], dt), -tlim, tlim
         )
-        t_em = battery_limited_em_torque(p, maps, moff, t_em, w_em, x[X_SOC])
+        t_em = current_limited_em_torque(
+            maps,
+            moff,
+            t_em,
+            w_em,
+            open_circuit_voltage(maps, moff, x[X_SOC]),
+            internal_resistance(maps, moff, x[X_SOC], p[P_BATT_TEMP_K]),
+            p[P_ETA_BATT],
+            p[P_I_DIS_MAX],
+            p[P_I_CHG_MAX],
+        )
     else:
         t_em = 0.0
     f_cl = pt1_step(x[X_FCL], x[X_FCL_CMD], p[P_TAU_HYD], dt)

@@ -11,9 +11,16 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from driveoff_sim.battery import battery_current
 from driveoff_sim.maps import M_EM_LOSS, M_EM_TMAX, interp1, interp2
 
-__all__ = ["em_torque_limit", "em_loss", "em_dc_power", "em_efficiency"]
+__all__ = [
+    "em_torque_limit",
+    "em_loss",
+    "em_dc_power",
+    "em_efficiency",
+    "current_limited_em_torque",
+]
 
 
 @nb.njit(cache=True)
@@ -44,3 +51,41 @@ def em_efficiency(maps: np.ndarray, moff: np.ndarray, w_em: float, t_em: float) 
     if pm < 0.0 and pd < 0.0:
         return pd / pm
     return 0.0
+
+
+@nb.njit(cache=True)
+def current_limited_em_torque(
+    maps: np.ndarray,
+    moff: np.ndarray,
+    t_em: float,
+    w_em: float,
+    ocv_V: float,
+    r_ohm: float,
+    eta_batt: float,
+    i_dis_max: float,
+    i_chg_max: float,
+) -> float:
+    """EM torque [N m] reduced so that the battery current stays within ``-i_chg_max …
+    i_dis_max`` [A] (the inverter derating on the BMS limits, C3 of Eq. 4.50).
+
+    Used by the drive-off plant and by a cycle's upshifts. The drive-off ECMS holds its
+    decision for a sample period while the motor speeds up (its torque drew up to 1.3 % over
+    the limit before the next decision; an ECMS that ignored the internal resistance drew
+    425 A against 350 A), and an upshift holds the last EMS torque while the motor speeds
+    up or moves to the target gear's ratio (376 A). Bisection on
+    :func:`driveoff_sim.battery.battery_current` of :func:`em_dc_power`, monotonic in the
+    torque."""
+    cur = battery_current(em_dc_power(maps, moff, w_em, t_em), ocv_V, r_ohm, eta_batt)
+    if -i_chg_max <= cur <= i_dis_max:
+        return t_em
+    lim = i_dis_max if cur > 0.0 else -i_chg_max
+    lo = 0.0
+    hi = t_em
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        c = battery_current(em_dc_power(maps, moff, w_em, mid), ocv_V, r_ohm, eta_batt)
+        if (c > lim) == (lim > 0.0):
+            hi = mid
+        else:
+            lo = mid
+    return lo
