@@ -317,7 +317,7 @@ def test_current_limited_torque_sits_on_the_limit():
     r = internal_resistance(m, off, 0.49, 300.0)
 
     def current(t):
-        return battery_current(aecms.em_dc_power(t, w, m, off[maps.M_EM_LOSS]), ocv, r, 0.98)
+        return battery_current(aecms.em_dc_power(m, off, w, t), ocv, r, 0.98)
 
     for t_in, lim in ((25.3, 300.0), (-25.3, 100.0), (10.0, 350.0)):
         t = current_limited_em_torque(m, off, t_in, w, ocv, r, 0.98, lim, lim)

@@ -24,6 +24,7 @@ import math
 import numba as nb
 import numpy as np
 
+from driveoff_sim.battery import battery_current
 from driveoff_sim.maps import (
     M_DRAG,
     M_EM_LOSS,
@@ -37,6 +38,7 @@ from driveoff_sim.maps import (
 )
 from driveoff_sim.maps import interp1 as map_interp1
 from driveoff_sim.maps import interp2 as map_interp2
+from driveoff_sim.motor import em_dc_power
 from driveoff_sim.params import (
     P_BATT_TEMP_K,
     P_ECMS_AP,
@@ -123,25 +125,6 @@ def em_electric_power(t_em: float, w_em: float, eta_em: float) -> float:
 
 
 @nb.njit(cache=True)
-def battery_current(p_dc_W: float, ocv_V: float, r_ohm: float, eta_batt: float) -> float:
-    """Battery current for a DC load (Eqs. 4.4–4.5) [A], discharge positive.
-
-    The terminal power ``P_t = P_dc / η_batt^sign`` is drawn from ``OCV − R I``:
-    ``I = (OCV − sqrt(OCV² − 4 R P_t)) / (2 R) = 2 P_t / (OCV + sqrt(...))``; a load above the deliverable maximum
-    returns the current at maximum power (OCV / 2R).
-    """
-    if p_dc_W >= 0.0:
-        p_t = p_dc_W / eta_batt
-    else:
-        p_t = p_dc_W * eta_batt
-    disc = ocv_V * ocv_V - 4.0 * r_ohm * p_t
-    if disc < 0.0:
-        return ocv_V / (2.0 * r_ohm)
-    # cancellation-free form of (OCV - sqrt(disc)) / 2R
-    return 2.0 * p_t / (ocv_V + math.sqrt(disc))
-
-
-@nb.njit(cache=True)
 def wheel_from_shaft(t_shaft: float, ratio: float, eta: float) -> float:
     """Wheel torque from a shaft torque through a ratio with efficiency η (η on the power-flow side) [N·m]."""
     if t_shaft >= 0.0:
@@ -155,16 +138,6 @@ def shaft_from_wheel(t_wheel: float, ratio: float, eta: float) -> float:
     if t_wheel >= 0.0:
         return t_wheel / (eta * ratio)
     return t_wheel * eta / ratio
-
-
-@nb.njit(cache=True)
-def em_dc_power(t_em: float, w_em: float, maps: np.ndarray, off_loss: int) -> float:
-    """DC power of motor + inverter from the loss map [W]: ``T ω + P_loss(|ω|, |T|)`` (Eq. 4.3 × V).
-
-    Equivalent to ``T ω / η`` when motoring and ``T ω η`` when generating with
-    ``η = P_mech / (P_mech + P_loss)`` resp. ``(|P_mech| − P_loss) / |P_mech|``.
-    """
-    return t_em * w_em + map_interp2(maps, off_loss, abs(w_em), abs(t_em))
 
 
 @nb.njit(cache=True)

@@ -84,8 +84,6 @@ import pandas as pd
 
 from driveoff_sim import clutch_life
 from driveoff_sim.aecms import (
-    battery_current,
-    em_dc_power,
     equivalence_factor,
     penalty,
     select_split,
@@ -93,6 +91,7 @@ from driveoff_sim.aecms import (
     wheel_from_shaft,
 )
 from driveoff_sim.backward import control_accel, wheel_torque_request
+from driveoff_sim.battery import battery_current
 from driveoff_sim.clutch_life import cof_njit
 from driveoff_sim.cycles import Cycle
 from driveoff_sim.maps import (
@@ -114,7 +113,7 @@ from driveoff_sim.maps import (
     interp2_at,
     locate_x,
 )
-from driveoff_sim.motor import current_limited_em_torque
+from driveoff_sim.motor import current_limited_em_torque, em_dc_power
 from driveoff_sim.params import (
     P_AREA,
     P_BATT_TEMP_K,
@@ -604,7 +603,7 @@ def _em_step(
     """Motor losses and efficiency bookkeeping; returns the DC power [W]."""
     if not em_on:
         return 0.0
-    p_dc = em_dc_power(t_em, w_em, maps, moff[M_EM_LOSS])
+    p_dc = em_dc_power(maps, moff, w_em, t_em)
     p_m = t_em * w_em
     A[A_L_EM] += (p_dc - p_m) * dt
     if p_m > 0.0:
@@ -961,7 +960,7 @@ def _standstill_charge_torque(
     ocv = interp1(maps, moff[M_OCV], soc)
     r_b = interp2(maps, moff[M_RBATT], soc, p[P_BATT_TEMP_K])
     for _ in range(20):
-        p_dc = em_dc_power(-t_em, w_em, maps, moff[M_EM_LOSS])
+        p_dc = em_dc_power(maps, moff, w_em, -t_em)
         i_b = battery_current(p_dc, ocv, r_b, p[P_ETA_BATT])
         if i_b >= -p[P_I_CHG_MAX] and t_em * p[P_I_EM] / p[P_ETA_DCT] <= t_ice_max:
             break
@@ -1447,7 +1446,7 @@ def _launch(
                 t_e = 0.0
             # motor, battery and engine limits at this block's operating point
             w_em_blk = w_em
-            p_dc_blk = em_dc_power(t_em, w_em_blk, maps, moff[M_EM_LOSS]) if em_on else 0.0
+            p_dc_blk = em_dc_power(maps, moff, w_em_blk, t_em) if em_on else 0.0
             ocv_blk = interp1(maps, moff[M_OCV], S[S_SOC])
             r_blk = interp2(maps, moff[M_RBATT], S[S_SOC], p[P_BATT_TEMP_K])
             i_b_blk = battery_current(p_dc_blk, ocv_blk, r_blk, p[P_ETA_BATT])
@@ -1760,7 +1759,7 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
             t_wh_em = wheel_from_shaft(t_em, i_em, eta)
             t_full = interp1(maps, moff[M_FULL_LOAD], max(w_e, p[P_W_IDLE]))
             t_drag = interp1(maps, moff[M_DRAG], w_e)
-            p_dc = em_dc_power(t_em, w_em_blk, maps, moff[M_EM_LOSS]) if em_on else 0.0
+            p_dc = em_dc_power(maps, moff, w_em_blk, t_em) if em_on else 0.0
             i_b = battery_current(p_dc, ocv, r_b, p[P_ETA_BATT])
             soc_ref = _soc_ref(S, cp, p)
         v_des_now = v_des + a_des_blk * (S[S_T] - (t_next_slow - max(h, dt_slow)))
