@@ -138,8 +138,8 @@ def test_written_headers_are_the_issue_contract(tmp_path):
     run_analyze(study, out)
     for name, header in ISSUE_COLUMNS.items():
         got = (out / "tables" / f"{name}.csv").read_text().split("\n", 1)[0]
-        if name == "logistic":  # odds ratios follow the contract columns
-            got = ",".join(got.split(",")[:9])
+        if name in ("logistic", "anova"):  # odds ratios / the reported test follow the contract
+            got = ",".join(got.split(",")[: header.count(",") + 1])
         assert got == header, name
     man = pd.read_csv(out / "tables" / "manova.csv")
     assert man["statistic"].tolist()[:4] == ["pillai", "wilks", "hotelling", "roy"]
@@ -182,7 +182,9 @@ def test_profiles_study_gets_descriptives_only(tmp_path):
         tab = getattr(res, name)
         assert len(tab) == 0 and list(tab.columns) == TABLE_COLUMNS[name]
     write_analysis(res, tmp_path / "o")
-    assert (tmp_path / "o" / "tables" / "anova.csv").read_text().strip() == ",".join(ANOVA_COLUMNS)
+    assert (tmp_path / "o" / "tables" / "anova.csv").read_text().strip() == ",".join(
+        TABLE_COLUMNS["anova"]
+    )
 
 
 def test_bundled_validation_study(tmp_path):
@@ -368,3 +370,34 @@ def test_out_in_the_way_fails_first_and_names_out(tmp_path, capsys, argv, messag
     assert code == 2
     assert message.format(**fill) in " ".join(err.split())
     assert f.read_text() == "mine" and list(d.iterdir()) == []
+
+
+@pytest.mark.parametrize("name", ["study1_acc_jerk", "study3_engine_speed"])
+def test_anova_table_names_the_reported_test(tmp_path, name):
+    """anova.csv carries the test the report prints (browser review: the reported df of a
+    Huynh–Feldt row, 1.65 and 43.00 in study 3, were in no file): the rule restated from
+    the sphericity table (Mauchly p < alpha: GG when eps_GG <= .75, else HF)."""
+    res = run_analyze(REPO / "studies" / name, tmp_path / "o")
+    an = pd.read_csv(tmp_path / "o" / "tables" / "anova.csv")
+    assert list(an.columns[: len(ANOVA_COLUMNS)]) == ANOVA_COLUMNS
+    sph = res.sphericity.set_index(["criterion", "effect"])
+    seen = set()
+    for r in an.itertuples():
+        key = (r.criterion, r.effect)
+        if key in sph.index and sph.loc[key, "p"] < res.study.alpha:
+            want = "gg" if sph.loc[key, "eps_gg"] <= 0.75 else "hf"
+        else:
+            want = "none"
+        assert r.correction == want, key
+        seen.add(want)
+        eps = {"none": 1.0, "gg": r.eps_gg, "hf": r.eps_hf}[want]
+        assert r.df1_reported == pytest.approx(r.df1 * eps)
+        assert r.df2_reported == pytest.approx(r.df2 * eps)
+        assert r.p_reported == pytest.approx({"none": r.p, "gg": r.p_gg, "hf": r.p_hf}[want])
+        if want != "none":
+            assert r.df2_reported < r.df2
+    assert "none" in seen
+    if name == "study3_engine_speed":
+        assert "hf" in seen
+        hf = an[an.correction == "hf"].iloc[0]
+        assert f"{hf.df1_reported:.2f}" == "1.65" and f"{hf.df2_reported:.2f}" == "43.00"

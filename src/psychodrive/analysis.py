@@ -17,9 +17,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
-from psychodrive import __version__
+from psychodrive import __version__, apa
 from psychodrive._io import (
     atomic_write_csv,
     atomic_write_text,
@@ -56,6 +57,10 @@ __all__ = [
     "default_out_dir",
 ]
 
+#: Columns appended to ``anova``: the test the sphericity rule reports (``none``, ``gg`` or
+#: ``hf``, see :func:`psychodrive.apa.sphericity_correction`), its ε-scaled df and its p.
+ANOVA_REPORTED_COLUMNS = ["correction", "df1_reported", "df2_reported", "p_reported"]
+
 #: The core tables, in file/JSON order.
 TABLE_NAMES = (
     "descriptives",
@@ -71,7 +76,7 @@ TABLE_COLUMNS = {
     "descriptives": DESCRIPTIVES_COLUMNS,
     "normality": NORMALITY_COLUMNS,
     "sphericity": SPHERICITY_COLUMNS,
-    "anova": ANOVA_COLUMNS,
+    "anova": [*ANOVA_COLUMNS, *ANOVA_REPORTED_COLUMNS],
     "manova": MANOVA_COLUMNS,
     "pairwise": PAIRWISE_COLUMNS,
     "edt": EDT_COLUMNS,
@@ -131,6 +136,50 @@ class AnalysisResult:
                 raise ValueError(f"extra table {key!r} would overwrite a core table")
             out[key] = self.extra[key]
         return out
+
+
+def with_reported_test(anova: pd.DataFrame, sphericity: pd.DataFrame, alpha: float) -> pd.DataFrame:
+    """Append the reported test to an RM ANOVA table (:data:`ANOVA_REPORTED_COLUMNS`).
+
+    Parameters
+    ----------
+    anova : pandas.DataFrame
+        Table of :func:`psychodrive.stats.rm_anova` (columns ``ANOVA_COLUMNS``).
+    sphericity : pandas.DataFrame
+        Mauchly's tests of the same effects (:func:`psychodrive.stats.sphericity`).
+    alpha : float
+        Significance level of Mauchly's test [-].
+
+    Returns
+    -------
+    pandas.DataFrame
+        A copy with ``correction`` (``none``, ``gg``, ``hf``), ``df1_reported`` and
+        ``df2_reported`` (the df times ε under a correction, SPSS's Greenhouse–Geisser /
+        Huynh–Feldt rows) and ``p_reported``; an effect without a Mauchly row is
+        reported sphericity-assumed.
+    """
+    out = anova.copy()
+    sph = {(r.criterion, r.effect): (r.p, r.eps_gg) for r in sphericity.itertuples()}
+    corr = [
+        apa.sphericity_correction(*sph[key], alpha=alpha) if key in sph else "none"
+        for key in zip(out["criterion"], out["effect"], strict=True)
+    ]
+    eps = (
+        np.select(
+            [np.array(corr) == "gg", np.array(corr) == "hf"],
+            [out["eps_gg"].to_numpy(float), out["eps_hf"].to_numpy(float)],
+            1.0,
+        )
+        if len(out)
+        else np.ones(0)
+    )
+    eps = np.where(np.isfinite(eps), eps, 1.0)
+    p_col = {"none": "p", "gg": "p_gg", "hf": "p_hf"}
+    out["correction"] = corr
+    out["df1_reported"] = out["df1"].to_numpy(float) * eps
+    out["df2_reported"] = out["df2"].to_numpy(float) * eps
+    out["p_reported"] = [out[p_col[c]].iloc[i] for i, c in enumerate(corr)]
+    return out
 
 
 def _empty(name: str) -> pd.DataFrame:
@@ -229,6 +278,7 @@ def analyze_study(study: Any) -> AnalysisResult:
             "pairwise": pw,
             "edt": edt_table(pw, alpha=study.alpha),
         }
+        tabs["anova"] = with_reported_test(tabs["anova"], tabs["sphericity"], study.alpha)
         n, excluded, reasons = rm.n, rm.excluded, dict(rm.exclusion_reasons)
         incomplete = {}  # listwise: incomplete subjects are the excluded ones
         for row in tabs["anova"].itertuples():

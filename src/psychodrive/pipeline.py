@@ -775,8 +775,11 @@ def _index_report(res: PipelineResult, out: Path, tables: dict[str, pd.DataFrame
             Section(
                 "models",
                 "Objectivation models",
-                "P(high rating) = 1 / (1 + e^−z) per criterion; slopes per unit of the predictor. Coefficients of all "
-                "studies in summary/logistic.csv; model files as linked in the Studies table.",
+                Markup(
+                    "P(high rating) = 1 / (1 + e<sup>−z</sup>) per criterion; slopes per unit of the "
+                    "predictor. Coefficients of all studies in summary/logistic.csv; model files as "
+                    "linked in the Studies table."
+                ),
                 model_blocks,
             )
         )

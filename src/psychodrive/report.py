@@ -857,7 +857,13 @@ def _anova_section(study: Any, result: Any) -> Section:
     rows = []
     items = []
     for (_, r), group in zip(av.iterrows(), group_starts(av["criterion"]), strict=True):
-        c = corr.get((r["criterion"], r["effect"]), "none")
+        # the reported test of the analysis table (analysis.with_reported_test); tables
+        # read from before it had those columns fall back to the same rule here
+        c = (
+            r["correction"]
+            if "correction" in r
+            else corr.get((r["criterion"], r["effect"]), "none")
+        )
         # the df of the reported test, ε-scaled under a correction (SPSS's GG / HF rows)
         eps = {"none": 1.0, "gg": r["eps_gg"], "hf": r["eps_hf"]}[c]
         reported = {"none": "p", "gg": "p_gg", "hf": "p_hf"}[c]
@@ -891,8 +897,9 @@ def _anova_section(study: Any, result: Any) -> Section:
             )
         )
     intro = (
-        "Two-way repeated-measures ANOVA (type III) per criterion. The p value in bold is the one reported for "
-        "the correction the sphericity rule selects; the other columns are shown greyed for reference. df1 and "
+        "Two-way repeated-measures ANOVA (type III) per criterion. The p value of the correction the sphericity "
+        "rule selects is the one reported (bold when significant); the other p columns are shown greyed for "
+        "reference. df1 and "
         "df2 are those of the sphericity-assumed test; the last two columns give the df of the reported test "
         "(multiplied by ε under a Greenhouse–Geisser or Huynh–Feldt correction)."
     )
