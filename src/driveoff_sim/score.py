@@ -991,7 +991,10 @@ def _summary_table(scores: pd.DataFrame, model: Any, part: str = "subjective") -
             "Ecological evaluation of the simulated drive-offs (as thesis Tables 5.3 and 5.5)",
             columns,
             rows,
-            note=note + " Exact values in scores.csv (data-v attributes).",
+            note=note
+            + " Exact values in scores.csv and the cells' data-v attributes; η ICE and η EM are"
+            " not columns of scores.csv (its columns are fixed): `driveoff-sim driveoff` writes"
+            " them to driveoffs.csv.",
         )
     regions = _region_note(model)
     return Table(
@@ -1131,7 +1134,14 @@ def _cards(scores: pd.DataFrame, model: Any) -> Any:
     cards.append(("Extrapolated", f"{n_x}", f"of {len(scores)}"))
     red = mean_heat_reduction_pct(scores)
     if math.isfinite(red):
-        cards.append(("Heat reduction by EM", f"{red:.1f} %", "equal APP weights"))
+        # pooled, as the thesis's 83.82 %: not the mean of the per-APP reductions
+        cards.append(
+            (
+                "Heat reduction by EM",
+                f"{red:.1f} %",
+                "1 − Σ heat with EM / Σ without, over the APPs",
+            )
+        )
     eff = scores["overall_efficiency_pct"].astype(float)
     if eff.notna().any():
         best = scores.loc[eff.idxmax()]
