@@ -593,3 +593,28 @@ def test_the_50_percent_label_keeps_off_the_profile_circles():
     dist = np.hypot(*(ax.transData.transform(pts.to_numpy()) - centre).T).min()
     plt.close(fig)
     assert dist > 40.0  # display px; the label is ~30 × 25 px, a circle ~8 px across
+
+
+def test_characteristic_map_without_a_boundary_says_which_side():
+    """Browser review: the caption promised a dashed 50 % line that study 3's sportiness
+    panel (P < 50 % throughout) did not have; such a panel now names its side."""
+    import matplotlib.pyplot as plt
+
+    from psychodrive import figures
+
+    x = np.linspace(0, 3, 31)
+    y = np.linspace(0, 100, 21)
+    X, Y = np.meshgrid(x, y)
+    probs = {
+        "sportiness": 0.1 + 0.2 * X / 3,  # 10 .. 30 %
+        "comfort": 0.6 + 0.3 * Y / 100,  # 60 .. 90 %
+        "jerkiness": X / 3,  # 0 .. 100 %: a boundary
+    }
+    fig = figures.characteristic_maps(x, y, probs, x_label="a", y_label="j")
+    notes = [[t.get_text() for t in ax.texts] for ax in fig.axes[:3]]
+    lines = [len(ax.collections) for ax in fig.axes[:3]]
+    plt.close(fig)
+    assert notes[0] == ["P < 50 % everywhere here"]
+    assert notes[1] == ["P > 50 % everywhere here"]
+    assert "P < 50 % everywhere here" not in notes[2] and "P > 50 % everywhere here" not in notes[2]
+    assert lines[2] > lines[0]  # the contour line set of the boundary

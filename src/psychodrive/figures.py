@@ -580,6 +580,16 @@ def characteristic_maps(
                 ax.clabel(cs, fmt="50 %%", fontsize=8, inline=True)
             else:  # away from the profile circles (the label sat on one)
                 ax.clabel(cs, fmt="50 %%", fontsize=8, inline=True, manual=[spot])
+        elif np.isfinite(P).any():  # no boundary to draw: say which side the panel is on
+            side = "<" if np.nanmax(P) <= 50 else ">"
+            ax.text(
+                0.03,
+                0.04,
+                f"P {side} 50 % everywhere here",
+                transform=ax.transAxes,
+                fontsize=8,
+                bbox={"boxstyle": "round,pad=0.25", "fc": "white", "ec": "0.6", "alpha": 0.9},
+            )
         if points is not None and point_columns is not None:
             _profile_points(ax, points, point_columns, 22, label="study profiles")
         ax.set_title(

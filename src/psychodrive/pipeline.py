@@ -673,7 +673,8 @@ def _index_report(res: PipelineResult, out: Path, tables: dict[str, pd.DataFrame
                         Cell(apa.fmt_df(r["df1"]), None, "num"),
                         Cell(apa.fmt_df(r["df2"]), None, "num"),
                         pcell(r["p"], 0.05),
-                        Cell(apa.manova_sentence(r, html=True), None),
+                        # a sentence: keeps a readable width (the table scrolls on a phone)
+                        Cell(apa.manova_sentence(r, html=True), None, "prose"),
                     ],
                     group,
                 )

@@ -1375,7 +1375,8 @@ def _objectivation_section(study: Any, result: Any, model: Any, figs: FigureSink
             "characteristic_maps",
             "Characteristic maps of the objectivation models",
             "Characteristic maps (as thesis Fig 3.5): probability of a high rating over the predictor plane; the dashed "
-            "line is the 50 % boundary, circles are the study's profiles. The plotted box extends the fitted range by "
+            "line is the 50 % boundary (a panel without one is below or above 50 % throughout, as its note says), "
+            "circles are the study's profiles. The plotted box extends the fitted range by "
             "its width on each side: values outside the circles' range are extrapolations.",
         )
         if blk:
