@@ -333,3 +333,32 @@ def test_a_table_wider_than_the_screen_fades_where_columns_are_scrolled_away(rep
         assert w.evaluate("e => getComputedStyle(e).maskImage") == "none"
     finally:
         ctx.close()
+
+
+def test_on_a_phone_figures_and_sentences_keep_a_readable_size(reports, browser):
+    """Browser review at 400 px: figures shrank until their axis labels were ~4 px high and
+    the summary's APA column was 61 px wide (sentences broke word by word). Figures now
+    keep 600 px and scroll sideways; the sentence column keeps 16em."""
+    ctx = browser.new_context(viewport={"width": 400, "height": 900}, service_workers="block")
+    try:
+        page = ctx.new_page()
+        page.goto((reports / "study1_acc_jerk" / "index.html").resolve().as_uri())
+        shown = page.evaluate(
+            "() => [...document.querySelectorAll('figure.fig img')]"
+            ".map(i => i.getBoundingClientRect().width)"
+        )
+        assert shown and min(shown) >= 590, shown
+        page.goto((reports / "index.html").resolve().as_uri())
+        apa = page.evaluate(
+            "() => [...document.querySelectorAll('td.prose')]"
+            ".map(c => c.getBoundingClientRect().width)"
+        )
+        assert apa and min(apa) >= 200, apa
+        page.set_viewport_size({"width": 1280, "height": 900})
+        shown = page.evaluate(
+            "() => [...document.querySelectorAll('figure.fig img')]"
+            ".map(i => [i.getBoundingClientRect().width, i.naturalWidth])"
+        )
+        assert all(w <= nat + 0.5 for w, nat in shown)  # the desktop layout is unchanged
+    finally:
+        ctx.close()
