@@ -618,3 +618,29 @@ def test_characteristic_map_without_a_boundary_says_which_side():
     assert notes[1] == ["P > 50 % everywhere here"]
     assert "P < 50 % everywhere here" not in notes[2] and "P > 50 % everywhere here" not in notes[2]
     assert lines[2] > lines[0]  # the contour line set of the boundary
+
+
+def test_validation_plot_model_beside_its_interval_and_in_the_legend():
+    """Browser review: the legend showed one red diamond for the model while the panels'
+    diamonds were green and blue, and a diamond sat on a whisker cap (71.9 % on 73.5 %)."""
+    import matplotlib.pyplot as plt
+
+    from psychodrive import figures
+
+    rows = [
+        (c, p, 0.6, 0.45, 0.735, 0.719)
+        for c in ("sportiness", "jerkiness", "comfort")
+        for p in (1, 2, 3)
+    ]
+    tab = pd.DataFrame(
+        rows, columns=["criterion", "profile", "p_observed", "ci_low", "ci_high", "p_model"]
+    )
+    fig = figures.validation_plot(tab, ["sportiness", "jerkiness", "comfort"])
+    leg = fig.legends[0]
+    texts = [t.get_text() for t in leg.get_texts()]
+    assert texts == ["observed (Wilson 95 % CI)", "model (in the panel's colour)"]
+    ax = fig.axes[0]
+    (diamonds,) = [c for c in ax.collections if c.get_offsets().shape == (3, 2)]
+    x = diamonds.get_offsets()[:, 0]
+    plt.close(fig)
+    np.testing.assert_allclose(x, [0.2, 1.2, 2.2])  # beside the observed points at 0, 1, 2

@@ -754,14 +754,13 @@ def validation_plot(table: pd.DataFrame, criteria: Sequence[str]) -> Figure:
             capsize=4,
             label="observed (Wilson 95 % CI)",
         )
-        ax.scatter(
-            xs,
+        ax.scatter(  # beside its interval, so that a diamond never hides a whisker cap
+            xs + 0.2,
             100 * t["p_model"].to_numpy(dtype=float),
             marker="D",
             s=36,
             color=_criterion_colour(crit, i),
             zorder=3,
-            label="model",
         )
         ax.set_xticks(xs, [str(int(p)) for p in t["profile"]])
         ax.set_xlim(-0.5, len(t) - 0.5)
@@ -771,5 +770,8 @@ def validation_plot(table: pd.DataFrame, criteria: Sequence[str]) -> Figure:
             ax.set_ylabel("Share of high ratings [%]")
         ax.set_title(pretty_name(crit), loc="left")
     handles, labels = axes[0].get_legend_handles_labels()
+    # the model's diamonds take each panel's colour: a neutral one stands for them all
+    handles.append(matplotlib.lines.Line2D([], [], marker="D", ls="", ms=6, color="0.45"))
+    labels.append("model (in the panel's colour)")
     fig.legend(handles, labels, loc="outside lower center", ncols=2, fontsize=9)
     return fig
