@@ -24,7 +24,11 @@ from psychodrive.errors import InputError
         (b"a,b\n3,7\n,,,\n", r"row 3: 4 fields"),  # pandas' tokenizer message before
         (b"a,a\n1,2\n", r"row 1: duplicate column\(s\) a"),
         ("a,b\n1,2\n".encode("utf-16"), r"not UTF-8 text \(it looks like UTF-16\)"),
-        ("a,b\n# für\n".encode("latin-1"), r"not UTF-8 text at byte"),
+        ("a,b\n# für\n".encode("latin-1"), r"not UTF-8 text at line 2 \(byte 7\)"),
+        # the JSON of `driveoff-sim metrics --out m.json` (README review: it was read as a
+        # one-column CSV, "row 2: 2 fields, but the header (row 1) names 1 columns")
+        (b'{\n  "max_acceleration_mps2": 2.25,\n  "mean_jerk_mps3": 1.85\n}\n', r"looks like JSON"),
+        (b"  [1, 2]\n", r"looks like JSON \(starts with '\['\)"),
         (b"a;b\n1;2\n3\n", r"row 3: 1 fields"),  # a ;-file is checked like any other
         (b"", r"empty"),
         (b'a,b\n"unterminated,1\n' + b"x" * 10, None),  # read or refused, never a traceback

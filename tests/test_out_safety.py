@@ -66,6 +66,38 @@ def test_score_and_metrics_refuse_to_overwrite_their_input(tmp_path, capsys):
     assert _sim(["metrics", str(trace), "--out", str(tmp_path / "m.json")]) == 0
 
 
+def test_metrics_csv_output_is_scored_and_other_suffixes_are_refused(tmp_path, capsys):
+    """README review: `metrics --out m30.csv` wrote JSON into the .csv (exit 0) and
+    `psychodrive score m30.csv` then failed on 'row 2: 2 fields': the README's route from
+    measured metrics to scores did not exist. A .csv is one scorable row now, a .json the
+    object as before, anything else is refused before any work."""
+    import json
+
+    import pandas as pd
+
+    out = tmp_path / "o"
+    assert _sim(["driveoff", "--app", "30", "--em", "off", "--out", str(out)]) == 0
+    trace = out / "traces" / "app30_without_em.csv"
+    assert _sim(["metrics", str(trace), "--out", str(tmp_path / "m.csv")]) == 0
+    assert _sim(["metrics", str(trace), "--out", str(tmp_path / "m.json")]) == 0
+    row = pd.read_csv(tmp_path / "m.csv")
+    obj = json.loads((tmp_path / "m.json").read_text())
+    assert len(row) == 1 and sorted(row.columns) == sorted(obj)
+    obj = {k: float("nan") if v is None else v for k, v in obj.items()}  # JSON null = NaN
+    assert row.iloc[0].to_dict() == pytest.approx(obj, nan_ok=True)
+    capsys.readouterr()
+    assert run_cli(["score", str(tmp_path / "m.csv"), "--out", str(tmp_path / "s.csv")]) == 0
+    scored = pd.read_csv(tmp_path / "s.csv")
+    assert 0.0 < scored.loc[0, "p_sportiness"] < 1.0
+    assert scored.loc[0, "max_acceleration_mps2"] == pytest.approx(obj["max_acceleration_mps2"])
+    # the JSON is named as such by score
+    assert run_cli(["score", str(tmp_path / "m.json")]) == 2
+    assert "looks like JSON" in capsys.readouterr().err
+    assert _sim(["metrics", str(trace), "--out", str(tmp_path / "m.txt")]) == 2
+    assert "expected a .json file" in capsys.readouterr().err
+    assert not (tmp_path / "m.txt").exists()
+
+
 def test_cycle_refuses_an_output_folder_holding_its_cycle_under_an_output_name(tmp_path, capsys):
     out = tmp_path / "cy"
     out.mkdir()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Annotated, Any
 
 import typer
@@ -292,11 +293,17 @@ def metrics_cmd(
     sync_tolerance_rpm: Annotated[
         float, typer.Option(help="Lock-up speed tolerance in rpm.")
     ] = 10.0,
-    out: Annotated[str | None, typer.Option(help="Also write the metrics as JSON here.")] = None,
+    out: Annotated[
+        str | None,
+        typer.Option(
+            help="Also write the metrics here: FILE.json (an object) or FILE.csv (one row, "
+            "scorable with psychodrive score)."
+        ),
+    ] = None,
 ) -> None:
     """Drive-off metrics of a measured (or simulated) trace, with the simulator's definitions."""
     from driveoff_sim.metrics import driveoff_metrics, read_trace_csv
-    from psychodrive._io import atomic_write_json, check_out_file
+    from psychodrive._io import atomic_write_csv, atomic_write_json, check_out_file
 
     if mass_kg is not None and not (0 < mass_kg < 1e6):
         raise PsychodriveError(f"--mass-kg: expected a vehicle mass in (0, 1e6) kg, got {mass_kg}")
@@ -306,6 +313,11 @@ def metrics_cmd(
             f"got {sync_tolerance_rpm}"
         )
     if out:
+        if Path(out).suffix.lower() not in (".json", ".csv"):
+            raise PsychodriveError(
+                f"--out {out}: expected a .json file (the metrics as an object) or a .csv "
+                "file (one row, as psychodrive score reads it)"
+            )
         check_out_file(out, "--out", inputs=(trace_csv,))
     df = read_trace_csv(trace_csv)
     met = driveoff_metrics(
@@ -336,7 +348,11 @@ def metrics_cmd(
             "of engine_speed_rpm: no lock-up, duration_s is NaN and the whole trace is the "
             "drive-off window"
         )
-    if out:
+    if out and Path(out).suffix.lower() == ".csv":
+        import pandas as pd
+
+        atomic_write_csv(out, pd.DataFrame([met]))
+    elif out:
         atomic_write_json(out, met)
 
 

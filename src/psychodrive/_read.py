@@ -51,7 +51,10 @@ def read_utf8_text(path: str | os.PathLike[str], label: str, what: str, advice: 
         return raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         hint = " (it looks like UTF-16)" if raw[:2] in (b"\xff\xfe", b"\xfe\xff") else ""
-        raise InputError(f"{label}: not UTF-8 text{hint} at byte {exc.start}; {advice}") from None
+        line = raw[: exc.start].count(b"\n") + 1
+        raise InputError(
+            f"{label}: not UTF-8 text{hint} at line {line} (byte {exc.start}); {advice}"
+        ) from None
 
 
 #: a number written with a decimal comma (``-1,25``, ``3,0e-2``), as spreadsheets in many
@@ -208,6 +211,12 @@ def read_csv_table(
     if p.is_dir():
         raise InputError(f"{p}: is a folder; expected a {what}")
     text = read_utf8_text(p, f"{p}", what, f"save the {what} as UTF-8 CSV")
+    head = text.lstrip()[:1]
+    if head in ("{", "["):  # e.g. the JSON of `driveoff-sim metrics --out m.json`
+        raise InputError(
+            f"{p}: looks like JSON (starts with {head!r}); expected a {what} "
+            "(a header row of column names, then one row per record)"
+        )
     converted = _as_comma_csv(text, f"{p}")
     if converted is not None:
         text = converted
