@@ -306,3 +306,17 @@ def test_driveoff_that_never_locks_up_is_warned(tmp_path, capsys):
     assert "APP 20 % without EM: no lock-up within the 10.0 s simulated" in err
     assert "rolled back up to" in err and "12 % grade" in err
     assert "APP 30 %" not in err
+    # README review: its drive-off row of energy.csv was empty; it is the whole run, as
+    # its metrics are (the run's fuel and heat), and it still balances
+    import pandas as pd
+
+    e = pd.read_csv(tmp_path / "o" / "energy.csv").set_index(["app_pct", "window"])
+    d20, r20 = e.loc[(20, "driveoff")], e.loc[(20, "run")]
+    num = [c for c in e.columns if c.endswith("_J") or c.endswith("_pct")]
+    assert d20[num].notna().all() and (d20[num] == r20[num]).all()
+    assert abs(d20["residual_pct"]) < 1e-6
+    t = pd.read_csv(tmp_path / "o" / "driveoffs.csv").set_index("app_pct")
+    assert t.loc[20, "fuel_g"] * 43000.0 == pytest.approx(d20["fuel_J"], rel=1e-3)
+    assert t.loc[20, "heat_J"] == pytest.approx(d20["loss_clutch_J"], rel=1e-3)
+    d30, r30 = e.loc[(30, "driveoff")], e.loc[(30, "run")]
+    assert d30["fuel_J"] < r30["fuel_J"]  # locked up: the window ends there

@@ -120,10 +120,11 @@ def energy_balance_driveoff(
     """Energy balance of the drive-off alone (pedal step to lock-up/synchronisation) [J].
 
     Same keys as :func:`energy_balance`, from the ``X_SNAP_*`` states the kernel stores
-    when the drive-off ends (all NaN if it never ended).
+    when the drive-off ends. A drive-off that never locks up is the whole run, as its
+    metrics are (the window was all NaN: an empty ``driveoff`` row in ``energy.csv``).
     """
     if x[K.X_SYNC] < 0.5:
-        return dict.fromkeys(energy_balance(x, x0, p, i_odd, i_even), math.nan)
+        return energy_balance(x, x0, p, i_odd, i_even)
     xs = x.copy()
     for name in K.SNAPSHOT_SOURCES:
         xs[getattr(K, f"X_{name.upper()}")] = x[getattr(K, f"X_SNAP_{name.upper()}")]
