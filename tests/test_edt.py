@@ -245,12 +245,12 @@ def test_bad_input_errors(tmp_path):
     pw = _pw([1.0, 2.0], set())
     pw["p_bonf"] = pw["p_bonf"].astype(object)
     pw.loc[0, "p_bonf"] = "n.s."
-    with pytest.raises(InputError, match=r"row 1 \(line 2\): column 'p_bonf'"):
+    with pytest.raises(InputError, match=r"row 2 \(header = row 1\): column 'p_bonf'"):
         edt_table(pw)
     bad = tmp_path / "pw.csv"
     bad.write_text("criterion,factor,level_a,level_b,p_bonf\nc,f,low,2,0.1\n")
     with pytest.raises(
-        InputError, match=r"pw\.csv: pairwise table row 1 \(line 2\): column 'level_a'"
+        InputError, match=r"pw\.csv: pairwise table row 2 \(header = row 1\): column 'level_a'"
     ):
         edt_from_csv(bad)
     with pytest.raises(InputError, match="no such file"):
@@ -304,7 +304,7 @@ def test_a_pair_listed_twice_is_refused_and_missing_p_values_are_said(tmp_path, 
         "comfort,mean_jerk,5,7,0.01\ncomfort,mean_jerk,7,9,0.2\ncomfort,mean_jerk,7,5,0.3\n"
     )
     assert run_cli(["edt", str(f)]) == 2
-    assert "row 3 (line 4): the pair 7 / 5 of 'mean_jerk', 'comfort' is listed twice" in (
+    assert "row 4 (header = row 1): the pair 7 / 5 of 'mean_jerk', 'comfort' is listed twice" in (
         capsys.readouterr().err
     )
     # a "pair" of one level displaced the real pair and changed the EDT (bad-input audit)
@@ -313,7 +313,7 @@ def test_a_pair_listed_twice_is_refused_and_missing_p_values_are_said(tmp_path, 
         "comfort,mean_jerk,5,7,0.01\ncomfort,mean_jerk,7,7,0.2\ncomfort,mean_jerk,5,9,0.3\n"
     )
     assert run_cli(["edt", str(f)]) == 2
-    assert "row 2 (line 3): level_a = level_b = 7" in capsys.readouterr().err
+    assert "row 3 (header = row 1): level_a = level_b = 7" in capsys.readouterr().err
     f.write_text(
         "criterion,factor,level_a,level_b,p_bonf\n"
         "comfort,mean_jerk,5,7,\ncomfort,mean_jerk,7,9,0.2\ncomfort,mean_jerk,5,9,<0.001\n"
@@ -347,3 +347,15 @@ def test_shown_cuts_values_once_and_writes_numbers_plainly():
     )
     assert shown(np.float64(1e300)) == "1e+300" and shown(3.5) == "3.5"
     assert shown(10**50) == "1" + "0" * 39 + "… (51 characters)"
+
+
+@pytest.mark.parametrize("alpha", ["1.5", "0", "-0.1", "nan"])
+def test_cli_edt_bad_alpha_names_the_option(tmp_path, capsys, alpha):
+    """README review: `edt e.csv --alpha 1.5` said 'e.csv: alpha must be in (0, 1)', blaming
+    the file for an option; the option is checked first and named."""
+    path = tmp_path / "pairwise.csv"
+    published_pairwise().to_csv(path, index=False)
+    assert run_cli(["edt", str(path), "--alpha", alpha]) == 2
+    err = " ".join(capsys.readouterr().err.split())
+    assert "--alpha" in err and "expected a significance level in (0, 1)" in err
+    assert str(path) not in err

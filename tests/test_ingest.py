@@ -739,3 +739,17 @@ def test_an_empty_subject_id_of_a_wide_row_is_reported_once(study_dir, tmp_path)
         ingest_files(study_dir, [f])
     assert exc.value.problems == ["wide.csv, row 3, column 'subject': empty subject ID"]
     assert not (study_dir / "responses.csv").exists()
+
+
+def test_missing_subject_column_lists_the_names_looked_for(study_dir, tmp_path):
+    """README review: the message said only "expected a column named 'subject'" though
+    subject_id, participant, id, case, vp and proband are detected as well."""
+    f = tmp_path / "r.csv"
+    f.write_text("person,profile,sportiness\n1,1,3\n")
+    with pytest.raises(InputError) as exc:
+        ingest_files(study_dir, [f])
+    msg = str(exc.value)
+    assert "r.csv, row 1: no subject column" in msg
+    for name in ("subject", "subject_id", "participant", "id", "case", "vp", "proband"):
+        assert f"'{name}'" in msg
+    assert "[ingest] subject_column" in msg

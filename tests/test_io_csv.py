@@ -190,7 +190,9 @@ def test_score_and_metrics_name_the_file_line_of_a_bad_cell(tmp_path):
 
     f = tmp_path / "m.csv"
     f.write_text("max_acceleration_mps2,mean_jerk_mps3\n\n2.5,3\n\nx,4\n")
-    with pytest.raises(InputError, match=r"row 2 \(line 5\), column 'max_acceleration_mps2'"):
+    with pytest.raises(
+        InputError, match=r"row 5 \(header = row 1\), column 'max_acceleration_mps2'"
+    ):
         score_file(f)
     from driveoff_sim.metrics import driveoff_metrics, read_trace_csv
 

@@ -497,3 +497,27 @@ def test_cli_plan_with_candidate_levels(tmp_path, capsys):
     meta = json.loads((out / "plan.json").read_text())
     assert "interpolated" in meta["effects"]
     assert meta["levels"]["max_acceleration"] == [2.5, 2.75, 3.0, 3.25, 3.5]
+
+
+def test_plan_with_another_study_s_spec_names_it_before_simulating(tmp_path, capsys):
+    """README review: `plan study2 --effects study1/synth.toml` printed the criteria mismatch
+    without naming the spec file, after the progress bar had started."""
+    spec = STUDIES / "study1_acc_jerk" / "synth.toml"
+    out = tmp_path / "plan"
+    assert (
+        _run(
+            [
+                "plan",
+                str(STUDIES / "study2_response_time"),
+                "--effects",
+                str(spec),
+                "--out",
+                str(out),
+            ]
+        )
+        == 2
+    )
+    err = " ".join(capsys.readouterr().err.split())
+    assert f"--effects {spec}: spec criteria" in err
+    assert "simulating" not in err
+    assert not out.exists()

@@ -106,7 +106,9 @@ def test_factor_names_are_accepted_and_regions_reported():
 def test_bad_metric_tables_give_clear_errors():
     with pytest.raises(InputError, match=r"no column 'mean_jerk_mps3' \(or 'mean_jerk'\)"):
         score_table(pd.DataFrame({"max_acceleration_mps2": [3.0]}))
-    with pytest.raises(InputError, match=r"row 2 \(line 3\), column 'mean_jerk_mps3'.*'fast'"):
+    with pytest.raises(
+        InputError, match=r"row 3 \(header = row 1\), column 'mean_jerk_mps3'.*'fast'"
+    ):
         score_table(
             pd.DataFrame({"max_acceleration_mps2": [3.0, 3.0], "mean_jerk_mps3": ["5", "fast"]})
         )

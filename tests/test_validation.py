@@ -125,3 +125,23 @@ def test_bundled_validation_study_if_ingested():
             T38[row["profile"] - 1]["model_pct"][row["criterion"]]
         )
     assert np.all(table["n"] > 0)
+
+
+def test_validation_study_without_a_model_predictor_names_study_toml():
+    """README review: validating the study-2 model (max_acceleration, response_time) on the
+    study-1 validation profiles blamed responses.csv for the missing response_time; the
+    profile values come from study.toml."""
+    import dataclasses
+
+    from psychodrive.study import load_study
+    from psychodrive.validation import validate_study
+
+    m = load_model("published")
+    p0, p1 = m.predictors
+    other = dataclasses.replace(m, predictors=(p0, dataclasses.replace(p1, name="response_time")))
+    study = load_study(STUDIES / "study1_validation")
+    with pytest.raises(InputError) as exc:
+        validate_study(other, study)
+    msg = str(exc.value)
+    assert msg.startswith(f"{study.path / 'study.toml'}: the validation profiles give")
+    assert "['response_time']" in msg and "responses.csv" not in msg

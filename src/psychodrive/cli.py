@@ -129,6 +129,8 @@ def edt(
     from psychodrive._io import csv_text
     from psychodrive.edt import edt_from_csv, read_pairwise_csv
 
+    if not 0.0 < alpha < 1.0:  # an option error, before the file is read (it blamed the file)
+        raise PsychodriveError(f"--alpha {alpha:g}: expected a significance level in (0, 1)")
     pw = read_pairwise_csv(pairwise_csv)  # read once: for the table and the note
     table = edt_from_csv(pairwise_csv, alpha, pairwise=pw)
     raw = pw["p_bonf"]
@@ -401,6 +403,15 @@ def plan(
         design = candidate_study(study, parse_levels(levels, study))
         spec, reference = adapt_spec(spec, study, design), None
         source += " (interpolated to --levels " + " ".join(levels) + ")"
+    # the spec against the design before the progress bar starts, naming the spec file
+    # (README review: the criteria mismatch came after "simulating ... 0/11000", unnamed)
+    from psychodrive.synth import check_spec_against_design, design_arrays
+
+    if design.design == "factorial" and len(design.factors) == 2:
+        try:
+            check_spec_against_design(spec, design_arrays(design), design.criterion_names)
+        except PsychodriveError as exc:
+            raise PsychodriveError(f"--effects {source}: {exc}") from None
     columns = (*Progress.get_default_columns()[:2], MofNCompleteColumn(), TimeRemainingColumn())
     with Progress(*columns, console=err_console, transient=False) as bar:
         task = bar.add_task(f"simulating {study.name}", total=len(counts) * sims)

@@ -191,7 +191,7 @@ def edt_table(pairwise: pd.DataFrame, alpha: float = 0.05) -> pd.DataFrame:
         if vals.isna().any():
             i = int(np.flatnonzero(vals.isna().to_numpy())[0])
             raise InputError(
-                f"pairwise table row {i + 1} (line {i + 2}): column {col!r} = "
+                f"pairwise table row {i + 2} (header = row 1): column {col!r} = "
                 f"{shown(df[col].iloc[i])} is not a numeric level"
             )
         df[col] = vals.astype(float)
@@ -203,7 +203,7 @@ def edt_table(pairwise: pd.DataFrame, alpha: float = 0.05) -> pd.DataFrame:
             )
         except ValueError as exc:
             raise InputError(
-                f"pairwise table row {i + 1} (line {i + 2}): column 'p_bonf' = {shown(v)} is not "
+                f"pairwise table row {i + 2} (header = row 1): column 'p_bonf' = {shown(v)} is not "
                 "a p-value (a number in [0, 1] or '<0.001')"
             ) from exc
     df["p_bonf"] = ps
@@ -216,7 +216,7 @@ def edt_table(pairwise: pd.DataFrame, alpha: float = 0.05) -> pd.DataFrame:
     if same.any():  # "3 vs 3" displaced the real pair and changed the EDT (review finding)
         i = int(np.flatnonzero(same)[0])
         raise InputError(
-            f"pairwise table row {i + 1} (line {i + 2}): level_a = level_b = "
+            f"pairwise table row {i + 2} (header = row 1): level_a = level_b = "
             f"{df['level_a'].iloc[i]:g}; a pairwise comparison needs two different levels"
         )
     key = pd.DataFrame({"f": df["factor"], "c": df["criterion"], "lo": lo, "hi": hi})
@@ -224,7 +224,7 @@ def edt_table(pairwise: pd.DataFrame, alpha: float = 0.05) -> pd.DataFrame:
     if dup.any():
         i = int(np.flatnonzero(dup)[0])
         raise InputError(
-            f"pairwise table row {i + 1} (line {i + 2}): the pair {df['level_a'].iloc[i]:g} / "
+            f"pairwise table row {i + 2} (header = row 1): the pair {df['level_a'].iloc[i]:g} / "
             f"{df['level_b'].iloc[i]:g} of {df['factor'].iloc[i]!r}, {df['criterion'].iloc[i]!r} "
             "is listed twice"
         )

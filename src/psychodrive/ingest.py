@@ -274,10 +274,15 @@ def parse_questionnaire(raw: bytes, name: str, study: Study) -> ParsedFile:
     crit_lookup = study.criterion_lookup()
     subj_idx = _subject_column(header, study)
     if subj_idx is None:
-        expected = study.ingest.subject_column or "subject"
-        raise InputError(
-            f"{name}, row {hrow}: no subject column (expected a column named '{expected}')"
-        )
+        if study.ingest.subject_column:
+            expected = (
+                f"a column named '{study.ingest.subject_column}' ([ingest] subject_column "
+                "of study.toml)"
+            )
+        else:
+            expected = "a column named " + " or ".join(f"'{c}'" for c in _SUBJECT_CANDIDATES)
+            expected += ", or set [ingest] subject_column in study.toml"
+        raise InputError(f"{name}, row {hrow}: no subject column (expected {expected})")
     missing_codes = {m.strip() for m in study.ingest.missing_codes}
     missing_numbers = {float(m) for m in missing_codes if _NUMBER.match(m)}
     fnames = study.factor_names

@@ -70,7 +70,7 @@ def predictor_values(
                 lines = df.attrs.get("lines")  # file lines (blank lines, multi-line fields)
                 line = lines[i] if lines is not None and i < len(lines) else i + 2
                 raise InputError(
-                    f"{where}: row {i + 1} (line {line}), column {c!r}: expected a finite number "
+                    f"{where}: row {line} (header = row 1), column {c!r}: expected a finite number "
                     f"[{p.unit}], got {shown}"
                 )
             vals.append(v)

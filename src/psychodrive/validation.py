@@ -145,6 +145,16 @@ def validate_model(
 
 def validate_study(model: ModelSet, study, *, level: float = 0.95) -> pd.DataFrame:
     """:func:`validate_model` on a validation study's ingested responses."""
+    # the predictor values of the validation profiles come from study.toml, not from the
+    # ratings file (README review: a missing predictor was blamed on responses.csv)
+    given = {*study.factor_names, *study.covariate_names}
+    lacking = [c for c in model.predictor_names if c not in given]
+    if lacking:
+        raise InputError(
+            f"{study.path / 'study.toml'}: the validation profiles give {sorted(given)}, not "
+            f"the predictor(s) {lacking} of model {model.name!r}; add them to the profiles as "
+            "factors or covariates (values per [[profiles]] entry)"
+        )
     responses = study.load_responses()
     if responses["rating"].notna().sum() == 0:
         raise InputError(f"{study.responses_path}: no ratings ingested; nothing to validate")
