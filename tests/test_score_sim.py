@@ -664,6 +664,8 @@ def test_region_map_legend_names_only_boundaries_it_draws():
 
 def _label_boxes(fig):
     """Display-space boxes of the APP labels of every axes, with the axes' box."""
+    from matplotlib.text import Text
+
     fig.canvas.draw()
     r = fig.canvas.get_renderer()
     out = []
@@ -675,7 +677,9 @@ def _label_boxes(fig):
             and "%" in t.get_text()
             or (t.get_text().replace("/", "").isdigit())
         ]
-        out.append((ax.get_window_extent(r), [t.get_window_extent(r) for t in texts], texts))
+        # the text's own box (an annotation's extent includes its leader line)
+        boxes = [Text.get_window_extent(t, r) for t in texts]
+        out.append((ax.get_window_extent(r), boxes, texts))
     return out
 
 
@@ -729,3 +733,27 @@ def test_cli_score_warns_about_a_drive_off_that_never_locks_up(tmp_path, capsys)
     err = " ".join(capsys.readouterr().err.split())
     assert "warning: APP 20 % without EM: no lock-up within the simulated time" in err
     assert "APP 30 %" not in err
+
+
+def test_a_label_moved_off_its_marker_has_a_leader_to_it(tmp_path):
+    """Browser review: on the study-3 map the drive-offs cluster at no flare and their labels
+    stack one above the other, far from the markers, with nothing to tell whose is whose.
+    A label moved off its first line gets a leader ending at its marker; one in place has
+    none."""
+    import matplotlib.pyplot as plt
+
+    df = thesis_driveoffs()
+    m3 = load_model(_study3_like_model(tmp_path))
+    d3 = df.copy()
+    d3["engine_speed_plateau_rpm"] = [900.0, 905.0, 910.0, 1100.0] * 2 + [915.0, 920.0]
+    d3["engine_speed_flare_rpm"] = 0.0
+    fig = S.tradeoff_map(m3, S.join_scores(d3, m3))
+    ax = fig.axes[0]
+    labels = [t for t in ax.texts if t.get_text().endswith(" %")]
+    led = [t for t in labels if t.arrow_patch is not None]
+    free = [t for t in labels if t.arrow_patch is None]
+    assert led and free
+    for t in led:
+        assert t.xy[1] == 0.0  # anchored at the marker (no flare)
+        assert abs(t.xyann[1]) > 11.0  # moved beyond the first line of either side
+    plt.close(fig)

@@ -698,6 +698,14 @@ def tradeoff_map(model: Any, scores: pd.DataFrame) -> Any:
             dx, dy = _free_offset(
                 ax, placed, (x0, y0), label, base, 1.0 if em == "with_em" else -1.0
             )
+            colour = "#1f5f99" if em == "with_em" else "#333333"
+            # a label moved away from its marker (labels stacked over a cluster of
+            # drive-offs) gets a thin leader to it, so that it reads as whose it is
+            leader = (
+                {"arrowstyle": "-", "lw": 0.6, "color": colour, "shrinkA": 1.0, "shrinkB": 4.0}
+                if min(abs(dy - 4.0), abs(dy + 11.0)) > 1.0  # not on either first line
+                else None
+            )
             ax.annotate(
                 label,
                 (x0, y0),
@@ -705,9 +713,10 @@ def tradeoff_map(model: Any, scores: pd.DataFrame) -> Any:
                 textcoords="offset points",
                 va="bottom",  # the box _free_offset placed starts at the offset
                 fontsize=8,
-                color="#1f5f99" if em == "with_em" else "#333333",
+                color=colour,
                 zorder=5,
                 annotation_clip=False,
+                arrowprops=leader,
             )
     handles = [
         Line2D(
