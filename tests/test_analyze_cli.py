@@ -250,6 +250,14 @@ def test_mauchly_with_fewer_subjects_than_contrasts_is_warned(tmp_path, capsys):
     assert len(inter) == 3 and (inter["W"] == 0).all() and inter["p"].isna().all()
     main = sph[sph["effect"] != "max_acceleration:mean_jerk"]
     assert ((main["W"] > 0) & main["p"].between(0, 1)).all()
+    # sphericity untestable: the conservative Greenhouse-Geisser test is the reported one
+    # (it was 'none', sphericity assumed; statistics review)
+    assert "the ANOVA reports the Greenhouse-Geisser test" in msgs[0]
+    an = pd.read_csv(tmp_path / "o" / "tables" / "anova.csv")
+    ia = an[an["effect"] == "max_acceleration:mean_jerk"]
+    assert (ia["correction"] == "gg").all()
+    np.testing.assert_allclose(ia["df1_reported"], 4 * ia["eps_gg"])
+    np.testing.assert_allclose(ia["p_reported"], ia["p_gg"])
 
 
 def test_unfittable_objectivation_does_not_block_the_rm_analysis(tmp_path, capsys):

@@ -106,7 +106,11 @@ def test_anova_sentence_rejects_unknown_correction():
     ("mauchly_p", "eps", "expected"),
     [
         (0.30, 0.6, "none"),
-        (float("nan"), 1.0, "none"),
+        (float("nan"), 1.0, "none"),  # two-level effect
+        (float("nan"), float("nan"), "none"),  # no error variance: F undefined
+        # Mauchly undefined (n - 1 < q; statistics review): sphericity untestable
+        (float("nan"), 0.555, "gg"),
+        (float("nan"), 0.95, "gg"),
         (0.01, 0.70, "gg"),
         (0.01, 0.75, "gg"),
         (0.01, 0.80, "hf"),

@@ -302,7 +302,8 @@ def analyze_study(study: Any) -> AnalysisResult:
                 f"Mauchly's test undefined for effect {effect} (criteria {', '.join(crits)}): "
                 f"{n} subjects give {n - 1} error df for its {q} contrasts (needs at least "
                 f"{q + 1} subjects); W = 0 by construction and its p is blank, and the "
-                "Greenhouse-Geisser/Huynh-Feldt epsilon come from a rank-deficient covariance"
+                "Greenhouse-Geisser/Huynh-Feldt epsilon come from a rank-deficient covariance; "
+                "the ANOVA reports the Greenhouse-Geisser test (sphericity untestable)"
             )
     for t in tabs.values():
         t.attrs.clear()

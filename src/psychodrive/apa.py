@@ -204,7 +204,10 @@ def sphericity_correction(
     The rule printed in the report (Girden, 1992; Field, 2018, section 15.5): when
     Mauchly's test is not significant (or the effect has two levels, W = 1) the
     sphericity-assumed test is used; otherwise Greenhouse–Geisser when ε_GG ≤ 0.75
-    and Huynh–Feldt when ε_GG > 0.75 (GG is conservative for mild violations).
+    and Huynh–Feldt when ε_GG > 0.75 (GG is conservative for mild violations). When
+    Mauchly's test is undefined for an effect of more than two levels (fewer subjects
+    than its contrasts need: p NaN, ε_GG < 1), sphericity cannot be tested and the
+    conservative Greenhouse–Geisser test is reported.
 
     Parameters
     ----------
@@ -222,7 +225,11 @@ def sphericity_correction(
     str
         ``"none"``, ``"gg"`` or ``"hf"`` (keys of :data:`CORRECTION_LABELS`).
     """
-    if not is_finite(mauchly_p) or float(mauchly_p) >= alpha:
+    if not is_finite(mauchly_p):
+        # two-level effect (ε = 1) or no error variance (ε NaN): nothing to correct;
+        # untestable sphericity of a larger effect: the conservative correction
+        return "gg" if is_finite(eps_gg) and float(eps_gg) < 1.0 - 1e-12 else "none"
+    if float(mauchly_p) >= alpha:
         return "none"
     if is_finite(eps_gg) and float(eps_gg) > threshold:
         return "hf"

@@ -744,7 +744,8 @@ def _sphericity_section(study: Any, result: Any) -> Section:
         "Mauchly's test of sphericity per criterion and within-subject effect. Rule applied to the ANOVA: "
         "sphericity assumed when Mauchly's test is not significant (two-level effects are always spherical); "
         "otherwise Greenhouse–Geisser when ε<sub>GG</sub> ≤ .75 and Huynh–Feldt when ε<sub>GG</sub> &gt; .75 "
-        "(Girden, 1992)."
+        "(Girden, 1992); Greenhouse–Geisser, the conservative test, where too few subjects leave "
+        "Mauchly's test undefined."
     )
     return Section(
         "sphericity",
