@@ -139,6 +139,43 @@ def test_user_file_is_merged_over_defaults(tmp_path):
         ("[controller]\nem_candidates = 100000000\n", "em_candidates: expected at most 1001"),
         ("[controller]\nem_candidates = 1\n", "em_candidates: expected at least 2"),  # ZeroDivision
         ("[vehicle]\nmass_kg = 1e-30\n", "[vehicle] mass_kg: value 1e-30 is not physical"),
+        # vehicle-file review: a traceback (fuel map 0/0) and exit-0 nonsense before
+        ("[ice]\nenrichment_start = 1.0\n", "[ice] enrichment_start: value 1 is not physical"),
+        ("[ice]\nlow_speed_loss = 1.0\n", "[ice] low_speed_loss"),
+        ("[ice]\nenrichment_loss = 1.0\n", "[ice] enrichment_loss"),
+        ("[battery]\ncapacity_kWh = 1e-9\n", "[battery] capacity_kWh: value 1e-09"),
+        ("[battery]\nvoltage_V = 1e-6\n", "[battery] voltage_V: value 1e-06"),
+        ("[battery]\nvoltage_V = 24.0\n", "voltage_V = 24 V: the nominal voltage must lie"),
+        ("[ice]\nfuel_lhv_J_per_g = 1e-9\n", "[ice] fuel_lhv_J_per_g"),
+        ("[vehicle]\ndynamic_radius_m = 1e-4\n", "[vehicle] dynamic_radius_m: value 0.0001"),
+        ("[tire]\nrelaxation_length_m = 1e-9\n", "[tire] relaxation_length_m"),
+        ("[ice]\nmax_speed_rpm = 700.0\n", "idle_speed_rpm = 800 must lie below [ice] max_"),
+        (
+            "[controller]\nplateau_rpm = [800.0, 900.0, 1e6, 850.0, 800.0, 800.0, 800.0, 800.0, 800.0]\n",
+            "[controller] plateau_rpm: 1e+06 rpm is not below [ice] max_speed_rpm",
+        ),
+        ("[transmission]\nem_ratio = 1e6\n", "[transmission] em_ratio"),
+        ("[clutch]\nmin_controlled_torque_Nm = 1000.0\n", "must lie below [clutch] max_transfer"),
+        ("[clutch]\nstatic_cof = 0.01\n", "static_cof = 0.01 is below the sliding CoF"),
+        ("[battery]\ninitial_soc_pct = 0.0\n", "initial_soc_pct = 0 must lie in the SOC window"),
+        (
+            "[battery]\nocv_soc_pct = [-500.0, 10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0, 90.0, 1000.0]\n",
+            "[battery] ocv_soc_pct: entries must lie in [0.0, 100.0]",
+        ),
+        ("[battery]\ntemperature_K = 1e6\n", "[battery] temperature_K"),
+        ("[battery]\nmax_discharge_current_A = 1e-9\n", "[battery] max_discharge_current_A"),
+        (
+            '[transmission]\nratios_incl_final_drive = ["14.736", 10.1, 5.4, 4.2, 3.2, 2.8, 2.3]\n',
+            "expected an array of numbers, got the entry '14.736'",
+        ),
+        (
+            "[clutch]\ncof_slip_radps = [false, true, 20.0, 40.0, 60.0, 100.0, 200.0, 400.0]\n",
+            "expected an array of numbers, got the entry False",
+        ),
+        (
+            "[controller]\ntorque_map_Nm = [[true]]\n",
+            "expected an array of numbers, got the entry True",
+        ),
     ],
 )
 def test_bad_vehicle_files_name_file_and_key(tmp_path, text, needle):
@@ -211,3 +248,15 @@ def test_any_single_key_override_is_accepted_or_named(sec_key, value):
         with_overrides(default_vehicle(), **{sec: {key: value}})
     except InputError as exc:
         assert key in str(exc) or "Magic Formula" in str(exc) or "Nusselt" in str(exc)
+
+
+def test_cycle_battery_energy_follows_capacity_not_48_volts(tmp_path):
+    """Vehicle-file review: the A-ECMS recuperation anticipation scaled the pack energy as
+    Q x 48 V whatever the vehicle's nominal voltage (a 45 V pack's energy was 48/45 too
+    large); it is capacity_kWh x 3.6 MJ."""
+    from driveoff_sim import cycle_sim
+    from driveoff_sim.params import pack_params
+
+    v = load_vehicle(_write(tmp_path, "[battery]\nvoltage_V = 45.0\ncapacity_kWh = 0.6\n"))
+    cp = cycle_sim._cycle_params(cycle_sim.CycleOptions(), pack_params(v))
+    assert cp[cycle_sim.C_EBATT] == pytest.approx(0.6 * 3.6e6)

@@ -121,6 +121,7 @@ from driveoff_sim.params import (
     P_CL_RATE,
     P_D_CS,
     P_DW_LIM,
+    P_E_BATT_J,
     P_ECMS_AP,
     P_ETA_BATT,
     P_ETA_DCT,
@@ -2191,7 +2192,9 @@ def _cycle_params(opt: CycleOptions, p: np.ndarray, restart_fuel_g: float = 0.0)
     cp[C_KE] = opt.recuperation_anticipation
     cp[C_KECAP] = opt.recuperation_cap_pct / 100.0
     cp[C_EMDRIVE] = 1.0 if opt.em_drive else 0.0
-    cp[C_EBATT] = p[P_Q_BATT_AS] * 48.0
+    # the nominal energy of the pack (it was Q x 48 V whatever the vehicle's voltage_V:
+    # a 24 V pack's energy was doubled; vehicle-file review)
+    cp[C_EBATT] = p[P_E_BATT_J]
     cp[C_START_STOP] = restart_fuel_g  # 0 without start-stop (simulate passes it)
     cp[C_EOFF_LAUNCH] = 1.0 if restart_fuel_g > 0.0 and _electric_launch(opt) else 0.0
     return cp

@@ -76,10 +76,10 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "drag_c0_Nm": (0.0, math.inf, True),
     "drag_c1_Nm_per_rpm": (0.0, math.inf, True),
     "drag_c2_Nm_per_rpm2": (0.0, math.inf, True),
-    "low_speed_loss": (0.0, 1.0, True),
+    "low_speed_loss": (0.0, 0.99, True),  # 1.0 divided the fuel map by zero (review)
     "naturally_aspirated_torque_fraction": (0.0, 1.0, True),
-    "enrichment_loss": (0.0, 1.0, True),
-    "enrichment_start": (0.0, 1.0, False),
+    "enrichment_loss": (0.0, 0.99, True),
+    "enrichment_start": (0.0, 0.99, False),  # 1.0: a 0/0 load term (traceback, review)
     "indicated_efficiency_max": (0.0, 1.0, False),
     "copper_loss_W_per_Nm2": (0.0, math.inf, True),
     "iron_loss_W_per_radps": (0.0, math.inf, True),
@@ -103,7 +103,7 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "ocv_V": (0.0, 1000.0, False),
     "resistance_mohm": (0.0, 1.0e4, False),
     # geometry and aerodynamics of a road vehicle (catches unit slips such as cm for m)
-    "dynamic_radius_m": (0.0, 1.0, False),
+    "dynamic_radius_m": (0.1, 1.0, True),
     "cog_height_m": (0.0, 2.0, False),
     "front_axle_to_cog_m": (0.0, 5.0, False),
     "rear_axle_to_cog_m": (0.0, 5.0, False),
@@ -115,6 +115,20 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     # a road vehicle: 1e30 kg ran, with heat_J -1.4e52 and 7.6e49 degC (bad-input audit)
     "mass_kg": (100.0, 1.0e5, True),  # 1e-30 kg ran a nonsense drive-off (audit)
     "ratios_incl_final_drive": (0.0, 100.0, False),
+    # plausible ranges of a road vehicle's parts (vehicle-file review: 1e-9 kWh, 1e-6 V,
+    # an LHV of 1e-9 J/g, a 0.1 mm wheel, an EM ratio of 1e6 all ran to exit 0)
+    "fuel_lhv_J_per_g": (15000.0, 60000.0, True),  # methanol 20 kJ/g .. hydrogen-free fuels
+    "capacity_kWh": (0.01, 200.0, True),
+    "voltage_V": (6.0, 1000.0, True),
+    "ocv_soc_pct": (0.0, 100.0, True),
+    "resistance_soc_pct": (0.0, 100.0, True),
+    "resistance_temperature_K": (150.0, 500.0, True),
+    "temperature_K": (150.0, 500.0, True),
+    "max_discharge_current_A": (1.0, 1.0e4, True),
+    "max_charge_current_A": (1.0, 1.0e4, True),
+    "em_ratio": (0.1, 50.0, True),
+    "relaxation_length_m": (1.0e-3, 10.0, True),
+    "relaxation_min_speed_mps": (0.01, 50.0, True),
     "penalty_exponent": (1.0, 15.0, True),
 }
 #: Integer keys with an upper bound (the EM candidate grid is searched every EMS step).
@@ -178,6 +192,15 @@ def _check_value(src: str, section: str, key: str, value: Any, default: Any) -> 
     if isinstance(default, list):
         if not isinstance(value, list) or not value:
             raise InputError(f"{where}: expected a non-empty array, got {value!r}")
+        flat = (
+            value
+            if not any(isinstance(x, list) for x in value)
+            else [y for x in value for y in (x if isinstance(x, list) else [x])]
+        )
+        odd = next((x for x in flat if isinstance(x, bool) or not isinstance(x, int | float)), None)
+        if odd is not None and not isinstance(odd, list):
+            # numpy reads "14.736" and true as numbers (review: both ran to exit 0)
+            raise InputError(f"{where}: expected an array of numbers, got the entry {odd!r}")
         try:
             arr = np.asarray(value, dtype=float)
         except (TypeError, ValueError) as exc:
@@ -313,6 +336,47 @@ def magic_formula_factors(
     return b, c, d, e
 
 
+def _check_cross_keys(merged: dict[str, dict[str, Any]], src: str) -> None:
+    """Keys that bound one another (vehicle-file review: each ran to exit 0 with nonsense)."""
+    ice, bat, cl = merged["ice"], merged["battery"], merged["clutch"]
+    ctl = merged["controller"]
+    if not ice["idle_speed_rpm"] < ice["max_speed_rpm"]:
+        raise InputError(
+            f"vehicle file {src}: key [ice] idle_speed_rpm = {ice['idle_speed_rpm']:g} must lie "
+            f"below [ice] max_speed_rpm = {ice['max_speed_rpm']:g}"
+        )
+    if max(ctl["plateau_rpm"]) >= ice["max_speed_rpm"]:
+        raise InputError(
+            f"vehicle file {src}: key [controller] plateau_rpm: {max(ctl['plateau_rpm']):g} rpm "
+            f"is not below [ice] max_speed_rpm = {ice['max_speed_rpm']:g}"
+        )
+    lo, hi = min(bat["ocv_V"]), max(bat["ocv_V"])
+    if not lo <= bat["voltage_V"] <= hi:
+        raise InputError(
+            f"vehicle file {src}: key [battery] voltage_V = {bat['voltage_V']:g} V: the nominal "
+            f"voltage must lie within the open-circuit voltages of [battery] ocv_V "
+            f"({lo:g}..{hi:g} V)"
+        )
+    if not bat["min_soc_pct"] <= bat["initial_soc_pct"] <= bat["max_soc_pct"]:
+        raise InputError(
+            f"vehicle file {src}: key [battery] initial_soc_pct = {bat['initial_soc_pct']:g} must "
+            f"lie in the SOC window [battery] min_soc_pct..max_soc_pct "
+            f"({bat['min_soc_pct']:g}..{bat['max_soc_pct']:g} %)"
+        )
+    if not cl["min_controlled_torque_Nm"] < cl["max_transfer_torque_Nm"]:
+        raise InputError(
+            f"vehicle file {src}: key [clutch] min_controlled_torque_Nm = "
+            f"{cl['min_controlled_torque_Nm']:g} must lie below [clutch] max_transfer_torque_Nm "
+            f"= {cl['max_transfer_torque_Nm']:g}"
+        )
+    if cl["static_cof"] < cl["cof_dynamic"][0]:
+        raise InputError(
+            f"vehicle file {src}: key [clutch] static_cof = {cl['static_cof']:g} is below the "
+            f"sliding CoF at zero slip ([clutch] cof_dynamic[0] = {cl['cof_dynamic'][0]:g}); a "
+            "locked clutch holds at least what it transmits sliding"
+        )
+
+
 def _build(raw: dict[str, Any], src: str) -> Vehicle:
     for sec in raw:
         if sec not in _SECTIONS:
@@ -369,6 +433,7 @@ def _build(raw: dict[str, Any], src: str) -> Vehicle:
             f"vehicle file {src}: key [ice] full_load_torque_Nm: its maximum must equal "
             "[ice] max_torque_Nm"
         )
+    _check_cross_keys(merged, src)
     cl = merged["clutch"]
     nu = cl["oil_kinematic_viscosity_m2_s"]
     re_oil = cl["oil_flow_l_per_min"] / 60e3 / cl["groove_flow_area_m2"]
@@ -395,7 +460,7 @@ def _build(raw: dict[str, Any], src: str) -> Vehicle:
     if not (math.isfinite(e_mf) and e_mf <= 1.0):
         raise InputError(
             f"vehicle file {src}: keys [tire] mu_max, mu_slip, slip_stiffness_origin, "
-            f"slip_at_mu_max give the Magic Formula curvature E = {e_mf:.3g}; expected "
+            f"slip_at_mu_max give the Magic Formula curvature E = {e_mf:.6g}; expected "
             "E <= 1 (otherwise the curve has no peak at slip_at_mu_max)"
         )
     objs = {sec: _CLASSES[sec](**merged[sec]) for sec in _SECTIONS}
@@ -545,6 +610,7 @@ PARAM_NAMES = (
     "tau_boost",
     "na_fraction",
     "v_ref_min",
+    "e_batt_J",  # nominal battery energy (capacity at the nominal voltage) [J]
 )
 N_PARAMS = len(PARAM_NAMES)
 P_MASS = 0
@@ -640,6 +706,7 @@ P_SOC0 = 89
 P_TAU_BOOST = 90
 P_NA_FRACTION = 91
 P_V_REF_MIN = 92
+P_E_BATT_J = 93
 __all__ += [f"P_{_n.upper()}" for _n in PARAM_NAMES]
 
 RPM = math.pi / 30.0
@@ -694,6 +761,7 @@ def pack_params(v: Vehicle, em_enabled: bool = True) -> np.ndarray:
         "tau_boost": ice.boost_time_constant_s,
         "na_fraction": ice.naturally_aspirated_torque_fraction,
         "v_ref_min": ctl.ecms_min_reference_speed_mps,
+        "e_batt_J": bat.capacity_kWh * 3.6e6,
         "lhv": ice.fuel_lhv_J_per_g,
         "j_em": em.rotor_inertia_kgm2,
         "tau_em": em.torque_time_constant_s,
