@@ -92,6 +92,11 @@ def test_metrics_command_on_a_written_trace(tmp_path, capsys):
         (["driveoff", "--app", "ten"], "--app: expected numbers"),
         (["driveoff", "--app", "30", "30,30"], "--app 30: each value once"),
         (["cooling", "--flow", "1", "5", "1"], "--flow 1: each value once"),
+        # one trace file for both (vehicle-file review: the second overwrote the first)
+        (
+            ["driveoff", "--app", "30", "30.000001", "--em", "off"],
+            "--app: 30.0 and 30.000001 are both written as 30",
+        ),
         # an empty list wrote header-only CSVs / crashed in a regression (bad-input audit)
         (["driveoff", "--app", ""], "--app: expected at least one number"),
         (["fuel-improvement", "--app", ","], "--app: expected at least one number"),
@@ -320,3 +325,49 @@ def test_driveoff_that_never_locks_up_is_warned(tmp_path, capsys):
     assert t.loc[20, "heat_J"] == pytest.approx(d20["loss_clutch_J"], rel=1e-3)
     d30, r30 = e.loc[(30, "driveoff")], e.loc[(30, "run")]
     assert d30["fuel_J"] < r30["fuel_J"]  # locked up: the window ends there
+
+
+def test_a_lock_up_with_the_car_standing_is_warned(tmp_path, capsys):
+    """Vehicle-file review: with near-zero driveline and wheel inertias the wheels spin, the
+    clutch closes after 0.05-0.3 s with the car at ~0 m/s, and the table reported a finished
+    drive-off (exit 0, no warning)."""
+    from driveoff_sim.cli import main
+
+    f = tmp_path / "spin.toml"
+    f.write_text(
+        "[transmission]\nodd_shaft_inertia_kgm2 = 1e-12\neven_shaft_inertia_kgm2 = 1e-12\n"
+        "differential_inertia_kgm2 = 1e-12\n[vehicle]\nwheel_inertia_kgm2 = 1e-12\n"
+    )
+    main(
+        [
+            "driveoff",
+            "--app",
+            "30",
+            "--em",
+            "off",
+            "--vehicle",
+            str(f),
+            "--out",
+            str(tmp_path / "o"),
+        ]
+    )
+    err = " ".join(capsys.readouterr().err.split())
+    assert "APP 30 % without EM: the clutch locked up after" in err
+    assert "it did not drive off" in err
+    capsys.readouterr()
+    main(
+        [
+            "score",
+            "--app",
+            "30",
+            "--em",
+            "off",
+            "--vehicle",
+            str(f),
+            "--quiet",
+            "--out",
+            str(tmp_path / "s"),
+        ]
+    )
+    err = " ".join(capsys.readouterr().err.split())
+    assert "the clutch locked up with the car at 0.000 m/s: it did not drive off" in err

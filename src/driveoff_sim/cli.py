@@ -82,6 +82,16 @@ def _numbers(
     if dupes:
         shown = " ".join(f"{v:g}" for v in dupes)
         raise PsychodriveError(f"{option} {shown}: each value once (given more than once)")
+    # values are named by 6 significant digits (traces/app30_without_em.csv, the tables):
+    # 30 and 30.000001 wrote one trace over the other (vehicle-file review)
+    names = [f"{v:g}" for v in vals]
+    same = sorted({n for n in names if names.count(n) > 1})
+    if same:
+        both = " and ".join(repr(v) for v in vals if f"{v:g}" == same[0])
+        raise PsychodriveError(
+            f"{option}: {both} are both written as {same[0]} (file and table names keep 6 "
+            "significant digits); give values that differ there"
+        )
     return vals
 
 
@@ -259,7 +269,19 @@ def _unfinished_driveoffs(results, veh) -> list[str]:
 
     notes = []
     for r in results:
-        if not math.isnan(r.metrics.get("duration_s", math.nan)):
+        dur = r.metrics.get("duration_s", math.nan)
+        v_after = r.metrics.get("velocity_after_mps", math.nan)
+        if not math.isnan(dur) and v_after < 0.05:
+            # the clutch closed but the car stands (wheel spin: the vehicle-file review's
+            # 1e-12 kg m^2 inertias reported a 0.054 s drive-off at 5e-6 m/s, exit 0)
+            notes.append(
+                f"APP {r.app_pct:g} % {'with' if r.em else 'without'} EM: the clutch locked up "
+                f"after {dur:.2f} s with the car at {v_after:.3f} m/s: it did not drive off "
+                "(wheels spinning or the vehicle file's inertias, radius or axle loads "
+                "implausible); its metrics are not those of a drive-off"
+            )
+            continue
+        if not math.isnan(dur):
             continue
         v = r.trace.speed_mps.to_numpy()
         back = max(-float(v.min()), 0.0)
@@ -1075,6 +1097,16 @@ def score_cmd(
                 highlight=False,
                 soft_wrap=True,
             )
+        if "velocity_after_mps" in sim.columns:
+            standing = sim[sim.duration_s.notna() & (sim.velocity_after_mps < 0.05)]
+            for _, row in standing.iterrows():
+                err_console.print(
+                    f"warning: APP {row.app_pct:g} % {str(row.em).replace('_em', ' EM')}: the "
+                    f"clutch locked up with the car at {row.velocity_after_mps:.3f} m/s: it did "
+                    "not drive off, its scores rate no drive-off (see driveoff-sim driveoff)",
+                    highlight=False,
+                    soft_wrap=True,
+                )
     console.print(
         f"wrote {out_dir / 'scores.csv'}, {out_dir / 'index.html'} and its figures/",
         highlight=False,
