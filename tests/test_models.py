@@ -318,3 +318,10 @@ def test_unknown_nested_keys_and_unusable_criterion_names_are_refused(tmp_path, 
     f.write_text(json.dumps(doc))
     with pytest.raises(InputError, match=re.escape(needle)):
         load_model(f)
+
+
+def test_a_folder_given_as_model_file_is_named_as_a_folder(tmp_path):
+    """Vehicle-file review: `score --model DIR` said the model file 'does not exist'."""
+    (tmp_path / "objectivation.json").write_text("{}")
+    with pytest.raises(InputError, match=r"is a folder; it holds objectivation\.json"):
+        load_model(str(tmp_path))

@@ -167,8 +167,14 @@ def test_load_point_upshifting_at_least_threefold(upshift_case):
     [
         (["--lpu-acc", "-1"], "--lpu-acc: expected an acceleration in (0, 5] m/s^2, got -1"),
         (["--acc", "0"], "--acc: expected an acceleration"),
-        (["--soc-start", "90"], "--soc-start: expected a SOC of 30..70 %, got 90"),
-        (["--lpu-soc-start", "20"], "--lpu-soc-start: expected a SOC of 30..70 %, got 20"),
+        (["--soc-start", "90"], "--soc-start: expected a SOC in the vehicle's window 30..70 %"),
+        (["--lpu-soc-start", "20"], "--lpu-soc-start: expected a SOC in the vehicle's window"),
+        # the vehicle's own window (vehicle-file review: a fixed 30..70 % accepted 35 for a
+        # 45..55 % window)
+        (
+            ["--soc-start", "35", "--vehicle", "WINDOW"],
+            "--soc-start: expected a SOC in the vehicle's window 45..55 %",
+        ),
     ],
 )
 def test_cli_upshift_errors_name_the_option_before_simulating(tmp_path, capsys, args, message):
@@ -176,6 +182,9 @@ def test_cli_upshift_errors_name_the_option_before_simulating(tmp_path, capsys, 
     2 s run."""
     from driveoff_sim.cli import main
 
+    win = tmp_path / "window.toml"
+    win.write_text("[battery]\nmin_soc_pct = 45.0\nmax_soc_pct = 55.0\n")
+    args = [str(win) if a == "WINDOW" else a for a in args]
     with pytest.raises(SystemExit) as exc:
         main(["upshift", *args, "--out", str(tmp_path / "o")])
     assert exc.value.code == 2

@@ -958,10 +958,15 @@ def upshift_cmd(
             raise PsychodriveError(
                 f"{opt_name}: expected an acceleration in (0, 5] m/s^2, got {val:g}"
             )
-    for opt_name, val in (("--soc-start", soc_start), ("--lpu-soc-start", lpu_soc_start)):
-        if not (math.isfinite(val) and 30.0 <= val <= 70.0):
-            raise PsychodriveError(f"{opt_name}: expected a SOC of 30..70 %, got {val:g}")
     veh = _cycle_vehicle(vehicle)
+    # the SOC window of the vehicle (it was a fixed 30..70 %, whatever the vehicle file said)
+    s_lo, s_hi = veh.battery.min_soc_pct, veh.battery.max_soc_pct
+    for opt_name, val in (("--soc-start", soc_start), ("--lpu-soc-start", lpu_soc_start)):
+        if not (math.isfinite(val) and s_lo <= val <= s_hi):
+            raise PsychodriveError(
+                f"{opt_name}: expected a SOC in the vehicle's window {s_lo:g}..{s_hi:g} % "
+                f"([battery] min_soc_pct..max_soc_pct), got {val:g}"
+            )
     with console.status("simulating upshift runs"):
         tab, res = upshift_study(acc, vehicle=veh, soc_start_pct=soc_start)
         lpu, _ = upshift_study(lpu_acc, vehicle=veh, soc_start_pct=lpu_soc_start)

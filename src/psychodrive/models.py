@@ -660,8 +660,14 @@ def load_model(spec: str | os.PathLike[str] | ModelSet) -> ModelSet:
     path = Path(spec)
     if not path.is_file():
         builtin = ", ".join(repr(b) for b in BUILTIN_MODELS)
+        what = "is a folder" if path.is_dir() else "does not exist"
+        hint = ""
+        if path.is_dir():
+            found = sorted(p.name for p in path.glob("objectivation*.json"))
+            hint = f"; it holds {', '.join(found)}" if found else ""
         raise InputError(
-            f"model file {path} does not exist (give a model JSON file or a built-in model: {builtin})"
+            f"model file {path} {what}{hint} (give a model JSON file or a built-in model: "
+            f"{builtin})"
         )
     from psychodrive._read import read_utf8_text
 
