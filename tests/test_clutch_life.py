@@ -163,11 +163,20 @@ def test_rul_on_the_run_in_branch_uses_the_design_mileage():
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["--heat-per-driveoff-kj", "-10"], "--heat-per-driveoff-kj: expected > 0, got -10"),
-        (["--slope", "1e-3", "--energy-kj", "-5000"], "--energy-kj: expected > 0, got -5000"),
-        (["--km-per-year", "0"], "--km-per-year: expected > 0, got 0"),
+        (["--heat-per-driveoff-kj", "-10"], "--heat-per-driveoff-kj: expected > 0 and <= 10000"),
+        (["--slope", "1e-3", "--energy-kj", "-5000"], "--energy-kj: expected > 0 and <= 1e+09"),
+        (["--km-per-year", "0"], "--km-per-year: expected >= 1 and <= 1e+06, got 0"),
         (["--em-heat-reduction", "120"], "--em-heat-reduction: expected >= 0 and <= 100"),
-        (["--drive-offs-per-day", "-1"], "--drive-offs-per-day: expected >= 0, got -1"),
+        (["--drive-offs-per-day", "-1"], "--drive-offs-per-day: expected >= 0 and <= 10000"),
+        # review: a 300-digit lifetime, 0.0 years, and absurd slopes ran
+        (["--km-per-year", "1e-300"], "--km-per-year: expected >= 1 and <= 1e+06, got 1e-300"),
+        (["--km-per-year", "1e308"], "--km-per-year: expected >= 1 and <= 1e+06, got 1e+308"),
+        (["--lifetime-km", "1e-300"], "--lifetime-km: expected >= 100 and <= 1e+08"),
+        (
+            ["--slope", "1e300", "--energy-kj", "1"],
+            "--slope: expected a CoF slope in [-0.01, 0.01]",
+        ),
+        (["--slope", "-1e-4", "--energy-kj", "1e300"], "--energy-kj: expected > 0 and <= 1e+09"),
     ],
 )
 def test_cli_clutch_life_errors_name_the_option_in_its_unit(tmp_path, capsys, args, message):

@@ -480,16 +480,18 @@ def clutch_life_cmd(
     from psychodrive._io import atomic_write_json
 
     # options are checked here, in the units the user typed
+    # upper bounds far beyond any road vehicle (review: --km-per-year 1e-300 printed a
+    # 300-digit lifetime, 1e308 printed 0.0 years, --slope 1e300 ran)
     for opt_name, val, lo, hi, strict in (
-        ("--km-per-year", km_per_year, 0.0, math.inf, True),
-        ("--heat-per-driveoff-kj", heat_per_driveoff_kj, 0.0, math.inf, True),
-        ("--heat-per-km-kj", heat_per_km_kj, 0.0, math.inf, True),
-        ("--lifetime-km", lifetime_km, 0.0, math.inf, True),
+        ("--km-per-year", km_per_year, 1.0, 1e6, False),
+        ("--heat-per-driveoff-kj", heat_per_driveoff_kj, 0.0, 1e4, True),
+        ("--heat-per-km-kj", heat_per_km_kj, 0.0, 1e4, True),
+        ("--lifetime-km", lifetime_km, 100.0, 1e8, False),
         ("--em-heat-reduction", em_heat_reduction, 0.0, 100.0, False),
-        ("--drive-offs-per-day", drive_offs_per_day, 0.0, math.inf, False),
-        ("--drive-offs-per-km", drive_offs_per_km, 0.0, math.inf, False),
-        ("--energy-kj", energy_kj, 0.0, math.inf, True),
-        ("--slope", slope, -math.inf, math.inf, False),
+        ("--drive-offs-per-day", drive_offs_per_day, 0.0, 1e4, False),
+        ("--drive-offs-per-km", drive_offs_per_km, 0.0, 100.0, False),
+        ("--energy-kj", energy_kj, 0.0, 1e9, True),
+        ("--slope", slope, -1e-2, 1e-2, False),
     ):
         if val is None:
             continue
@@ -498,8 +500,8 @@ def clutch_life_cmd(
             rng = f"{'>' if strict else '>='} {lo:g}" + (
                 "" if hi == math.inf else f" and <= {hi:g}"
             )
-            if lo == -math.inf:
-                rng = "a finite number"
+            if opt_name == "--slope":
+                rng = "a CoF slope in [-0.01, 0.01] 1/(rad/s) (the model's lie within ±4e-4)"
             raise PsychodriveError(f"{opt_name}: expected {rng}, got {val:g}")
     if out is not None:
         _check_out_dir(out, sure=CLUTCH_LIFE_OUTPUTS)
