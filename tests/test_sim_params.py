@@ -176,6 +176,10 @@ def test_user_file_is_merged_over_defaults(tmp_path):
             "[controller]\ntorque_map_Nm = [[true]]\n",
             "expected an array of numbers, got the entry True",
         ),
+        (
+            "[controller]\nmap_app_pct = [40.0, 45.0, 50.0, 55.0, 60.0, 70.0, 80.0, 90.0, 100.0]\n",
+            "[controller] map_app_pct runs 40..100 %; the drive-off maps must cover",
+        ),
     ],
 )
 def test_bad_vehicle_files_name_file_and_key(tmp_path, text, needle):

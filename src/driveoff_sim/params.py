@@ -96,6 +96,7 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "p4_jerk": (0.0, math.inf, True),
     "oil_temperature_C": (-40.0, 200.0, True),
     "ramp_gain": (0.0, 0.95, True),
+    "map_app_pct": (0.0, 100.0, True),
     "torque_map_Nm": (0.0, 1000.0, True),
     "full_load_torque_Nm": (0.0, 1000.0, True),
     "cof_dynamic": (0.0, 1.0, False),
@@ -349,6 +350,14 @@ def _check_cross_keys(merged: dict[str, dict[str, Any]], src: str) -> None:
         raise InputError(
             f"vehicle file {src}: key [controller] plateau_rpm: {max(ctl['plateau_rpm']):g} rpm "
             f"is not below [ice] max_speed_rpm = {ice['max_speed_rpm']:g}"
+        )
+    apps = ctl["map_app_pct"]
+    if apps[0] > 1.0 or apps[-1] < 100.0:
+        # a map from 40 % made `--app 10` fail as "car does not move off" (review)
+        raise InputError(
+            f"vehicle file {src}: key [controller] map_app_pct runs {apps[0]:g}..{apps[-1]:g} %; "
+            "the drive-off maps must cover every pedal position a drive-off may use: from "
+            "at most 1 % to 100 %"
         )
     lo, hi = min(bat["ocv_V"]), max(bat["ocv_V"])
     if not lo <= bat["voltage_V"] <= hi:
