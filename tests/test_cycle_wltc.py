@@ -193,3 +193,17 @@ def test_cycle_page_constants_are_the_published_tables():
         a["ice_mean_efficiency_pct"] == eff["ice_pct"]
         and a["em_mean_efficiency_pct"] == eff["em_pct"]
     )
+
+
+def test_phase_distances_add_up_to_the_cycle_distance(runs):
+    """Cycle-page review: the phase table summed end-of-row speed x dt, so its distances
+    added up to 23.249 of the summary's 23.266 km; by the trapezoid rule they add up."""
+    from driveoff_sim.cycle_report import _phase_table
+
+    res = runs["a-ecms"]
+    tab = _phase_table(res)
+    m = [float(r.cells[1].value) for r in tab.rows]  # exact value in m (shown in km)
+    assert len(m) == 4
+    assert sum(m) == pytest.approx(res.summary["distance_m"], rel=1e-4)
+    g = [float(r.cells[2].value) for r in tab.rows]
+    assert sum(g) == pytest.approx(res.summary["fuel_g"], rel=1e-9)

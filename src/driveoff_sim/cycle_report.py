@@ -12,6 +12,7 @@ import base64
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
 import pandas as pd
 from markupsafe import Markup, escape
 
@@ -271,11 +272,16 @@ def _phase_table(main: Any) -> Any:
     carbon = float(main.summary.get("fuel_carbon_mass_fraction", float("nan")))
     conv = main.summary.get("mode") == "conventional"
     soc_prev = float(main.summary.get("soc_start_pct", float("nan")))
+    # distance per row by the trapezoid rule: v_mps is the speed at the row's end (the
+    # end speed alone read each phase 0.05-0.23 % short; review: 23.249 of 23.266 km)
+    v = tr.v_mps.to_numpy(dtype=float)
+    v_prev = np.concatenate(([0.0], v[:-1]))
+    row_dist = 0.5 * (v + v_prev) * tr.dt_s.to_numpy(dtype=float)
     rows = []
     for name, a, b in WLTC3B_PHASES:
         m = (mid > a) & (mid <= b)
         fuel = float((tr.fuel_rate_gps[m] * tr.dt_s[m]).sum())
-        dist = float((tr.v_mps[m] * tr.dt_s[m]).sum())
+        dist = float(row_dist[m].sum())
         lpk = fuel / dens / (dist / 1e5) if dist > 0 else float("nan")
         soc_end = float(tr.soc_pct[m].iloc[-1]) if m.any() else float("nan")
         d_soc = Cell("—", None, "num") if conv else _num(soc_end - soc_prev, 2, exact=False)
