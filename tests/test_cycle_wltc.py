@@ -207,3 +207,14 @@ def test_phase_distances_add_up_to_the_cycle_distance(runs):
     assert sum(m) == pytest.approx(res.summary["distance_m"], rel=1e-4)
     g = [float(r.cells[2].value) for r in tab.rows]
     assert sum(g) == pytest.approx(res.summary["fuel_g"], rel=1e-9)
+
+
+def test_conventional_run_has_no_energy_management_keys(runs):
+    """Cycle review: the conventional comparison carried "strategy": "a-ecms" and
+    "lambda0": 2.2 though it has no motor to manage."""
+    import math
+
+    s = runs["conventional"].summary
+    assert s["strategy"] is None and math.isnan(s["lambda0"])
+    assert runs["a-ecms"].summary["strategy"] == "a-ecms"
+    assert runs["ecms"].summary["lambda0"] > 0

@@ -2545,7 +2545,9 @@ def _collect(
     summary = {
         "cycle": cycle.name,
         "mode": opt.mode,
-        "strategy": opt.strategy,
+        # no energy management without the motor (review: the conventional comparison
+        # carried "a-ecms" and lambda0 2.2)
+        "strategy": opt.strategy if opt.mode == "hybrid" else None,
         "distance_m": dist - x0,
         "cycle_distance_m": cycle.distance_m,
         "dv_aca_mps": A[A_DVABS] / duration,
@@ -2583,7 +2585,7 @@ def _collect(
         "drive_offs": int(A[A_N_DRIVEOFF]),
         "drive_offs_from_standstill": int(driveoffs["from_standstill"].sum()),
         "shooting_iterations": 0,
-        "lambda0": opt.lambda0,
+        "lambda0": opt.lambda0 if opt.mode == "hybrid" else float("nan"),
         "energy_balance_residual_pct": residual_pct,
         "fine_step_time_s": A[A_T_FINE],
         "compute_time_s": compute_s,
