@@ -371,3 +371,25 @@ def test_a_lock_up_with_the_car_standing_is_warned(tmp_path, capsys):
     )
     err = " ".join(capsys.readouterr().err.split())
     assert "the clutch locked up with the car at 0.000 m/s: it did not drive off" in err
+
+
+def test_simulator_figures_and_json_say_the_maps_are_reconstructed(tmp_path):
+    """Cycle review: only the HTML pages said the maps are reconstructed; the figures that
+    cite the thesis (Figs. 5.2/5.3, 5.7, 5.8) and the JSON summaries did not."""
+    import json
+
+    from driveoff_sim import params
+    from driveoff_sim.cli import main
+
+    main(["driveoff", "--app", "30", "--em", "off", "--out", str(tmp_path / "d")])
+    svg = (tmp_path / "d" / "fig_5_3_driveoffs.svg").read_text()
+    assert "reconstructed simulator maps" in svg
+    main(["clutch-life", "--out", str(tmp_path / "c")])
+    doc = json.loads((tmp_path / "c" / "clutch_life.json").read_text())
+    assert doc["maps"] == params.MAPS_LABEL
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure()
+    params.stamp_reconstructed(fig)
+    assert [t.get_text() for t in fig.texts] == [params.MAPS_LABEL]
+    plt.close(fig)

@@ -9,6 +9,7 @@ import typer
 from rich.console import Console
 
 from driveoff_sim import __version__
+from driveoff_sim.params import MAPS_LABEL
 from psychodrive._cli import make_app, run_app
 from psychodrive._io import written_summary
 from psychodrive.errors import PsychodriveError
@@ -554,7 +555,7 @@ def clutch_life_cmd(
         out_dir = Path(out)
         staged = _staged(out_dir, CLUTCH_LIFE_OUTPUTS)
         with staged as stage:
-            atomic_write_json(stage / "clutch_life.json", result)
+            atomic_write_json(stage / "clutch_life.json", {**result, "maps": MAPS_LABEL})
             cl.plot_degradation(stage / "clutch_cof_degradation.png")
         console.print(written_summary(out_dir, staged.written), highlight=False)
 
@@ -811,7 +812,7 @@ def cycle_cmd(
             soc_neutral=soc_neutral,
         )
         atomic_write_text(stage / "index.html", page)
-        atomic_write_json(stage / "summary.json", summary)
+        atomic_write_json(stage / "summary.json", {**summary, "maps": MAPS_LABEL})
     for n in notes:
         err_console.print(f"warning: {n}", highlight=False, soft_wrap=True)
     s = main_res.summary
@@ -912,7 +913,7 @@ def fuel_improvement_cmd(
         fuel.plot_fuel_improvement(table, res.details, stage)
         atomic_write_json(
             stage / "fuel_improvement.json",
-            {"compute_time_s": time.perf_counter() - t0, **res.details},
+            {"compute_time_s": time.perf_counter() - t0, **res.details, "maps": MAPS_LABEL},
         )
     for _, r in table.iterrows():
         line = (

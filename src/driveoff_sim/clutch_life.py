@@ -406,6 +406,9 @@ def plot_degradation(path) -> None:
     fig.tight_layout()
     import io
 
+    from driveoff_sim.params import stamp_reconstructed
+
+    stamp_reconstructed(fig)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
     plt.close(fig)

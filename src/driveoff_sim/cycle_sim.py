@@ -2663,8 +2663,11 @@ def plot_cycle_figures(results: dict, out_dir, vehicle: Vehicle | None = None) -
     written = []
 
     def save(fig, name):
+        from driveoff_sim.params import stamp_reconstructed
+
         buf = io.BytesIO()
         fig.tight_layout()
+        stamp_reconstructed(fig)
         fig.savefig(buf, format="png", dpi=150)  # 110 dpi gave ~9 px text on the page
         plt.close(fig)
         atomic_write_bytes(out / name, buf.getvalue())

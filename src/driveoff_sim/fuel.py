@@ -535,8 +535,11 @@ def plot_fuel_improvement(table: pd.DataFrame, details: dict, out_dir) -> list:
     written = []
 
     def save(fig, name):
+        from driveoff_sim.params import stamp_reconstructed
+
         buf = io.BytesIO()
         fig.tight_layout()
+        stamp_reconstructed(fig)
         fig.savefig(buf, format="png", dpi=110)
         plt.close(fig)
         atomic_write_bytes(out / name, buf.getvalue())

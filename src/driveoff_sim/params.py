@@ -27,6 +27,8 @@ from psychodrive.errors import InputError
 
 __all__ = [
     "MAPS_NOTICE",
+    "MAPS_LABEL",
+    "stamp_reconstructed",
     "Vehicle",
     "DEFAULT_VEHICLE_FILE",
     "load_vehicle",
@@ -44,6 +46,16 @@ MAPS_NOTICE = {
     "confidential; the simulator uses documented reconstructions (see the vehicle file). "
     "Dynamics and energies follow the thesis's trends, not its exact numbers.",
 }
+
+#: The short label every simulator figure and JSON summary carries (the page notice above
+#: was on the HTML pages only; cycle review).
+MAPS_LABEL = "reconstructed simulator maps (synthetic; see the vehicle file)"
+
+
+def stamp_reconstructed(fig: Any) -> None:
+    """Write :data:`MAPS_LABEL` small in the lower right corner of a figure."""
+    fig.text(0.995, 0.003, MAPS_LABEL, ha="right", va="bottom", fontsize=6.5, color="#777777")
+
 
 DEFAULT_VEHICLE_FILE = "mini_clubman_p25.toml"
 

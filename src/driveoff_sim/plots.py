@@ -24,6 +24,9 @@ _TITLE = {False: "without EM", True: "with EM"}
 
 
 def _render(fig: plt.Figure) -> dict[str, bytes]:
+    from driveoff_sim.params import stamp_reconstructed
+
+    stamp_reconstructed(fig)
     out = {}
     for fmt in ("png", "svg"):
         buf = io.BytesIO()
