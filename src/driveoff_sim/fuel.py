@@ -565,19 +565,21 @@ def plot_fuel_improvement(table: pd.DataFrame, details: dict, out_dir) -> list:
     )
     # the gross charge of the whole subsequent driving (Fig. 5.7), beside the much smaller
     # energy the EM drive-off drew, which its SOC-neutral evaluation has to put back
-    ax[1].plot(
-        x,
-        table["electric_energy_J"] / 1e3,
-        "kD",
-        markersize=6,
-        label="electric energy of the EM drive-off",
-    )
+    # on its own axis: 3-10 kJ sat on the x axis of the 0-470 kJ bars (cycle review)
+    e_kj = table["electric_energy_J"].to_numpy(dtype=float) / 1e3
+    ax_e = ax[1].twinx()
+    ax_e.plot(x, e_kj, "kD", markersize=6, label="electric energy of the EM drive-off (right axis)")
+    ax_e.set_ylim(0.0, 1.6 * max(float(np.nanmax(e_kj)) if len(e_kj) else 1.0, 1e-3))
+    ax_e.set_ylabel("electric energy of the EM drive-off [kJ]")
+    ax_e.grid(False)
     ax[1].set_xticks(x, [f"{a:g} %" for a in table["app_pct"]])
     ax[1].set_xlabel("APP")
     ax[1].set_ylabel("charge into the battery [kJ]")
     ax[1].set_title("Recharge in the subsequent driving (Fig. 5.7)")
     ax[1].margins(y=0.4)  # room above the tallest bar for the legend
-    ax[1].legend(fontsize=8, loc="upper left")
+    h1, l1 = ax[1].get_legend_handles_labels()
+    h2, l2 = ax_e.get_legend_handles_labels()
+    ax_e.legend(h1 + h2, l1 + l2, fontsize=8, loc="upper left")
     save(fig, "fuel_improvement.png")
 
     # Fig. 5.8: energy inputs and outputs+losses per drive-off
