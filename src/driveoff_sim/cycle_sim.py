@@ -2710,7 +2710,7 @@ def plot_cycle_figures(results: dict, out_dir, vehicle: Vehicle | None = None) -
         ax.set_title(
             f"ICE operating points, {label} mode (Fig. {'4.20' if label == 'conventional' else '4.21'})"
         )
-        ax.legend(loc="upper right", fontsize=8)
+        ax.legend(loc="lower right", fontsize=8)  # upper right hid the full-load curve
         save(fig, fname)
     if "hybrid" in results and "conventional" in results:
         fig, ax = plt.subplots(1, 2, figsize=(11, 4))
