@@ -218,3 +218,17 @@ def test_conventional_run_has_no_energy_management_keys(runs):
     assert s["strategy"] is None and math.isnan(s["lambda0"])
     assert runs["a-ecms"].summary["strategy"] == "a-ecms"
     assert runs["ecms"].summary["lambda0"] > 0
+
+
+@pytest.mark.parametrize("key", ["a-ecms", "conventional"])
+def test_no_coupled_first_gear_step_ends_below_idle(runs, key):
+    """Cycle review: braking in first gear, 0.5 s steps from ~1000 rpm ended at 560-750 rpm
+    with the clutch closed and the fuel cut (five in the conventional WLTC 3b); the step
+    whose end speed is too slow for first gear now opens the clutch."""
+    tr = runs[key].trace
+    w_idle = 800.0
+    first = tr[(tr.phase == 0) & (tr.gear == 1)]
+    assert len(first) > 0
+    assert first.engine_speed_rpm.min() >= 0.95 * w_idle
+    coupled = tr[tr.phase == 0]
+    assert coupled.engine_speed_rpm.min() >= 0.95 * w_idle

@@ -1039,10 +1039,16 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
                 m_eq = m_v + p[P_J_E] * i_g * i_g / (r * r)
         else:
             w_e1 = v * _ratio(p, 1) / r
+            # braking, the step's end decides too: a 0.5 s step from 1000 rpm in first gear
+            # ended at 560-750 rpm, coupled with the fuel cut (cycle review: 5 such steps in
+            # the conventional WLTC 3b); the clutch opens at the step whose end speed, the
+            # cycle's, is too slow for first gear
+            if t_req <= 0.0:
+                w_e1 = min(w_e1, max(v_des_next, 0.0) * _ratio(p, 1) / r)
             # the engine below idle in a locked higher gear (a firm stop outran the one-gear
             # downshifts: 0-300 rpm locked in 2nd-4th, review finding): under traction the
-            # downshift skips gears, braking the clutch opens. Checked at the step's start,
-            # so a coarse step can still end a little below idle.
+            # downshift skips gears, braking the clutch opens. Checked at the step's start
+            # (and, braking, at its end in first gear).
             lugging = mode == MODE_LOCKED and gear > 1 and v * i_g / r < OPEN_FRACTION * w_idle
             if (gear == 1 and w_e1 < OPEN_FRACTION * w_idle) or (
                 lugging and (t_req <= 0.0 or w_e1 < OPEN_FRACTION * w_idle)
