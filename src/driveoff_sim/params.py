@@ -140,7 +140,7 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "max_discharge_current_A": (1.0, 1.0e4, True),
     "max_charge_current_A": (1.0, 1.0e4, True),
     "em_ratio": (0.1, 50.0, True),
-    "relaxation_length_m": (1.0e-3, 10.0, True),
+    "relaxation_length_m": (0.01, 10.0, True),  # 1 mm: tau below the 1 ms step at 2 m/s
     "relaxation_min_speed_mps": (0.01, 50.0, True),
     "penalty_exponent": (1.0, 15.0, True),
 }
