@@ -232,3 +232,11 @@ def test_no_coupled_first_gear_step_ends_below_idle(runs, key):
     assert first.engine_speed_rpm.min() >= 0.95 * w_idle
     coupled = tr[tr.phase == 0]
     assert coupled.engine_speed_rpm.min() >= 0.95 * w_idle
+    # the row means could hide a step that ends low: its end speed (v_mps is the row's end
+    # value) in first gear stays above 0.95 x idle too, within the car's small speed error
+    from driveoff_sim.params import RPM, default_vehicle
+
+    v = default_vehicle()
+    i1, r = v.transmission.ratios_incl_final_drive[0], v.vehicle.dynamic_radius_m
+    w_end = first.v_mps * i1 / r / RPM
+    assert w_end.min() >= 0.95 * w_idle * 0.97

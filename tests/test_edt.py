@@ -359,3 +359,14 @@ def test_cli_edt_bad_alpha_names_the_option(tmp_path, capsys, alpha):
     err = " ".join(capsys.readouterr().err.split())
     assert "--alpha" in err and "expected a significance level in (0, 1)" in err
     assert str(path) not in err
+
+
+def test_edt_row_numbers_count_blank_lines_as_the_readers_do(tmp_path, capsys):
+    """Code review: edt reported 'row 3' for a bad row on file row 5 (blank lines between)."""
+    f = tmp_path / "pw.csv"
+    f.write_text(
+        "criterion,factor,level_a,level_b,p_bonf\n\nsportiness,acc,2.5,3.5,0.01\n\n"
+        "sportiness,acc,x,3.5,0.01\n"
+    )
+    assert run_cli(["edt", str(f)]) == 2
+    assert "row 5 (header = row 1): column 'level_a'" in capsys.readouterr().err

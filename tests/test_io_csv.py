@@ -29,6 +29,8 @@ from psychodrive.errors import InputError
         # one-column CSV, "row 2: 2 fields, but the header (row 1) names 1 columns")
         (b'{\n  "max_acceleration_mps2": 2.25,\n  "mean_jerk_mps3": 1.85\n}\n', r"looks like JSON"),
         (b"  [1, 2]\n", r"looks like JSON \(starts with '\['\)"),
+        # with a BOM the line and byte count the file's own bytes (code review)
+        (b"\xef\xbb\xbfa,b\n\xff,1\n", r"not UTF-8 text at line 2 \(byte 7\)"),
         (b"a;b\n1;2\n3\n", r"row 3: 1 fields"),  # a ;-file is checked like any other
         (b"", r"empty"),
         (b'a,b\n"unterminated,1\n' + b"x" * 10, None),  # read or refused, never a traceback
@@ -263,3 +265,15 @@ def test_semicolon_file_of_only_thousands_grouped_points_is_refused(tmp_path):
         InputError, match=r"row 2, column 'a': '1.250': a decimal point or a thousands"
     ):
         read_csv_table(f)
+
+
+def test_a_header_cell_in_brackets_is_not_json(tmp_path):
+    """Code review: '[id],max_acceleration_mps2,...' (units in brackets, a logger export)
+    was refused as JSON."""
+    f = tmp_path / "t.csv"
+    f.write_text("[id],max_acceleration_mps2,mean_jerk_mps3\n1,2.5,3\n")
+    tab = read_csv_table(f)
+    assert list(tab.columns) == ["[id]", "max_acceleration_mps2", "mean_jerk_mps3"]
+    g = tmp_path / "o.csv"
+    g.write_text("{a},b\n1,2\n")
+    assert list(read_csv_table(g).columns) == ["{a}", "b"]

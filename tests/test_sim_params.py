@@ -176,10 +176,6 @@ def test_user_file_is_merged_over_defaults(tmp_path):
             "[controller]\ntorque_map_Nm = [[true]]\n",
             "expected an array of numbers, got the entry True",
         ),
-        (
-            "[controller]\nmap_app_pct = [40.0, 45.0, 50.0, 55.0, 60.0, 70.0, 80.0, 90.0, 100.0]\n",
-            "[controller] map_app_pct runs 40..100 %; the drive-off maps must cover",
-        ),
     ],
 )
 def test_bad_vehicle_files_name_file_and_key(tmp_path, text, needle):
@@ -264,3 +260,21 @@ def test_cycle_battery_energy_follows_capacity_not_48_volts(tmp_path):
     v = load_vehicle(_write(tmp_path, "[battery]\nvoltage_V = 45.0\ncapacity_kWh = 0.6\n"))
     cp = cycle_sim._cycle_params(cycle_sim.CycleOptions(), pack_params(v))
     assert cp[cycle_sim.C_EBATT] == pytest.approx(0.6 * 3.6e6)
+
+
+def test_an_app_outside_the_drive_off_maps_is_named(tmp_path):
+    """A map from 40 % ran --app 10 on the clamped 40 % torques and failed as 'car does not
+    move off' (vehicle-file review); the vehicle file itself is fine (its maps are used
+    within their range, code review)."""
+    from driveoff_sim.experiments import simulate_driveoff
+    from psychodrive.errors import PsychodriveError
+
+    f = _write(
+        tmp_path,
+        "[controller]\nmap_app_pct = [40.0, 45.0, 50.0, 55.0, 60.0, 70.0, 80.0, 90.0, 100.0]\n",
+    )
+    v = load_vehicle(f)
+    with pytest.raises(PsychodriveError, match=r"APP 10 %: outside the drive-off maps of vehicle"):
+        simulate_driveoff(10.0, False, vehicle=v)
+    with pytest.raises(PsychodriveError, match=r"map_app_pct 40\.\.100 %"):
+        simulate_driveoff(10.0, False, vehicle=v)

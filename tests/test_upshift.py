@@ -207,3 +207,33 @@ def test_cli_upshift_names_the_run_that_lacks_a_shift(tmp_path, capsys):
         for col, label in (("heat_without_em_J", "without EM"), ("heat_with_em_J", "with EM")):
             named = f"run {label}" in line or f"and {label}" in line
             assert named == bool(np.isnan(up.loc[g, col])), (g, label, line)
+
+
+def test_cli_upshift_defaults_follow_the_vehicle_s_soc_window(tmp_path, monkeypatch):
+    """Code review: with fixed defaults of 60 / 45 % a vehicle with a 45..55 % window was
+    refused although the user gave no SOC option; the defaults are 10 pp above and 5 pp
+    below the target, inside the window."""
+    from driveoff_sim import shifting
+    from driveoff_sim.cli import main
+
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def fake(acc, vehicle=None, soc_start_pct=None, **kw):
+        seen.append(soc_start_pct)
+        if len(seen) == 2:
+            raise Stop
+        return None, None
+
+    monkeypatch.setattr(shifting, "upshift_study", fake)
+    win = tmp_path / "window.toml"
+    win.write_text("[battery]\nmin_soc_pct = 45.0\nmax_soc_pct = 55.0\n")
+    with pytest.raises(Stop):
+        main(["upshift", "--vehicle", str(win), "--out", str(tmp_path / "o")])
+    assert seen == [55.0, 45.0]
+    seen.clear()
+    with pytest.raises(Stop):
+        main(["upshift", "--out", str(tmp_path / "o2")])
+    assert seen == [60.0, 45.0]  # the shipped vehicle: as before

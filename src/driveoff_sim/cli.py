@@ -931,18 +931,22 @@ def fuel_improvement_cmd(
 def upshift_cmd(
     acc: Annotated[float, typer.Option(help="Constant acceleration of the run [m/s^2].")] = 0.4,
     soc_start: Annotated[
-        float,
-        typer.Option(help="Start SOC of the EM run [%] (above the 50 % target: the EM drives)."),
-    ] = 60.0,
+        float | None,
+        typer.Option(
+            help="Start SOC of the EM run [%] (above the target: the EM drives; default 10 pp "
+            "above the vehicle's target SOC, within its window: 60 % for the shipped one)."
+        ),
+    ] = None,
     lpu_acc: Annotated[
         float, typer.Option(help="Acceleration of the load-point-upshifting case [m/s^2].")
     ] = 0.7,
     lpu_soc_start: Annotated[
-        float,
+        float | None,
         typer.Option(
-            help="Start SOC of the load-point-upshifting case [%] (below target: charging)."
+            help="Start SOC of the load-point-upshifting case [%] (below target: charging; "
+            "default 5 pp below the vehicle's target SOC, within its window: 45 %)."
         ),
-    ] = 45.0,
+    ] = None,
     vehicle: Annotated[str | None, typer.Option(help="Vehicle TOML file.")] = None,
     out: Annotated[str, typer.Option(help="Output folder.")] = "reports/upshift",
 ) -> None:
@@ -964,6 +968,13 @@ def upshift_cmd(
     veh = _cycle_vehicle(vehicle)
     # the SOC window of the vehicle (it was a fixed 30..70 %, whatever the vehicle file said)
     s_lo, s_hi = veh.battery.min_soc_pct, veh.battery.max_soc_pct
+    target = veh.controller.target_soc_pct
+    # defaults relative to the vehicle's target (fixed 60 / 45 % refused a 45..55 % window
+    # the user never asked about; code review)
+    if soc_start is None:
+        soc_start = min(target + 10.0, s_hi)
+    if lpu_soc_start is None:
+        lpu_soc_start = max(target - 5.0, s_lo)
     for opt_name, val in (("--soc-start", soc_start), ("--lpu-soc-start", lpu_soc_start)):
         if not (math.isfinite(val) and s_lo <= val <= s_hi):
             raise PsychodriveError(

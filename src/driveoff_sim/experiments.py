@@ -210,6 +210,15 @@ def simulate_driveoff(
         )
     after = -1.0 if app_after_pct is None else _check_app(app_after_pct)
     v = vehicle or default_vehicle()
+    lo, hi = v.controller.map_app_pct[0], v.controller.map_app_pct[-1]
+    for a in (app, after):
+        if a >= 0.0 and not lo - 1e-9 <= a <= hi + 1e-9:
+            # the maps are clamped at their ends: a map from 40 % ran --app 10 with the
+            # 40 % torques and failed as "car does not move off" (vehicle-file review)
+            raise PsychodriveError(
+                f"APP {a:g} %: outside the drive-off maps of vehicle file {v.source} "
+                f"([controller] map_app_pct {lo:g}..{hi:g} %)"
+            )
     p, ms = _prepared(v, bool(em))
     ratios = v.transmission.ratios_incl_final_drive
     i_odd, i_even = float(ratios[0]), float(ratios[1])

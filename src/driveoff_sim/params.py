@@ -363,14 +363,6 @@ def _check_cross_keys(merged: dict[str, dict[str, Any]], src: str) -> None:
             f"vehicle file {src}: key [controller] plateau_rpm: {max(ctl['plateau_rpm']):g} rpm "
             f"is not below [ice] max_speed_rpm = {ice['max_speed_rpm']:g}"
         )
-    apps = ctl["map_app_pct"]
-    if apps[0] > 1.0 or apps[-1] < 100.0:
-        # a map from 40 % made `--app 10` fail as "car does not move off" (review)
-        raise InputError(
-            f"vehicle file {src}: key [controller] map_app_pct runs {apps[0]:g}..{apps[-1]:g} %; "
-            "the drive-off maps must cover every pedal position a drive-off may use: from "
-            "at most 1 % to 100 %"
-        )
     lo, hi = min(bat["ocv_V"]), max(bat["ocv_V"])
     if not lo <= bat["voltage_V"] <= hi:
         raise InputError(

@@ -492,7 +492,7 @@ def heat_reduction(scores: pd.DataFrame) -> pd.DataFrame:
 
 
 def mean_heat_reduction_pct(scores: pd.DataFrame) -> float:
-    """Heat reduction by the EM over all APPs with equal weights [%].
+    """Heat reduction by the EM pooled over the APPs [%] (not the mean of the per-APP ones).
 
     ``100 · (Σ heat_without − Σ heat_with) / Σ heat_without`` over the APPs simulated in
     both modes — the thesis's 83.82 % for Table 5.3 (Section 5.1.2). NaN without pairs.

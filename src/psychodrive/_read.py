@@ -51,9 +51,12 @@ def read_utf8_text(path: str | os.PathLike[str], label: str, what: str, advice: 
         return raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         hint = " (it looks like UTF-16)" if raw[:2] in (b"\xff\xfe", b"\xfe\xff") else ""
-        line = raw[: exc.start].count(b"\n") + 1
+        # utf-8-sig reports the position after a byte-order mark (code review: line 1 for a
+        # bad byte on line 2 of a file with a BOM)
+        pos = exc.start + (3 if raw.startswith(b"\xef\xbb\xbf") else 0)
+        line = raw[:pos].count(b"\n") + 1
         raise InputError(
-            f"{label}: not UTF-8 text{hint} at line {line} (byte {exc.start}); {advice}"
+            f"{label}: not UTF-8 text{hint} at line {line} (byte {pos}); {advice}"
         ) from None
 
 
@@ -172,6 +175,17 @@ def _as_comma_csv(text: str, label: str) -> str | None:
     return out.getvalue()
 
 
+def _is_json(text: str) -> bool:
+    """Whether the whole text is a JSON document (a header cell may start with '[': '[s]')."""
+    import json
+
+    try:
+        json.loads(text)
+    except ValueError:
+        return False
+    return True
+
+
 def read_csv_table(
     path: str | os.PathLike[str], what: str = "CSV file", **kwargs: Any
 ) -> pd.DataFrame:
@@ -212,7 +226,7 @@ def read_csv_table(
         raise InputError(f"{p}: is a folder; expected a {what}")
     text = read_utf8_text(p, f"{p}", what, f"save the {what} as UTF-8 CSV")
     head = text.lstrip()[:1]
-    if head in ("{", "["):  # e.g. the JSON of `driveoff-sim metrics --out m.json`
+    if head in ("{", "[") and _is_json(text):  # e.g. `driveoff-sim metrics --out m.json`
         raise InputError(
             f"{p}: looks like JSON (starts with {head!r}); expected a {what} "
             "(a header row of column names, then one row per record)"
