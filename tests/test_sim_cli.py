@@ -285,6 +285,11 @@ def test_terminal_tables_fit_80_columns(tmp_path, capsys, monkeypatch, argv, hea
     assert all(h in out for h in heads) and "…" not in out
 
 
+def _off_argv(cmd: str, apps: list[str], vehicle, out) -> list[str]:
+    """argv of a drive-off command without EM on a vehicle file."""
+    return [cmd, "--app", *apps, "--em", "off", "--vehicle", str(vehicle), "--out", str(out)]
+
+
 def test_driveoff_that_never_locks_up_is_warned(tmp_path, capsys):
     """On a 12 % grade at 20 % APP the pedal's torque does not climb the hill: the car
     rolls back ~1 m/s and never locks up; the table showed '–' and 51 kJ without comment.
@@ -293,20 +298,7 @@ def test_driveoff_that_never_locks_up_is_warned(tmp_path, capsys):
 
     f = tmp_path / "hill.toml"
     f.write_text("[vehicle]\nroad_grade_pct = 12.0\n")
-    main(
-        [
-            "driveoff",
-            "--app",
-            "20",
-            "30",
-            "--em",
-            "off",
-            "--vehicle",
-            str(f),
-            "--out",
-            str(tmp_path / "o"),
-        ]
-    )
+    main(_off_argv("driveoff", ["20", "30"], f, tmp_path / "o"))
     err = " ".join(capsys.readouterr().err.split())
     assert "APP 20 % without EM: no lock-up within the 10.0 s simulated" in err
     assert "rolled back up to" in err and "12 % grade" in err
@@ -338,37 +330,12 @@ def test_a_lock_up_with_the_car_standing_is_warned(tmp_path, capsys):
         "[transmission]\nodd_shaft_inertia_kgm2 = 1e-12\neven_shaft_inertia_kgm2 = 1e-12\n"
         "differential_inertia_kgm2 = 1e-12\n[vehicle]\nwheel_inertia_kgm2 = 1e-12\n"
     )
-    main(
-        [
-            "driveoff",
-            "--app",
-            "30",
-            "--em",
-            "off",
-            "--vehicle",
-            str(f),
-            "--out",
-            str(tmp_path / "o"),
-        ]
-    )
+    main(_off_argv("driveoff", ["30"], f, tmp_path / "o"))
     err = " ".join(capsys.readouterr().err.split())
     assert "APP 30 % without EM: the clutch locked up after" in err
     assert "it did not drive off" in err
     capsys.readouterr()
-    main(
-        [
-            "score",
-            "--app",
-            "30",
-            "--em",
-            "off",
-            "--vehicle",
-            str(f),
-            "--quiet",
-            "--out",
-            str(tmp_path / "s"),
-        ]
-    )
+    main([*_off_argv("score", ["30"], f, tmp_path / "s"), "--quiet"])
     err = " ".join(capsys.readouterr().err.split())
     assert "the clutch locked up with the car at 0.000 m/s: it did not drive off" in err
 
