@@ -163,6 +163,11 @@ def test_user_file_is_merged_over_defaults(tmp_path):
             "[battery] ocv_soc_pct: entries must lie in [0.0, 100.0]",
         ),
         ("[battery]\ntemperature_K = 1e6\n", "[battery] temperature_K"),
+        ("[clutch]\nsteel_plate_mass_kg = 1e-6\n", "[clutch] steel_plate_mass_kg: value 1e-06"),
+        ("[clutch]\nsteel_heat_capacity_J_per_kgK = 1e-6\n", "[clutch] steel_heat_capacity"),
+        ("[ice]\ntorque_time_constant_s = 1e6\n", "[ice] torque_time_constant_s: value 1e+06"),
+        ("[em]\ntorque_time_constant_s = 1e6\n", "[em] torque_time_constant_s"),
+        ("[clutch]\nhydraulic_time_constant_s = 100\n", "[clutch] hydraulic_time_constant_s"),
         ("[battery]\nmax_discharge_current_A = 1e-9\n", "[battery] max_discharge_current_A"),
         (
             '[transmission]\nratios_incl_final_drive = ["14.736", 10.1, 5.4, 4.2, 3.2, 2.8, 2.3]\n',

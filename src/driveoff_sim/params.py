@@ -142,6 +142,14 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "em_ratio": (0.1, 50.0, True),
     "relaxation_length_m": (0.01, 10.0, True),  # 1 mm: tau below the 1 ms step at 2 m/s
     "relaxation_min_speed_mps": (0.01, 50.0, True),
+    # time constants and thermal masses: 1e6 s or 1e-6 kg failed later as "car does not
+    # move off" or a non-finite state, without naming the key (vehicle-file review)
+    "torque_time_constant_s": (0.0, 5.0, False),  # [ice] and [em]
+    "boost_time_constant_s": (0.0, 10.0, False),
+    "hydraulic_time_constant_s": (0.0, 2.0, False),
+    "steel_plate_mass_kg": (0.01, 50.0, True),
+    "steel_heat_capacity_J_per_kgK": (100.0, 1.0e4, True),
+    "oil_heat_capacity_J_per_kgK": (100.0, 1.0e4, True),
     "penalty_exponent": (1.0, 15.0, True),
 }
 #: Integer keys with an upper bound (the EM candidate grid is searched every EMS step).
