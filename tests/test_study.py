@@ -72,6 +72,29 @@ BASE = (STUDIES / "study1_acc_jerk" / "study.toml").read_text()
             r"factors\[0\].levels",
         ),
         (lambda t: t.replace("high = [4, 5]", "high = [4, 9]"), "scale.high"),
+        # study CLI review: a traceback in the fit, then a fit that cannot be estimated
+        (
+            lambda t: t.replace(
+                'predictors = ["mean_jerk", "max_acceleration"]',
+                'predictors = ["mean_jerk", "mean_jerk"]',
+            ),
+            r"'objectivation.predictors': 'mean_jerk' is listed more than once",
+        ),
+        (
+            lambda t: t.replace("high = [4, 5]", "high = [1, 2, 3, 4, 5]"),
+            r"counts every rating of 1..5 as high",
+        ),
+        (
+            lambda t: t.replace('name = "study1_acc_jerk"', 'name = "s' + "x" * 299 + '"'),
+            r"'study.name': a name of 300 characters; expected at most 64",
+        ),
+        (
+            lambda t: t.replace("id = 5\n", "id = 5\napp = 10.0\n", 1).replace(
+                'predictors = ["mean_jerk", "max_acceleration"]',
+                'predictors = ["mean_jerk", "app"]',
+            ),
+            r"covariate 'app' \(an objectivation predictor\) is missing on profile\(s\) 1, 2, 3",
+        ),
         (lambda t: t.replace('name = "study1_acc_jerk"', 'name = "Study 1"'), "study.name"),
         (lambda t: t.replace("alpha = 0.05", "alpha = 5"), "study.alpha"),
         (lambda t: t + "\n[bogus]\nx = 1\n", "bogus"),

@@ -145,3 +145,32 @@ def test_validation_study_without_a_model_predictor_names_study_toml():
     msg = str(exc.value)
     assert msg.startswith(f"{study.path / 'study.toml'}: the validation profiles give")
     assert "['response_time']" in msg and "responses.csv" not in msg
+
+
+def test_validation_names_criteria_of_one_side_and_refuses_another_scale(tmp_path):
+    """Study CLI review: a model without comfort (or with 'Komfort') validated two of three
+    criteria silently, and a 1..7 model (high 6-7) was compared with a 1..5 study's 4-5."""
+    import dataclasses
+    import warnings
+
+    from psychodrive.study import load_study
+    from psychodrive.validation import validate_study
+
+    m = load_model("published")
+    study = load_study(STUDIES / "study1_validation")
+    if not study.responses_path.exists():
+        pytest.skip("validation study not ingested")
+    two = dataclasses.replace(m, criteria=tuple(c for c in m.criteria if c.criterion != "comfort"))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        tab = validate_study(two, study)
+    assert set(tab["criterion"]) == {"sportiness", "jerkiness"}
+    msgs = [str(w.message) for w in caught]
+    assert any("the data also rate ['comfort'] (not in the model)" in x for x in msgs), msgs
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        validate_study(m, study)
+    assert not [w for w in caught if "validated criteria" in str(w.message)]
+    seven = dataclasses.replace(m, scale=(1, 7), high=(6, 7))
+    with pytest.raises(InputError, match=r"the study rates 1..5 with high = \[4, 5\], model"):
+        validate_study(seven, study)

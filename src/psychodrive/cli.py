@@ -269,7 +269,13 @@ def validate(
         inputs = (model,) if Path(model).exists() else ()
         check_out_file(out, "--out", inputs=inputs)
     m = load_model(model)
-    table = validate_study(m, load_study(validation_study_dir))
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        table = validate_study(m, load_study(validation_study_dir))
+    for w in caught:
+        err_console.print(f"warning: {escape(str(w.message))}", highlight=False, soft_wrap=True)
     show = table.copy()
     for c in ("p_observed", "ci_low", "ci_high", "p_model"):
         show[c] = (100 * show[c]).round(1)

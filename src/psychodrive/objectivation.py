@@ -883,7 +883,12 @@ def analysis_extras(study: Study, fit: FitResult | None = None) -> dict:
             )
         vstudy = load_study(vdir)
         if vstudy.responses_path.exists():
-            out["validation"] = validate_study(res.model, vstudy)
+            import warnings
+
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                out["validation"] = validate_study(res.model, vstudy)
+            out["objectivation_warnings"] += [str(w.message) for w in caught]
     return out
 
 

@@ -1788,10 +1788,15 @@ def report_inputs(
     if _empty(validation) and study.validation and model is not None:
         vdir = study.path.parent / study.validation
         try:
+            import warnings
+
             from psychodrive.study import load_study
             from psychodrive.validation import validate_study
 
-            validation = validate_study(model, load_study(vdir))
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                validation = validate_study(model, load_study(vdir))
+            notes.extend(str(w.message) for w in caught)
         except PsychodriveError as exc:
             notes.append(f"validation against {study.validation} failed: {exc}")
             validation = None

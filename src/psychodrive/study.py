@@ -390,12 +390,19 @@ def _get(
     return val
 
 
+#: Longest name: a study's name becomes folder and file names (300 characters failed later
+#: in `analyze` with "File name too long"; review)
+MAX_NAME_LENGTH = 64
+
+
 def _check_name(ctx: _Ctx, key: str, name: str) -> str:
     if not name or not set(name) <= _NAME_OK or name[0].isdigit():
         raise ctx.fail(
             key,
             f"{name!r} is not a valid name (lower-case letters, digits and '_', not starting with a digit)",
         )
+    if len(name) > MAX_NAME_LENGTH:
+        raise ctx.fail(key, f"a name of {len(name)} characters; expected at most {MAX_NAME_LENGTH}")
     return name
 
 
@@ -515,6 +522,12 @@ def load_study(path: str | Path) -> Study:
         raise ctx.fail(
             "scale.high",
             f"expected a non-empty list of integer ratings within {smin}..{smax}, got {high!r}",
+        )
+    if set(range(smin, smax + 1)) <= set(high):
+        # nothing would count as low: every objectivation fit fails (review)
+        raise ctx.fail(
+            "scale.high",
+            f"{high!r} counts every rating of {smin}..{smax} as high; leave at least one low",
         )
     scale = Scale(smin, smax, tuple(sorted(set(high))))
 
@@ -692,6 +705,18 @@ def load_study(path: str | Path) -> Study:
                 "objectivation.predictors",
                 f"{k!r} is neither a factor nor a profile covariate ({sorted(known)})",
             )
+    dup = sorted({k for k in preds if preds.count(k) > 1})
+    if dup:  # a traceback in the fit before (review)
+        raise ctx.fail("objectivation.predictors", f"{dup[0]!r} is listed more than once")
+    for k in preds:
+        if k in cov_names:
+            lacking = [p.id for p in profiles if k not in p.covariates]
+            if lacking:  # a typo on one profile was blamed on responses.csv (review)
+                raise ctx.fail(
+                    "profiles",
+                    f"covariate {k!r} (an objectivation predictor) is missing on profile(s) "
+                    f"{', '.join(map(str, lacking))}; give it on every profile",
+                )
 
     return Study(
         name=name,

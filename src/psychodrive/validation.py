@@ -10,6 +10,8 @@ was fitted on are flagged as extrapolated (the thesis's profile 1, mean jerk
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pandas as pd
 from scipy import stats
@@ -110,6 +112,22 @@ def validate_model(
             f"{where}: no criterion in common with model {model.name!r} "
             f"(model: {list(model.criterion_names)}, data: {sorted(set(df['criterion']))})"
         )
+    only_model = [c for c in model.criterion_names if c not in crits]
+    only_data = sorted(set(df["criterion"]) - set(model.criterion_names))
+    if only_model or only_data:
+        # criteria of one side only were dropped silently (review: a model without comfort,
+        # or with 'Komfort', validated two criteria of three, exit 0)
+        warnings.warn(
+            f"{where}: validated criteria {crits}; "
+            + (
+                f"model {model.name!r} also has {only_model} (no ratings here)"
+                if only_model
+                else ""
+            )
+            + ("; " if only_model and only_data else "")
+            + (f"the data also rate {only_data} (not in the model)" if only_data else ""),
+            stacklevel=2,
+        )
     rows = []
     for (prof, crit), g in df[df["criterion"].isin(crits)].groupby(
         ["profile", "criterion"], sort=False
@@ -154,6 +172,16 @@ def validate_study(model: ModelSet, study, *, level: float = 0.95) -> pd.DataFra
             f"{study.path / 'study.toml'}: the validation profiles give {sorted(given)}, not "
             f"the predictor(s) {lacking} of model {model.name!r}; add them to the profiles as "
             "factors or covariates (values per [[profiles]] entry)"
+        )
+    # the model's P is the share of *its* high ratings: a 1..7 model with high 6-7 against
+    # a 1..5 study's 4-5 compared two different things, exit 0 (review)
+    m_scale, s_scale = tuple(model.scale), (study.scale.min, study.scale.max)
+    if m_scale != s_scale or tuple(model.high) != tuple(study.scale.high):
+        raise InputError(
+            f"{study.path / 'study.toml'}: the study rates {s_scale[0]}..{s_scale[1]} with "
+            f"high = {list(study.scale.high)}, model {model.name!r} predicts high = "
+            f"{list(model.high)} of {m_scale[0]}..{m_scale[1]}: its probabilities are not "
+            "shares of this study's high ratings"
         )
     responses = study.load_responses()
     if responses["rating"].notna().sum() == 0:
