@@ -658,3 +658,16 @@ def test_hosmer_lemeshow_with_too_few_groups_is_undefined_and_says_why():
     res2 = fit_models(even, PREDICTORS, criteria=["sportiness"], cv=False)
     assert res2.statistics.iloc[0]["hosmer_lemeshow_groups"] >= 3
     assert not any("Hosmer-Lemeshow" in w for w in res2.warnings)
+
+
+def test_too_few_subjects_for_clustered_ses_is_warned():
+    """Study CLI review: with 2 subjects and 3 coefficients the cluster-robust SEs (rank
+    <= G - 1) gave z, p and CIs without a word."""
+    df = simulate(23, seed=3, sd_subject=1.0)
+    keep = sorted(df["subject"].unique())
+    few = df[df["subject"].isin(keep[:2])]
+    res = fit_models(few, PREDICTORS, criteria=CRITERIA)
+    msgs = [w for w in res.warnings if "subjects for 3 coefficients" in w]
+    assert msgs, res.warnings
+    big = fit_models(df, PREDICTORS, criteria=CRITERIA)
+    assert not [w for w in big.warnings if "coefficients: the subject-clustered" in w]

@@ -515,6 +515,16 @@ def _binary_criterion(
     if not converged:
         warn.append(f"criterion {crit!r}: Newton iterations did not converge")
     warn.extend(f"criterion {crit!r}: {m}" for m in dict.fromkeys(msgs))
+    n_groups = int(len(np.unique(groups)))
+    if sep is None and n_groups <= X.shape[1]:
+        # the cluster-robust covariance of G clusters has rank <= G - 1: with no more
+        # subjects than coefficients its SEs, z, p and CIs are not usable (review: 2
+        # subjects, 3 coefficients, p values written without comment)
+        warn.append(
+            f"criterion {crit!r}: {n_groups} subjects for {X.shape[1]} coefficients: the "
+            "subject-clustered SEs (and z, p, CIs) rest on too few clusters; use the ordinary "
+            "SE (Wald columns) with care too"
+        )
     est = np.asarray(res.params, dtype=float)
     if sep is None:
         cov = _usable_cov(res.cov_params(), crit, "ordinary", warn)
