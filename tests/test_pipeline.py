@@ -308,3 +308,24 @@ def _not_zombie(pid: int) -> bool:
         return Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0] != "Z"
     except OSError:
         return False
+
+
+def test_a_failed_fit_still_writes_the_study_s_rm_report(tmp_path):
+    """Study CLI review: when a study's fit failed (a criterion rated high by everyone) the
+    pipeline wrote no reports/<study>/ at all, although `analyze` writes the RM report with
+    a warning. The RM report is written; the study is still reported as failed."""
+    studies = _copy(["study3_engine_speed"], tmp_path / "studies")
+    path = studies / "study3_engine_speed" / "responses.csv"
+    df = pd.read_csv(path, dtype={"subject": str}, keep_default_na=False)
+    crit = df["criterion"].iloc[0]
+    df.loc[df["criterion"] == crit, "rating"] = 5
+    df.to_csv(path, index=False)
+    out = tmp_path / "reports"
+    res = run_pipeline(studies, out, jobs=1, scoring=False, progress=False)
+    failed = {(s.study, s.step) for s in res.failures}
+    assert ("study3_engine_speed", "fit") in failed
+    assert ("study3_engine_speed", "analyze") not in failed
+    rep = out / "study3_engine_speed"
+    assert (rep / "index.html").is_file() and (rep / "tables" / "anova.csv").is_file()
+    assert len(pd.read_csv(rep / "tables" / "anova.csv")) > 0
+    assert not (rep / "models" / "objectivation.json").exists()

@@ -398,7 +398,9 @@ def _run_study(
     details: list[str] = []
     fit = None  # fitted once: saved as the model file, then reused by the analyze step
     for step in steps:
-        if not oc.ok:
+        # a failed fit still gets the study's RM report, as `analyze` writes it (the
+        # pipeline wrote no reports/<study>/ at all; study CLI review); the study stays failed
+        if not oc.ok and not (step == "analyze" and records and records[-1].step == "fit"):
             break
         if step == "fit":
             value, rec, detail = _timed(d.name, "fit", lambda: _fit_step(load_study(d), out))
@@ -414,7 +416,7 @@ def _run_study(
                 oc.out_dir = out / value.study.name
         records.append(rec)
         details.append(detail)
-        if not rec.ok:
+        if not rec.ok and oc.ok:
             oc.ok, oc.error = False, rec.message
     return oc, records, details
 
