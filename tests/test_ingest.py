@@ -753,3 +753,19 @@ def test_missing_subject_column_lists_the_names_looked_for(study_dir, tmp_path):
     for name in ("subject", "subject_id", "participant", "id", "case", "vp", "proband"):
         assert f"'{name}'" in msg
     assert "[ingest] subject_column" in msg
+
+
+@pytest.mark.parametrize("text", ["1,1,sportiness,4\n", "1,1,3,4\n2,1,3,5\n", "1;2,5;3\n"])
+def test_a_headerless_file_is_named_as_missing_its_header(study_dir, tmp_path, text):
+    """Study CLI review: a headerless file gave "has a header but no data rows" or
+    "duplicate column name(s) ['1']" (README: refused as a missing header row)."""
+    f = tmp_path / "r.csv"
+    f.write_text(text)
+    with pytest.raises(InputError) as exc:
+        ingest_files(study_dir, [f])
+    msg = str(exc.value)
+    if "sportiness" in text:  # a text cell: the row may be a header (then other errors)
+        assert "missing header" not in msg
+    else:
+        assert "r.csv, row 1: the first row holds only numbers" in msg
+        assert "a missing header row?" in msg

@@ -256,6 +256,14 @@ def parse_questionnaire(raw: bytes, name: str, study: Study) -> ParsedFile:
         raise InputError(f"{name}: has no values (expected a header row and data rows)")
     hrow, header_cells = records[0]
     header = [h.strip() for h in header_cells]
+    if header and all(_NUMBER.match(h) or _DEC_COMMA.match(h) for h in header if h):
+        # a headerless export: "has a header but no data rows" or "duplicate column
+        # name(s) ['1']" before (study CLI review)
+        raise InputError(
+            f"{name}, row {hrow}: the first row holds only numbers ({', '.join(header[:4])}"
+            f"{', ...' if len(header) > 4 else ''}): a missing header row? The first row must "
+            "name the columns"
+        )
     body = records[1:]
     errors = _Errors()
     width = len(header)
