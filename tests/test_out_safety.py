@@ -704,3 +704,19 @@ def test_a_failed_first_move_phase_removes_the_sub_folders_it_created(tmp_path, 
             (stage / "z.txt").write_text("z\n")
     assert sorted(p.name for p in out.iterdir()) == ["keep.txt", "old"]
     assert list((out / "old").iterdir()) == []
+
+
+def test_reports_are_not_written_into_study_folders(study, tmp_path, capsys):
+    """Study CLI review: `analyze --out <study folder>` and `pipeline --studies D --out D`
+    were accepted and mixed reports into the data (stored files unchanged)."""
+    s1, _ = study
+    before = _digest(s1)
+    assert run_cli(["analyze", str(s1), "--out", str(s1 / "rep")]) == 2
+    assert "lies in the study folder" in " ".join(capsys.readouterr().err.split())
+    assert _digest(s1) == before
+    root = tmp_path / "studies"
+    root.mkdir()
+    shutil.copytree(s1, root / "s1")
+    assert run_cli(["pipeline", "--studies", str(root), "--out", str(root), "--quiet"]) == 2
+    assert "is (or lies in) the studies folder" in " ".join(capsys.readouterr().err.split())
+    assert sorted(p.name for p in root.iterdir()) == ["s1"]

@@ -470,6 +470,13 @@ def pipeline(
 
     check_out_folder(out)
     check_foreign_outputs(out, "psychodrive pipeline")
+    o, st = out.resolve(), studies.resolve()
+    if o == st or st in o.parents:
+        # reports written into every study folder (study CLI review)
+        raise PsychodriveError(
+            f"--out {out}: is (or lies in) the studies folder {studies}; write the reports "
+            "elsewhere (default: reports)"
+        )
 
     res = run_pipeline(
         studies, out, progress=not quiet, console=err_console, jobs=jobs, scoring=not skip_scoring
