@@ -521,3 +521,13 @@ def test_plan_with_another_study_s_spec_names_it_before_simulating(tmp_path, cap
     assert f"--effects {spec}: spec criteria" in err
     assert "simulating" not in err
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("bad", "needle"),
+    [("10:5:5", "STOP 5 lies below START 10"), ("10:60:0", "STEP must be positive, got 0")],
+)
+def test_parse_subjects_names_what_is_wrong_with_a_range(bad, needle):
+    """Study CLI review: 10:5:5 got the generic format message."""
+    with pytest.raises(PsychodriveError, match=needle):
+        parse_subjects(bad)

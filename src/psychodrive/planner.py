@@ -120,8 +120,16 @@ def parse_subjects(text: str) -> list[int]:
             parts = [int(p) for p in text.split(":")]
             if len(parts) == 2:
                 parts.append(1)
-            if len(parts) != 3 or parts[2] <= 0 or parts[1] < parts[0]:
+            if len(parts) != 3:
                 raise ValueError
+            if parts[1] < parts[0]:  # a generic format error before (review)
+                raise PsychodriveError(
+                    f"--subjects {text!r}: STOP {parts[1]} lies below START {parts[0]}"
+                )
+            if parts[2] <= 0:
+                raise PsychodriveError(
+                    f"--subjects {text!r}: STEP must be positive, got {parts[2]}"
+                )
             if (parts[1] - parts[0]) // parts[2] + 1 > MAX_SUBJECT_COUNTS:
                 raise PsychodriveError(
                     f"--subjects {text!r}: at most {MAX_SUBJECT_COUNTS} subject counts per plan "
