@@ -836,7 +836,12 @@ def _manova_section(study: Any, result: Any) -> Section:
 
 def _anova_section(study: Any, result: Any) -> Section:
     av = _get(result, "anova")
-    corr = _corrections(study, result)
+    if "correction" not in av.columns:
+        # a table built without the reported test (analysis.analyze_study adds it): the
+        # same function derives it, so that one rule decides the report and anova.csv
+        from psychodrive.analysis import with_reported_test
+
+        av = with_reported_test(av, _get(result, "sphericity"), study.alpha)
     cols = [
         Column("criterion", "Criterion"),
         Column("effect", "Effect"),
@@ -858,15 +863,8 @@ def _anova_section(study: Any, result: Any) -> Section:
     rows = []
     items = []
     for (_, r), group in zip(av.iterrows(), group_starts(av["criterion"]), strict=True):
-        # the reported test of the analysis table (analysis.with_reported_test); tables
-        # read from before it had those columns fall back to the same rule here
-        c = (
-            r["correction"]
-            if "correction" in r
-            else corr.get((r["criterion"], r["effect"]), "none")
-        )
-        # the df of the reported test, ε-scaled under a correction (SPSS's GG / HF rows)
-        eps = {"none": 1.0, "gg": r["eps_gg"], "hf": r["eps_hf"]}[c]
+        # the reported test of the analysis table (analysis.with_reported_test)
+        c = r["correction"]
         reported = {"none": "p", "gg": "p_gg", "hf": "p_hf"}[c]
         cells = [
             text(pretty_name(r["criterion"])),
@@ -887,8 +885,9 @@ def _anova_section(study: Any, result: Any) -> Section:
             unit_cell(r["eps_hf"], 3),
             unit_cell(r["partial_eta_sq"], 3),
             text("sphericity assumed" if c == "none" else _CORR_SHORT[c]),
-            dfcell(r["df1"] * float(eps) if is_finite(eps) else r["df1"]),
-            dfcell(r["df2"] * float(eps) if is_finite(eps) else r["df2"]),
+            # the df of the reported test, ε-scaled under a correction (SPSS's GG / HF rows)
+            dfcell(r["df1_reported"]),
+            dfcell(r["df2_reported"]),
         ]
         rows.append(Row(cells, group))
         items.append(
