@@ -175,6 +175,16 @@ def _as_comma_csv(text: str, label: str) -> str | None:
     return out.getvalue()
 
 
+def file_row(table: pd.DataFrame, i: int) -> int:
+    """File row (header = row 1) of data row ``i`` of a table.
+
+    From ``attrs["lines"]`` of :func:`read_csv_table` (blank lines and multi-line fields
+    counted); ``i + 2`` for a table not read from a file.
+    """
+    lines = table.attrs.get("lines")
+    return int(lines[i]) if lines is not None and i < len(lines) else i + 2
+
+
 def _is_json(text: str) -> bool:
     """Whether the whole text is a JSON document (a header cell may start with '[': '[s]')."""
     import json

@@ -185,12 +185,7 @@ def edt_table(pairwise: pd.DataFrame, alpha: float = 0.05) -> pd.DataFrame:
         raise InputError(
             f"pairwise table: missing column(s) {missing}; expected at least {REQUIRED}"
         )
-    # the file row of each data row, as the CSV readers count (header = row 1; blank lines
-    # and multi-line fields counted, code review); i + 2 for a table not read from a file
-    lines = pairwise.attrs.get("lines")
-
-    def row(i: int) -> int:
-        return int(lines[i]) if lines is not None and i < len(lines) else i + 2
+    from psychodrive._read import file_row  # rows as the CSV readers count them
 
     df = pairwise[REQUIRED].copy()
     for col in ("level_a", "level_b"):
@@ -198,7 +193,7 @@ def edt_table(pairwise: pd.DataFrame, alpha: float = 0.05) -> pd.DataFrame:
         if vals.isna().any():
             i = int(np.flatnonzero(vals.isna().to_numpy())[0])
             raise InputError(
-                f"pairwise table row {row(i)} (header = row 1): column {col!r} = "
+                f"pairwise table row {file_row(pairwise, i)} (header = row 1): column {col!r} = "
                 f"{shown(df[col].iloc[i])} is not a numeric level"
             )
         df[col] = vals.astype(float)
@@ -210,7 +205,7 @@ def edt_table(pairwise: pd.DataFrame, alpha: float = 0.05) -> pd.DataFrame:
             )
         except ValueError as exc:
             raise InputError(
-                f"pairwise table row {row(i)} (header = row 1): column 'p_bonf' = {shown(v)} is not "
+                f"pairwise table row {file_row(pairwise, i)} (header = row 1): column 'p_bonf' = {shown(v)} is not "
                 "a p-value (a number in [0, 1] or '<0.001')"
             ) from exc
     df["p_bonf"] = ps
@@ -223,7 +218,7 @@ def edt_table(pairwise: pd.DataFrame, alpha: float = 0.05) -> pd.DataFrame:
     if same.any():  # "3 vs 3" displaced the real pair and changed the EDT (review finding)
         i = int(np.flatnonzero(same)[0])
         raise InputError(
-            f"pairwise table row {row(i)} (header = row 1): level_a = level_b = "
+            f"pairwise table row {file_row(pairwise, i)} (header = row 1): level_a = level_b = "
             f"{df['level_a'].iloc[i]:g}; a pairwise comparison needs two different levels"
         )
     key = pd.DataFrame({"f": df["factor"], "c": df["criterion"], "lo": lo, "hi": hi})
@@ -231,7 +226,7 @@ def edt_table(pairwise: pd.DataFrame, alpha: float = 0.05) -> pd.DataFrame:
     if dup.any():
         i = int(np.flatnonzero(dup)[0])
         raise InputError(
-            f"pairwise table row {row(i)} (header = row 1): the pair {df['level_a'].iloc[i]:g} / "
+            f"pairwise table row {file_row(pairwise, i)} (header = row 1): the pair {df['level_a'].iloc[i]:g} / "
             f"{df['level_b'].iloc[i]:g} of {df['factor'].iloc[i]!r}, {df['criterion'].iloc[i]!r} "
             "is listed twice"
         )

@@ -18,6 +18,7 @@ import numpy as np
 import pandas as pd
 
 from psychodrive._io import atomic_write_csv
+from psychodrive._read import file_row
 from psychodrive.errors import InputError
 from psychodrive.errors import shown as shown_value
 from psychodrive.models import ModelSet, load_model
@@ -67,11 +68,9 @@ def predictor_values(
                     if pd.isna(cell) or (isinstance(cell, str) and not cell.strip())
                     else shown_value(cell.item() if hasattr(cell, "item") else cell)
                 )
-                lines = df.attrs.get("lines")  # file lines (blank lines, multi-line fields)
-                line = lines[i] if lines is not None and i < len(lines) else i + 2
                 raise InputError(
-                    f"{where}: row {line} (header = row 1), column {c!r}: expected a finite number "
-                    f"[{p.unit}], got {shown}"
+                    f"{where}: row {file_row(df, i)} (header = row 1), column {c!r}: expected a "
+                    f"finite number [{p.unit}], got {shown}"
                 )
             vals.append(v)
         if len(vals) == 2 and not np.allclose(vals[0], vals[1], rtol=1e-9, atol=1e-12):
