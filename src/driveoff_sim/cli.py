@@ -263,6 +263,11 @@ def driveoff_cmd(
     console.print(written_summary(root, staged.written), highlight=False)
 
 
+#: Speed after a lock-up below which the car did not drive off (wheels spinning) [m/s];
+#: `driveoff` and `score` warn about such drive-offs.
+_STANDING_MPS = 0.05
+
+
 def _unfinished_driveoffs(results, veh) -> list[str]:
     """Why a drive-off has no duration: it did not lock up within the simulated time (a
     12 % grade at 20 % APP: the table showed '–' and 51 kJ of heat without comment)."""
@@ -272,7 +277,7 @@ def _unfinished_driveoffs(results, veh) -> list[str]:
     for r in results:
         dur = r.metrics.get("duration_s", math.nan)
         v_after = r.metrics.get("velocity_after_mps", math.nan)
-        if not math.isnan(dur) and v_after < 0.05:
+        if not math.isnan(dur) and v_after < _STANDING_MPS:
             # the clutch closed but the car stands (wheel spin: the vehicle-file review's
             # 1e-12 kg m^2 inertias reported a 0.054 s drive-off at 5e-6 m/s, exit 0)
             notes.append(
@@ -1117,7 +1122,7 @@ def score_cmd(
                 soft_wrap=True,
             )
         if "velocity_after_mps" in sim.columns:
-            standing = sim[sim.duration_s.notna() & (sim.velocity_after_mps < 0.05)]
+            standing = sim[sim.duration_s.notna() & (sim.velocity_after_mps < _STANDING_MPS)]
             for _, row in standing.iterrows():
                 err_console.print(
                     f"warning: APP {row.app_pct:g} % {str(row.em).replace('_em', ' EM')}: the "

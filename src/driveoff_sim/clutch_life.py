@@ -404,12 +404,6 @@ def plot_degradation(path) -> None:
     ax2.set_ylabel("CoF slope [1e-4 per rad/s]")
     ax2.set_title("CoF slope (Eq. 4.34), reconstructed")
     fig.tight_layout()
-    import io
+    from driveoff_sim.params import stamped_png
 
-    from driveoff_sim.params import stamp_reconstructed
-
-    stamp_reconstructed(fig)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    atomic_write_bytes(path, buf.getvalue())
+    atomic_write_bytes(path, stamped_png(fig, 110))

@@ -2652,7 +2652,6 @@ def plot_cycle_figures(results: dict, out_dir, vehicle: Vehicle | None = None) -
     out_dir : path-like
         Output folder.
     """
-    import io
     from pathlib import Path
 
     import matplotlib
@@ -2669,14 +2668,11 @@ def plot_cycle_figures(results: dict, out_dir, vehicle: Vehicle | None = None) -
     written = []
 
     def save(fig, name):
-        from driveoff_sim.params import stamp_reconstructed
+        from driveoff_sim.params import stamped_png
 
-        buf = io.BytesIO()
         fig.tight_layout()
-        stamp_reconstructed(fig)
-        fig.savefig(buf, format="png", dpi=150)  # 110 dpi gave ~9 px text on the page
-        plt.close(fig)
-        atomic_write_bytes(out / name, buf.getvalue())
+        # 110 dpi gave ~9 px text on the page
+        atomic_write_bytes(out / name, stamped_png(fig, 150))
         written.append(out / name)
 
     from matplotlib.colors import ListedColormap

@@ -519,7 +519,6 @@ def fuel_improvement(
 
 def plot_fuel_improvement(table: pd.DataFrame, details: dict, out_dir) -> list:
     """Figures of the fuel study: recharge split (Fig. 5.7), savings (Table 5.4), energy flows (Fig. 5.8)."""
-    import io
     from pathlib import Path
 
     import matplotlib
@@ -535,14 +534,10 @@ def plot_fuel_improvement(table: pd.DataFrame, details: dict, out_dir) -> list:
     written = []
 
     def save(fig, name):
-        from driveoff_sim.params import stamp_reconstructed
+        from driveoff_sim.params import stamped_png
 
-        buf = io.BytesIO()
         fig.tight_layout()
-        stamp_reconstructed(fig)
-        fig.savefig(buf, format="png", dpi=110)
-        plt.close(fig)
-        atomic_write_bytes(out / name, buf.getvalue())
+        atomic_write_bytes(out / name, stamped_png(fig, 110))
         written.append(out / name)
 
     fig, ax = plt.subplots(1, 2, figsize=(11, 4))

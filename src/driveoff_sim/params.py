@@ -29,6 +29,7 @@ __all__ = [
     "MAPS_NOTICE",
     "MAPS_LABEL",
     "stamp_reconstructed",
+    "stamped_png",
     "Vehicle",
     "DEFAULT_VEHICLE_FILE",
     "load_vehicle",
@@ -55,6 +56,27 @@ MAPS_LABEL = "reconstructed simulator maps (synthetic; see the vehicle file)"
 def stamp_reconstructed(fig: Any) -> None:
     """Write :data:`MAPS_LABEL` small in the lower right corner of a figure."""
     fig.text(0.995, 0.003, MAPS_LABEL, ha="right", va="bottom", fontsize=6.5, color="#777777")
+
+
+def stamped_png(fig: Any, dpi: int) -> bytes:
+    """A simulator figure as PNG bytes, stamped with :data:`MAPS_LABEL`; the figure is closed.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The laid-out figure.
+    dpi : int
+        Resolution [dots per inch].
+    """
+    import io
+
+    import matplotlib.pyplot as plt
+
+    stamp_reconstructed(fig)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    plt.close(fig)
+    return buf.getvalue()
 
 
 DEFAULT_VEHICLE_FILE = "mini_clubman_p25.toml"
@@ -213,13 +235,11 @@ def _check_value(src: str, section: str, key: str, value: Any, default: Any) -> 
     if isinstance(default, list):
         if not isinstance(value, list) or not value:
             raise InputError(f"{where}: expected a non-empty array, got {value!r}")
-        flat = (
-            value
-            if not any(isinstance(x, list) for x in value)
-            else [y for x in value for y in (x if isinstance(x, list) else [x])]
-        )
-        odd = next((x for x in flat if isinstance(x, bool) or not isinstance(x, int | float)), None)
-        if odd is not None and not isinstance(odd, list):
+        # the entries of a 1-D array or the rows of a table (deeper nesting is numpy's error)
+        flat = [y for x in value for y in (x if isinstance(x, list) else [x])]
+        number = int | float | list
+        odd = next((x for x in flat if isinstance(x, bool) or not isinstance(x, number)), None)
+        if odd is not None:
             # numpy reads "14.736" and true as numbers (review: both ran to exit 0)
             raise InputError(f"{where}: expected an array of numbers, got the entry {odd!r}")
         try:
