@@ -694,7 +694,7 @@ def tradeoff_map(model: Any, scores: pd.DataFrame) -> Any:
         # and a label that would overlap one already placed moves up or down a line
         for x0, y0, apps in _label_groups(ax, sub, xc, yc):
             label = "/".join(f"{a:g}" for a in apps) + " %"
-            base = 4.0 if em == "with_em" else -11.0
+            base = _FIRST_LINE_ABOVE_PT if em == "with_em" else _FIRST_LINE_BELOW_PT
             dx, dy = _free_offset(
                 ax, placed, (x0, y0), label, base, 1.0 if em == "with_em" else -1.0
             )
@@ -703,7 +703,7 @@ def tradeoff_map(model: Any, scores: pd.DataFrame) -> Any:
             # drive-offs) gets a thin leader to it, so that it reads as whose it is
             leader = (
                 {"arrowstyle": "-", "lw": 0.6, "color": colour, "shrinkA": 1.0, "shrinkB": 4.0}
-                if min(abs(dy - 4.0), abs(dy + 11.0)) > 1.0  # not on either first line
+                if min(abs(dy - _FIRST_LINE_ABOVE_PT), abs(dy - _FIRST_LINE_BELOW_PT)) > 1.0
                 else None
             )
             ax.annotate(
@@ -765,6 +765,11 @@ def _label_groups(
     return [(x, y, apps) for x, y, _, apps in groups]
 
 
+#: Offsets [points] of a label's first line above and below its marker (fontsize 8).
+_FIRST_LINE_ABOVE_PT = 4.0
+_FIRST_LINE_BELOW_PT = -11.0
+
+
 def _free_offset(
     ax: Any,
     placed: list[tuple[float, float, float, float]],
@@ -785,7 +790,8 @@ def _free_offset(
     w, h = 4.9 * len(label), 9.0  # fontsize 8
     # right of the marker, or left of it where the label would leave the axes on the right
     dx = 5.0 if x + 5.0 + w <= bb.x1 / scale else -5.0 - w
-    other = 4.0 if step < 0 else -11.0  # the first line on the other side of the marker
+    # the first line on the other side of the marker
+    other = _FIRST_LINE_ABOVE_PT if step < 0 else _FIRST_LINE_BELOW_PT
     cands = [dy + 10.0 * step * k for k in range(8)] + [other - 10.0 * step * k for k in range(8)]
 
     def box_at(d: float) -> tuple[float, float, float, float]:
