@@ -441,6 +441,9 @@ LAUNCH_MIN_S = 0.5
 #: coarse phase below ``OPEN_FRACTION`` x idle (hysteresis; ours).
 LOCK_MIN_FRACTION = 1.02
 OPEN_FRACTION = 0.95
+#: An upshift's speed adjustment ends when the engine is within this of the on-coming
+#: shaft [rad/s] (it lands on it exactly; the residual is round-off).
+SYNC_TOL_RADPS = 1e-6
 #: After :data:`LAUNCH_FORCE_LOCK_S` the drive-off targets the clutch speed and locks from
 #: this fraction of idle (inside the hysteresis band, so the coarse phase keeps it locked);
 #: if the slip has not closed 3 s after that controlled closing began, first gear is
@@ -1805,11 +1808,17 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
             t_left = max(t_prep + t_tt + t_sa - tau, 0.05)
             slip = w_e - w_on
             t_on = t_on * _clutch_cof_factor(slip, cp, maps, moff, pa, pb, pc)
-            t_e = t_on - j_e * slip / t_left + p[P_D_CS] * w_e
-            t_e = min(max(t_e, t_drag), t_full)
             t_wh = wheel_from_shaft(t_on, i_t, eta) + t_wh_em
             brake = min(t_req - t_wh, 0.0) if t_req < 0.0 else 0.0
+            # the engine does not act on the wheels here, so the vehicle step comes first
             v_mid, v_new, brake_used = _integrate_vehicle(S, A, p, h, m_v, t_wh, brake, grade)
+            t_e = t_on - j_e * slip / t_left + p[P_D_CS] * w_e
+            w_on_new = v_new * i_t / r
+            if w_e + h * (t_e - t_on - p[P_D_CS] * w_e) / j_e < w_on_new:
+                # the engine lands on the on-coming shaft at the step's end (it fell below it
+                # within the step: a negative slip at mid-step booked negative friction heat)
+                t_e = t_on + p[P_D_CS] * w_e + j_e * (w_on_new - w_e) / h
+            t_e = min(max(t_e, t_drag), t_full)
             w_e_new = w_e + h * (t_e - t_on - p[P_D_CS] * w_e) / j_e
             w_e_mid = 0.5 * (w_e + w_e_new)
             w_on_mid = v_mid * i_t / r
@@ -1841,7 +1850,7 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
         w_e = w_e_new
         S[S_WE] = w_e
         k += 1
-        if phase == 2 and w_e <= v_new * i_t / r:
+        if phase == 2 and w_e <= v_new * i_t / r + SYNC_TOL_RADPS:
             done = True
         if tau > t_prep + t_tt + 3.0 * t_sa:
             done = True
@@ -1939,8 +1948,9 @@ class CycleOptions:
         recuperate (:func:`expected_recuperation_J`) — our extension, so that the SOC comes
         back to its target when the car stops. 0 = the plain Eq. 4.45.
     recuperation_cap_pct : float
-        Upper limit of that offset [percentage points]. The defaults w = 0.9 and 10.1 pp were
-        calibrated once on WLTC 3b (end SOC without shooting, SOC excursion).
+        Upper limit of that offset [percentage points]. The defaults w = 0.9 and 9.2 pp were
+        calibrated on WLTC 3b (end SOC without shooting, SOC excursion); the cap was
+        re-calibrated (10.1 → 9.2 pp) when the engine map gained its light-load losses.
     regen_decel_mps2, regen_efficiency : float
         Deceleration [m/s^2] and wheel-to-battery efficiency [-] of that expectation.
     em_drive : bool
@@ -1993,7 +2003,7 @@ class CycleOptions:
     em_candidates: int = 41
     p2_traction: float = 20.0
     recuperation_anticipation: float = 0.9
-    recuperation_cap_pct: float = 10.1
+    recuperation_cap_pct: float = 9.2
     soc_target_pct: float | None = None
     regen_decel_mps2: float = 1.0
     regen_efficiency: float = 0.8

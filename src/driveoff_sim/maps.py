@@ -213,7 +213,9 @@ def fuel_flow_formula(v: Vehicle, speed_rpm: np.ndarray, torque_Nm: np.ndarray) 
 
     ``m_dot = max(T - T_drag(n), 0) * w / (eta_i(n, T) * LHV)``: the indicated work covers
     the brake torque plus friction and pumping (the drag torque); the indicated
-    efficiency falls at low speed (heat losses) and near full load (enrichment).
+    efficiency falls at low speed (heat losses), at light indicated torque ``T - T_drag``
+    (throttling, residual gas, idle spark reserve: ``1 - L exp(-(T_ind/T_L)^2)``) and near
+    full load (enrichment).
     """
     ice = v.ice
     n = np.asarray(speed_rpm, dtype=float)
@@ -226,13 +228,15 @@ def fuel_flow_formula(v: Vehicle, speed_rpm: np.ndarray, torque_Nm: np.ndarray) 
         - ice.low_speed_loss
         * np.exp(-np.maximum(n - ice.idle_speed_rpm, 0.0) / ice.low_speed_scale_rpm)
     )
+    t_ind = np.maximum(t - ice_drag_torque(v, n), 0.0)
+    eta = eta * (1.0 - ice.light_load_loss * np.exp(-((t_ind / ice.light_load_scale_Nm) ** 2)))
     eta = eta * (
         1.0
         - ice.enrichment_loss
         * np.maximum(load - ice.enrichment_start, 0.0)
         / (1.0 - ice.enrichment_start)
     )
-    return np.maximum(t - ice_drag_torque(v, n), 0.0) * w / (eta * ice.fuel_lhv_J_per_g)
+    return t_ind * w / (eta * ice.fuel_lhv_J_per_g)
 
 
 def bsfc_g_per_kWh(v: Vehicle, speed_rpm: np.ndarray, torque_Nm: np.ndarray) -> np.ndarray:

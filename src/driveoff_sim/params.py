@@ -113,6 +113,8 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "low_speed_loss": (0.0, 0.99, True),  # 1.0 divided the fuel map by zero (review)
     "naturally_aspirated_torque_fraction": (0.0, 1.0, True),
     "enrichment_loss": (0.0, 0.99, True),
+    "light_load_loss": (0.0, 0.99, True),
+    "light_load_scale_Nm": (1.0, 1000.0, True),  # indicated torque of the light-load loss
     "enrichment_start": (0.0, 0.99, False),  # 1.0: a 0/0 load term (traceback, review)
     "indicated_efficiency_max": (0.0, 1.0, False),
     "copper_loss_W_per_Nm2": (0.0, math.inf, True),
