@@ -387,6 +387,51 @@ def test_cli_fit_writes_valid_model_file(tmp_path, capsys):
     assert "cv_log_loss" in printed and "se_cluster" in printed
 
 
+def test_cv_progress_reports_every_refit(small):
+    """The leave-one-subject-out refits are reported per criterion (one per subject, also
+    where a refit is skipped), binary and ordinal; outside the block nothing is called."""
+    from psychodrive.objectivation import cv_progress
+
+    df, _ = small
+    seen: dict[str, list[tuple[int, int]]] = {}
+
+    def cb(label, done, total):
+        seen.setdefault(label, []).append((done, total))
+
+    with cv_progress(cb):
+        fit_models(df, PREDICTORS, criteria=CRITERIA)
+        fit_models(df, PREDICTORS, criteria=CRITERIA[:1], kind="ordinal")
+    n = df["subject"].nunique()
+    expect = [f"{c} (binary)" for c in CRITERIA] + [f"{CRITERIA[0]} (ordinal)"]
+    assert list(seen) == expect
+    for calls in seen.values():
+        assert calls == [(k, n) for k in range(n + 1)]
+    fit_models(df, PREDICTORS, criteria=CRITERIA[:1])  # no receiver: no calls, no error
+    assert len(seen) == len(expect)
+
+
+def test_cli_fit_shows_cross_validation_progress_for_large_studies(tmp_path, monkeypatch):
+    """fit shows a progress bar for the cross-validation of criteria with many subjects
+    (here the threshold is lowered to the test study's 23); a usual study prints none."""
+    import io
+
+    from rich.console import Console
+
+    import psychodrive.cli as cli
+
+    df = simulate(23, seed=9, sd_subject=1.0)
+    study = _make_study(tmp_path, df)
+    outputs = []
+    for threshold in (23, 24):
+        buf = io.StringIO()
+        monkeypatch.setattr(cli, "err_console", Console(file=buf, force_terminal=True, width=100))
+        monkeypatch.setattr(cli, "CV_PROGRESS_MIN_SUBJECTS", threshold)
+        assert run_cli(["fit", str(study), "--out", str(tmp_path / f"m{threshold}.json")]) == 0
+        outputs.append(buf.getvalue())
+    assert all(f"cross-validating {c} (binary)" in outputs[0] for c in CRITERIA)
+    assert "cross-validating" not in outputs[1]
+
+
 def test_cli_fit_bad_study_exits_2(tmp_path, capsys):
     assert run_cli(["fit", str(tmp_path / "nope")]) == 2
     assert "nope: no such study folder" in capsys.readouterr().err

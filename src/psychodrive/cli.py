@@ -77,7 +77,9 @@ def analyze(
     and the report DIR/index.html."""
     from psychodrive.analysis import default_out_dir, run_analyze
 
-    result = run_analyze(study_dir, out, option="--out" if out is not None else None)
+    result = _with_cv_progress(
+        lambda: run_analyze(study_dir, out, option="--out" if out is not None else None)
+    )
     dest = out if out is not None else default_out_dir(result.study)
     console.print(
         f"[bold]{escape(result.study.name)}[/]: n = {result.n} subjects"
@@ -148,6 +150,55 @@ def edt(
 # === fit / validate / score (objectivation) ===
 
 
+#: A criterion's leave-one-subject-out cross-validation gets a progress bar from this many
+#: subjects on (one refit each; ~10 ms per refit at 100 000 rows, 2.5 min for 3 700
+#: subjects and five criteria).
+CV_PROGRESS_MIN_SUBJECTS = 200
+
+
+class _CvBar:
+    """The cross-validation's refits as a rich progress bar on stderr (one task per
+    criterion), started only for criteria with :data:`CV_PROGRESS_MIN_SUBJECTS` or more
+    subjects, so that studies of usual size print nothing extra."""
+
+    def __init__(self) -> None:
+        self.bar = None
+        self.tasks: dict[str, int] = {}
+
+    def __call__(self, label: str, done: int, total: int) -> None:
+        if total < CV_PROGRESS_MIN_SUBJECTS:
+            return
+        if self.bar is None:
+            from rich.progress import MofNCompleteColumn, Progress, TimeRemainingColumn
+
+            columns = (
+                *Progress.get_default_columns()[:2],
+                MofNCompleteColumn(),
+                TimeRemainingColumn(),
+            )
+            self.bar = Progress(*columns, console=err_console, transient=True)
+            self.bar.start()
+        if label not in self.tasks:
+            self.tasks[label] = self.bar.add_task(f"cross-validating {escape(label)}", total=total)
+        self.bar.update(self.tasks[label], completed=done)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.stop()
+
+
+def _with_cv_progress(run):
+    """Call ``run()`` with the cross-validation's progress shown (see :class:`_CvBar`)."""
+    from psychodrive.objectivation import cv_progress
+
+    bar = _CvBar()
+    try:
+        with cv_progress(bar):
+            return run()
+    finally:
+        bar.close()
+
+
 def _objectivation_table(df, title: str, digits: int = 4):
     """A rich table of a DataFrame (floats to ``digits`` significant digits)."""
     from rich.table import Table
@@ -203,7 +254,7 @@ def fit(
     study = load_study(study_dir)
     target = out or default_model_path(study.name, kind)
     check_out_file(target, "--out" if out is not None else "model file")
-    res = fit_study(study, kind=kind)
+    res = _with_cv_progress(lambda: fit_study(study, kind=kind))
     path = save_model(res.model, target)
     coefs = res.coefficients[COEFFICIENT_COLUMNS[:10]]  # criterion ... odds_ratio
     _print_table(

@@ -35,7 +35,9 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from contextvars import ContextVar
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -64,6 +66,7 @@ __all__ = [
     "objectivation_data",
     "fit_models",
     "fit_study",
+    "cv_progress",
     "auc_score",
     "log_loss",
     "hosmer_lemeshow",
@@ -347,23 +350,71 @@ def _logit_fit(y: np.ndarray, X: np.ndarray, groups: np.ndarray):
     return res, res_c, converged, msgs
 
 
-def _loso_predictions(y: np.ndarray, X: np.ndarray, groups: np.ndarray) -> np.ndarray:
+#: Receiver of the cross-validation's progress: ``callback(label, done, total)`` after
+#: each leave-one-subject-out refit (set by :func:`cv_progress`).
+_CV_PROGRESS: ContextVar[Callable[[str, int, int], None] | None] = ContextVar(
+    "psychodrive_cv_progress", default=None
+)
+
+
+@contextmanager
+def cv_progress(callback: Callable[[str, int, int], None]) -> Iterator[None]:
+    """Report the leave-one-subject-out refits of the fits run inside the block.
+
+    Parameters
+    ----------
+    callback : callable
+        ``callback(label, done, total)``: ``label`` names the criterion (and model kind),
+        ``done`` of ``total`` refits (one per subject) are finished. Called once with
+        ``done = 0`` before the first refit of a criterion.
+    """
+    token = _CV_PROGRESS.set(callback)
+    try:
+        yield
+    finally:
+        _CV_PROGRESS.reset(token)
+
+
+def _cv_ticker(label: str, total: int) -> Callable[[], None]:
+    """A function to call after each refit (reports to the :func:`cv_progress` callback)."""
+    cb = _CV_PROGRESS.get()
+    if cb is None:
+        return lambda: None
+    done = 0
+    cb(label, 0, total)
+
+    def tick() -> None:
+        nonlocal done
+        done += 1
+        cb(label, done, total)
+
+    return tick
+
+
+def _loso_predictions(
+    y: np.ndarray, X: np.ndarray, groups: np.ndarray, label: str = ""
+) -> np.ndarray:
     """Held-out probabilities of leave-one-subject-out refits (NaN where a refit fails)."""
     import statsmodels.api as sm
 
     out = np.full(len(y), np.nan)
-    for g in np.unique(groups):
+    subjects = np.unique(groups)
+    tick = _cv_ticker(label, len(subjects))
+    for g in subjects:
         test = groups == g
         train = ~test
-        if y[train].min() == y[train].max():
-            continue
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            try:
-                res = sm.Logit(y[train], X[train]).fit(method="newton", maxiter=100, disp=0)
-            except (np.linalg.LinAlgError, ValueError):
+        try:
+            if y[train].min() == y[train].max():
                 continue
-        out[test] = logistic(X[test] @ res.params)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                try:
+                    res = sm.Logit(y[train], X[train]).fit(method="newton", maxiter=100, disp=0)
+                except (np.linalg.LinAlgError, ValueError):
+                    continue
+            out[test] = logistic(X[test] @ res.params)
+        finally:
+            tick()
     return out
 
 
@@ -535,7 +586,7 @@ def _binary_criterion(
         cov = cov_c = None
     p_hat = logistic(X @ est)
     st = _fit_stats(y, p_hat, float(res.llf), float(res.llnull), X.shape[1], n_subj)
-    st.update(_cv_stats(y, _loso_predictions(y, X, groups) if cv else None))
+    st.update(_cv_stats(y, _loso_predictions(y, X, groups, f"{crit} (binary)") if cv else None))
     st["separation"] = sep is not None
     st["converged"] = converged
     if sep is not None:  # fitted probabilities of a diverging fit: no goodness-of-fit test
@@ -618,7 +669,12 @@ def _ordinal_criterion(
     llnull = _ordinal_null_llf(ratings)
     st = _fit_stats(y, p_hat, float(res.llf), llnull, params.size, n_subj)
     st.update(
-        _cv_stats(y, _ordinal_loso_p_high(ratings, x, groups, high, res.params) if cv else None)
+        _cv_stats(
+            y,
+            _ordinal_loso_p_high(ratings, x, groups, high, res.params, f"{crit} (ordinal)")
+            if cv
+            else None,
+        )
     )
     st["separation"] = None  # not checked for ordinal fits
     # the Hosmer-Lemeshow df (g - 2) belong to a binary model fitted to these outcomes
@@ -650,32 +706,38 @@ def _ordinal_loso_p_high(
     groups: np.ndarray,
     high: Sequence[int],
     start: np.ndarray | None = None,
+    label: str = "",
 ) -> np.ndarray:
     """Held-out P(high) of leave-one-subject-out proportional-odds refits (started at
     the full-data estimate ``start`` when the refit has the same rating categories)."""
     from statsmodels.miscmodels.ordinal_model import OrderedModel
 
     out = np.full(len(ratings), np.nan)
-    for g in np.unique(groups):
+    subjects = np.unique(groups)
+    tick = _cv_ticker(label, len(subjects))
+    for g in subjects:
         test = groups == g
         r = ratings[~test]
         labels = np.unique(r)
         low = [v for v in labels if v not in high]
-        if not low or len(low) == len(labels):
-            continue
-        mod = OrderedModel(r, x[~test], distr="logit")
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            try:
-                same = start is not None and len(labels) == len(np.unique(ratings))
-                res = mod.fit(
-                    start_params=start if same else None, method="bfgs", maxiter=2000, disp=0
-                )
-            except (np.linalg.LinAlgError, ValueError):
+        try:
+            if not low or len(low) == len(labels):
                 continue
-        params = np.asarray(res.params, dtype=float)
-        theta, c = _ordinal_cut(mod, params, labels, high)
-        out[test] = logistic(x[test] @ params[: x.shape[1]] - theta[c])
+            mod = OrderedModel(r, x[~test], distr="logit")
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                try:
+                    same = start is not None and len(labels) == len(np.unique(ratings))
+                    res = mod.fit(
+                        start_params=start if same else None, method="bfgs", maxiter=2000, disp=0
+                    )
+                except (np.linalg.LinAlgError, ValueError):
+                    continue
+            params = np.asarray(res.params, dtype=float)
+            theta, c = _ordinal_cut(mod, params, labels, high)
+            out[test] = logistic(x[test] @ params[: x.shape[1]] - theta[c])
+        finally:
+            tick()
     return out
 
 
