@@ -216,10 +216,36 @@ def test_reingesting_a_subject_with_different_ratings_needs_replace(study_dir, t
     with pytest.raises(InputError, match="already stored with a different rating.*--replace"):
         ingest_files(study_dir, [f])
     assert _snapshot(study_dir) == before
-    ingest_files(study_dir, [f], replace=True)
+    rep = ingest_files(study_dir, [f], replace=True)
     got = _canonical(study_dir)
     assert int(got.loc[0, "rating"]) == int(changed.loc[0, "rating"])
     assert len(got) == len(df)
+    # the overwritten cell is named (it was overwritten without a word)
+    r0 = df.loc[0]
+    said = [m for m in rep.messages if "--replace overwrote" in m]
+    assert said == [
+        f"b.csv: --replace overwrote 1 stored rating (subject {r0.subject!r}, profile "
+        f"{r0.profile}, {r0.criterion!r}: {r0.rating} -> {changed.loc[0, 'rating']})"
+    ]
+
+
+def test_replace_lists_the_first_overwritten_cells_and_counts_the_rest(study_dir, tmp_path):
+    df = _random_table(np.random.default_rng(2), 3, 0.0)
+    ingest_dataframe(study_dir, df, "a.csv")
+    changed = df.copy()
+    changed["rating"] = np.where(df["rating"] == 5, 1, df["rating"] + 1)
+    f = tmp_path / "all.csv"
+    changed.to_csv(f, index=False)
+    rep = ingest_files(study_dir, [f], replace=True)
+    said = [m for m in rep.messages if "--replace overwrote" in m]
+    assert len(said) == 1
+    assert said[0].startswith(f"all.csv: --replace overwrote {len(df)} stored ratings (")
+    assert said[0].count(" -> ") == 10 and f"… ({len(df)} in all)" in said[0]
+    # same ratings again: nothing is overwritten, nothing is said (same sha256: skipped)
+    g = tmp_path / "same.csv"
+    changed.iloc[::-1].to_csv(g, index=False)
+    rep = ingest_files(study_dir, [g], replace=True)
+    assert not [m for m in rep.messages if "--replace overwrote" in m]
 
 
 @pytest.mark.parametrize("tamper", ["manifest_deleted", "responses_edited"])

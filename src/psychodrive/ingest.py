@@ -100,6 +100,10 @@ class IngestReport:
     changed: bool = False
 
 
+#: Overwritten cells listed per file by an ingest with ``--replace`` (the rest counted).
+REPLACED_SHOWN = 10
+
+
 class _Errors:
     def __init__(self) -> None:
         self.items: list[str] = []
@@ -582,8 +586,14 @@ def _incomplete_subjects(
 
 
 def _merge(
-    study: Study, existing: pd.DataFrame, parsed: list[ParsedFile], replace: bool
+    study: Study,
+    existing: pd.DataFrame,
+    parsed: list[ParsedFile],
+    replace: bool,
+    replaced: dict[str, list[str]] | None = None,
 ) -> tuple[pd.DataFrame, _Errors]:
+    """Merge parsed files into the stored ratings; with ``replaced`` (file -> cells) the
+    stored ratings that ``--replace`` overwrites are listed there."""
     errors = _Errors()
     base = existing[list(RESPONSE_COLUMNS)].copy()
     store: dict[tuple[str, int, str], object] = {
@@ -613,6 +623,11 @@ def _merge(
                     f"(stored {_fmt(store[key])}, new {_fmt(r)}); use --replace to overwrite",
                 )
                 continue
+            if replaced is not None and key in store and key not in origin:
+                if not _same(store[key], r):
+                    replaced.setdefault(pf.name, []).append(
+                        f"subject {s!r}, profile {p}, {c!r}: {_fmt(store[key])} -> {_fmt(r)}"
+                    )
             store[key] = r
             origin[key] = pf.name
     keys = list(store)
@@ -681,7 +696,8 @@ def _ingest_parsed(
     if not fresh:
         return report
     existing = study.load_responses()
-    merged, errors = _merge(study, existing, fresh, replace)
+    replaced: dict[str, list[str]] = {}
+    merged, errors = _merge(study, existing, fresh, replace, replaced)
     errors.raise_if_any()
     new_text = canonical_csv(study, merged)
     if supersede_prefix:
@@ -722,6 +738,14 @@ def _ingest_parsed(
             msg += f"; {len(pf.absent_columns)} {what} column(s) of the design not in this file ({shown})"
         report.messages.append(msg)
         report.added.append(pf.name)
+        cells = replaced.get(pf.name, [])
+        if cells:
+            shown = "; ".join(cells[:REPLACED_SHOWN]) + (
+                f"; … ({len(cells)} in all)" if len(cells) > REPLACED_SHOWN else ""
+            )
+            report.messages.append(
+                f"{pf.name}: --replace overwrote {_count(len(cells), 'stored rating')} ({shown})"
+            )
     incomplete = _incomplete_subjects(study, merged, fresh)
     if incomplete:
         shown = "; ".join(
