@@ -222,11 +222,31 @@ def test_reingesting_a_subject_with_different_ratings_needs_replace(study_dir, t
     assert len(got) == len(df)
     # the overwritten cell is named (it was overwritten without a word)
     r0 = df.loc[0]
-    said = [m for m in rep.messages if "--replace overwrote" in m]
+    said = [m for m in rep.messages if ": replaced " in m]
     assert said == [
-        f"b.csv: --replace overwrote 1 stored rating (subject {r0.subject!r}, profile "
+        f"b.csv: replaced 1 stored rating (subject {r0.subject!r}, profile "
         f"{r0.profile}, {r0.criterion!r}: {r0.rating} -> {changed.loc[0, 'rating']})"
     ]
+
+
+def test_cli_ingest_prints_subject_ids_verbatim(study_dir, tmp_path, capsys):
+    """The CLI printed ingest messages as rich markup: a subject id "[s1]" vanished from
+    "replaced ... subject '[s1]'" (and from the incomplete-subject warning)."""
+    from _clirun import run_cli
+
+    df = _random_table(np.random.default_rng(4), 1, 0.0)
+    df["subject"] = "[s1]"
+    a = tmp_path / "a.csv"
+    df.to_csv(a, index=False)
+    assert run_cli(["ingest", str(study_dir), str(a)]) == 0
+    changed = df.copy()
+    changed.loc[0, "rating"] = 1 if df.loc[0, "rating"] != 1 else 2
+    b = tmp_path / "b [v2].csv"
+    changed.to_csv(b, index=False)
+    capsys.readouterr()
+    assert run_cli(["ingest", str(study_dir), str(b), "--replace"]) == 0
+    out = capsys.readouterr().out
+    assert "b [v2].csv: replaced 1 stored rating (subject '[s1]', profile 1" in out
 
 
 def test_replace_lists_the_first_overwritten_cells_and_counts_the_rest(study_dir, tmp_path):
@@ -237,15 +257,15 @@ def test_replace_lists_the_first_overwritten_cells_and_counts_the_rest(study_dir
     f = tmp_path / "all.csv"
     changed.to_csv(f, index=False)
     rep = ingest_files(study_dir, [f], replace=True)
-    said = [m for m in rep.messages if "--replace overwrote" in m]
+    said = [m for m in rep.messages if ": replaced " in m]
     assert len(said) == 1
-    assert said[0].startswith(f"all.csv: --replace overwrote {len(df)} stored ratings (")
+    assert said[0].startswith(f"all.csv: replaced {len(df)} stored ratings (")
     assert said[0].count(" -> ") == 10 and f"… ({len(df)} in all)" in said[0]
     # same ratings again: nothing is overwritten, nothing is said (same sha256: skipped)
     g = tmp_path / "same.csv"
     changed.iloc[::-1].to_csv(g, index=False)
     rep = ingest_files(study_dir, [g], replace=True)
-    assert not [m for m in rep.messages if "--replace overwrote" in m]
+    assert not [m for m in rep.messages if ": replaced " in m]
 
 
 @pytest.mark.parametrize("tamper", ["manifest_deleted", "responses_edited"])

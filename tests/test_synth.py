@@ -296,6 +296,22 @@ def test_cli_synth_writes_through_ingest_and_is_idempotent(tmp_path, capsys):
     assert ((dst / "responses.csv").read_bytes(), (dst / "manifest.json").read_bytes()) == before
 
 
+def test_cli_synth_warns_about_a_constant_criterion(tmp_path, capsys):
+    """A spec that leaves a criterion constant (here its intercept far above the scale)
+    synthesised without a word; the analyses then failed on zero variance."""
+    dst = _copy_study(tmp_path, "study1_acc_jerk")
+    raw = json.loads(json.dumps(BASE))
+    raw["criteria"]["comfort"] = {"intercept": 40.0}
+    spec = tmp_path / "spec.toml"
+    spec.write_text(spec_to_toml(parse_spec(raw)))
+    assert _run(["synth", str(dst), "--spec", str(spec)]) == 0
+    out = capsys.readouterr().out.replace("\n", " ")
+    assert "every generated 'comfort' rating is 5" in out
+    assert "sportiness" not in out.split("WARNING")[-1]
+    ratings = load_study(dst).load_responses()
+    assert set(ratings[ratings.criterion == "comfort"].rating) == {5}
+
+
 def test_cli_synth_bad_spec_exits_2_and_writes_nothing(tmp_path, capsys):
     dst = _copy_study(tmp_path, "study1_acc_jerk")
     spec = tmp_path / "bad.toml"

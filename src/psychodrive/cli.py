@@ -52,7 +52,8 @@ def ingest(
 
     report = ingest_files(study_dir, files, replace=replace)
     for line in report.messages:
-        console.print(line)
+        # plain text, unwrapped: file names and subject ids are no rich markup
+        console.print(line, markup=False, highlight=False, emoji=False, soft_wrap=True)
 
 
 # === analyze / edt (statistics) ===
@@ -399,7 +400,8 @@ def synth(
 
     report = synth_study(study_dir, spec, seed=seed)
     for line in report.messages:
-        console.print(line)
+        # plain text, unwrapped: paths and cells are no rich markup
+        console.print(line, markup=False, highlight=False, emoji=False, soft_wrap=True)
 
 
 @app.command(short_help="Monte-Carlo power of a study design vs. number of subjects.")

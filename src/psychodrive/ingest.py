@@ -744,7 +744,7 @@ def _ingest_parsed(
                 f"; … ({len(cells)} in all)" if len(cells) > REPLACED_SHOWN else ""
             )
             report.messages.append(
-                f"{pf.name}: --replace overwrote {_count(len(cells), 'stored rating')} ({shown})"
+                f"{pf.name}: replaced {_count(len(cells), 'stored rating')} ({shown})"
             )
     incomplete = _incomplete_subjects(study, merged, fresh)
     if incomplete:

@@ -916,6 +916,17 @@ def synth_study(
         )
     used_seed = spec.seed if seed is None else seed
     source = f"{SOURCE_PREFIX}{Path(spec_path).name}:seed={used_seed}"
-    return ingest_dataframe(
+    report = ingest_dataframe(
         Path(study_dir), df, source, replace=replace, supersede_prefix=SOURCE_PREFIX
     )
+    # a spec whose effects and noise leave a criterion constant generated silently; its
+    # analyses then fail on zero variance (study-CLI review)
+    for crit, ratings in df.groupby("criterion", sort=False)["rating"]:
+        values = pd.unique(ratings.dropna())
+        if len(values) == 1:
+            report.messages.append(
+                f"WARNING: {spec_path}: every generated {crit!r} rating is {int(values[0])}; "
+                "the statistics cannot test a constant criterion (zero variance): check the "
+                "spec's effects and noise for it"
+            )
+    return report
