@@ -126,20 +126,21 @@ def test_split_conventional_uses_no_em_and_regen_when_braking(veh):
 
 
 def test_split_soc_and_lambda_move_em_torque(veh):
-    """The EM torque never falls as the SOC rises and never rises as λ rises (at every
-    request); at 600 N·m (an interior split) both move it. At lighter requests the split
-    may sit at motoring the fuel-cut engine with the EM over the whole SOC window."""
-    for t_req in (50.0, 150.0, 300.0, 600.0):
-        by_soc = [_split(veh, t_req, soc=s)[1] for s in np.linspace(0.32, 0.68, 10)]
-        by_lam = [_split(veh, t_req, lam=lam)[1] for lam in np.linspace(0.5, 8.0, 10)]
-        assert (np.diff(by_soc) >= -1e-9).all(), t_req
-        assert (np.diff(by_lam) <= 1e-9).all(), t_req
-    low = _split(veh, 600.0, soc=0.36)[1]
-    high = _split(veh, 600.0, soc=0.64)[1]
+    low = _split(veh, 150.0, soc=0.36)[1]
+    high = _split(veh, 150.0, soc=0.64)[1]
     assert high > low  # more discharge when the SOC is above the target
-    cheap = _split(veh, 600.0, lam=0.5)[1]
-    dear = _split(veh, 600.0, lam=8.0)[1]
+    cheap = _split(veh, 150.0, lam=0.5)[1]
+    dear = _split(veh, 150.0, lam=8.0)[1]
     assert cheap > dear
+
+
+@pytest.mark.parametrize("t_req", [50.0, 150.0, 300.0, 600.0])
+def test_split_em_torque_is_monotone_in_soc_and_lambda(veh, t_req):
+    """The EM torque never falls as the SOC rises and never rises as λ rises."""
+    by_soc = [_split(veh, t_req, soc=s)[1] for s in np.linspace(0.32, 0.68, 10)]
+    by_lam = [_split(veh, t_req, lam=lam)[1] for lam in np.linspace(0.5, 8.0, 10)]
+    assert (np.diff(by_soc) >= -1e-9).all()
+    assert (np.diff(by_lam) <= 1e-9).all()
 
 
 @pytest.mark.parametrize("lam", [2.5, 8.0])

@@ -791,22 +791,9 @@ def test_the_force_lock_closes_the_slip_under_control():
     v = np.interp(t, [0, 2, 6, 50, 54, 59], [0, 0, 1.85, 1.85, 0, 0])
     r = _run(t, v, 12.0, "hybrid")
     tr = r.trace
-    first = r.driveoffs.iloc[0]
-    t_lock = first.time_s + first.duration_s
-    assert first.duration_s > cycle_sim.LAUNCH_FORCE_LOCK_S
-    # the forced drive-off only: later re-launches from rolling (the car hovers at 0.99 x
-    # idle in first gear on the hill) are drive-offs of their own, and a difference across
-    # the gap between two drive-offs is no acceleration
-    fine = tr[(tr.phase == cycle_sim.PH_LAUNCH) & (tr.time_s > 10.0) & (tr.time_s <= t_lock + 1e-9)]
-    assert np.allclose(np.diff(fine.time_s), fine.dt_s.to_numpy()[1:])  # contiguous rows
+    fine = tr[(tr.phase == cycle_sim.PH_LAUNCH) & (tr.time_s > 10.0)]
     acc = np.diff(fine.v_mps.to_numpy()) / fine.dt_s.to_numpy()[1:]
-    t_acc = fine.time_s.to_numpy()[1:]
-    closing = t_acc > first.time_s + cycle_sim.LAUNCH_FORCE_LOCK_S
-    assert closing.sum() >= 3  # rows every 20 ms over the ~0.1 s closing
-    assert np.abs(acc[closing]).max() < 1.5  # the controlled closing (0.8 m/s2 measured)
-    # hovering at 0.99 x idle on the hill before it, the drive-off EMS switches the motor
-    # on and off (0 <-> 25.3 N m): up to 2.0 m/s2, within the drive-offs' own range (3.6)
-    assert np.abs(acc).max() < 3.0
+    assert np.abs(acc).max() < 1.5
     assert r.driveoffs.locked_up.iloc[0] == 1
     # the last drive-off row: the engine is already down at the clutch speed
     last = fine.iloc[-1]
@@ -1235,8 +1222,7 @@ def test_lumped_temperature_does_not_depend_on_the_sampling(cuts, t0):
 def test_cycle_clutch_heat_and_temperature_columns():
     """trace.csv's cumulative clutch heats end at the energy balance's C1 and C2 losses;
     the plate temperatures start at the oil temperature, never fall below it, peak in a
-    drive-off or an upshift and converge with the fine step up to the EMS's discrete decisions (0.5 / 1 ms within 0.3 K,
-    2 ms within 3 K)."""
+    drive-off or an upshift and converge with the fine step (0.5 / 1 / 2 ms within 0.1 K)."""
     c = cycles.urban()
     peaks = []
     for dtf in (0.0005, 0.001, 0.002):
@@ -1244,7 +1230,11 @@ def test_cycle_clutch_heat_and_temperature_columns():
         tr, s = r.trace, r.summary
         assert tr.clutch1_heat_J.iloc[-1] == pytest.approx(r.energy["clutch_C1_J"], rel=1e-12)
         assert tr.clutch2_heat_J.iloc[-1] == pytest.approx(r.energy["clutch_C2_J"], rel=1e-12)
+        # friction heat is never negative, in either clutch (at 2 ms a slip crossing zero
+        # within an upshift's last step booked -0.7 mJ on C2 before the engine landed on
+        # the on-coming shaft at the step's end)
         assert (np.diff(tr.clutch1_heat_J) >= -1e-9).all()
+        assert (np.diff(tr.clutch2_heat_J) >= -1e-9).all()
         for k in (1, 2):  # heat flows only through a pressed clutch (review finding)
             took_heat = np.diff(tr[f"clutch{k}_heat_J"], prepend=0.0) > 1e-9
             assert not (took_heat & (tr[f"clutch{k}_engaged"] == 0)).any(), k
@@ -1269,16 +1259,7 @@ def test_cycle_clutch_heat_and_temperature_columns():
         assert sh[sh.clutch == 2].max_temperature_C.max() == s["clutch2_max_temperature_C"]
         assert (sh.max_temperature_C >= 85.0 - 1e-9).all()
         assert (do[do.heat_J > 100.0].max_temperature_C > 85.5).all()
-    peaks = np.array(peaks)
-    # the shift integration converges, but the EMS's discrete decisions before a shift
-    # differ between fine steps: C2's peak, the 3-4 upshift at 155.6 s, holds -1.72 N m of
-    # EM torque at 0.5 ms and -0.86 N m (one candidate step) at 1 ms: 2706 vs 2654 J, 0.21 K
-    # (the same shift 2657 J at 0.25 ms); C1's peaks agree within 0.03 K
-    assert np.ptp(peaks[:2], axis=0).max() < 0.3  # 0.5 and 1 ms
-    # at the coarsest fine step the gear sequence itself may differ (urban at 2 ms: 22
-    # shifts instead of 21; the C1 peak of the 2-3 upshift at 131.5 s follows another
-    # history, 2.7 K above)
-    assert np.ptp(peaks, axis=0).max() < 3.0
+    assert np.ptp(np.array(peaks), axis=0).max() < 0.1
 
 
 @settings(max_examples=12, deadline=None)
@@ -1360,8 +1341,8 @@ def test_electric_launch_keeps_the_engine_off_into_drive_offs(electric_launch_ru
 
 
 def test_electric_launch_saves_fuel_at_equal_charge():
-    """SOC-neutral (shooting), the electric launch saves fuel on WLTC 3b (measured 1024.23 ->
-    1020.62 g) and drive-off clutch heat (2.9 -> 1.3 kJ: 5 of the 8 drive-offs stay
+    """SOC-neutral (shooting), the electric launch saves fuel on WLTC 3b (measured 1024.91 ->
+    1022.23 g) and drive-off clutch heat (2.85 -> 1.25 kJ: 5 of the 8 drive-offs stay
     electric up to first-gear lock-up)."""
     from driveoff_sim.fuel import soc_neutral
 
@@ -1449,10 +1430,7 @@ def test_dv_aca_of_a_cycle_ending_in_a_shift_averages_over_the_simulated_span():
     """The upshift under way at the cycle's end is completed past it (found with a 14.5 s
     cycle, completed at 15.02 s; the fixture now ends at 13.5 s, the shift 1.1 s later, since
     the EM's current limit moved the shifts); its speed error was integrated but divided by
-    the cycle's duration (the fixture's span is 9.7 % longer than the cycle). The trapezoid
-    over the trace rows misses the speed jumps of impulsive synchronisations (the braking
-    2 -> 1 downshift's momentum exchange costs the car ~0.2 m/s at a step's start, which
-    the row before it does not show): 2.3 % here, hence the 4 % band."""
+    the cycle's duration (3.6 % too high)."""
     from _paths import REPO
     from driveoff_sim.backward import dv_aca
 
@@ -1463,10 +1441,7 @@ def test_dv_aca_of_a_cycle_ending_in_a_shift_averages_over_the_simulated_span():
     assert tr.time_s.iloc[-1] > c.time_s[-1] + 0.2
     t = tr.time_s.to_numpy()
     expect = dv_aca(t, tr.v_des_mps.to_numpy(), tr.v_mps.to_numpy())
-    assert r.summary["dv_aca_mps"] == pytest.approx(expect, rel=0.04)
-    span = t[-1] - t[0]
-    # the old division by the cycle's duration lies outside that band
-    assert r.summary["dv_aca_mps"] * span / c.time_s[-1] > expect * 1.06
+    assert r.summary["dv_aca_mps"] == pytest.approx(expect, rel=0.01)
 
 
 def _csv_cycle(tmp_path, knots_t, knots_kmh):
@@ -1594,13 +1569,9 @@ def test_the_friction_brake_acts_within_an_upshift(mode):
     braking = sh[sh.wheel_torque_request_Nm < 0.0]
     assert len(braking) > 100
     # the brake gives what the request asks beyond the drive torque (and engine drag)
-    assert (braking.brake_torque_Nm <= 1e-9).all() and braking.brake_torque_Nm.min() < -100.0
+    assert (braking.brake_torque_Nm <= 1e-9).all() and braking.brake_torque_Nm.min() < -150.0
     assert (braking.brake_torque_Nm >= braking.wheel_torque_request_Nm - 1e-6).all()
-    assert (braking.v_des_mps - braking.v_mps).abs().max() < 0.3
-    # under traction the torque hole of a phased upshift lets the car lag; most where the
-    # A-ECMS holds a load-point-upshifting (charging) EM torque into the shift (hybrid 2-3
-    # at 69.4 s: -15 N m held, 0.31 m/s behind)
-    assert (sh.v_des_mps - sh.v_mps).abs().max() < 0.4
+    assert (sh.v_des_mps - sh.v_mps).abs().max() < 0.3
     # the motor does not drive into the brake (its held +16 N m met -533 N m of brake)
     assert (braking.em_torque_Nm <= 1e-9).all()
     a = np.diff(tr.v_mps.to_numpy()) / np.diff(tr.time_s.to_numpy())

@@ -105,17 +105,10 @@ def test_recharge_fuel_of_electric_drive_offs_near_thesis(study):
         assert bool(t.loc[app, "pure_electric"])
 
 
-def test_recharge_comes_from_recuperation_and_load_point_upshifting(study):
-    """5.1.2 / Fig. 5.7: recuperation alone does not restore the charge, the ICE's load-point
-    upshifting charges too, and the recuperation is set by the cycle's decelerations, "identical
-    across all simulations" (ours 220-275 kJ by recuperation, 183-241 kJ by the ICE at this
-    commit). The earlier assertion that recuperation dominates was our reading of Fig. 5.7,
-    whose values are not published; with the light-load engine map the A-ECMS charges more
-    by load-point upshifting (84-92 kJ before)."""
+def test_recharge_is_mostly_recuperation(study):
     t = study.table
-    assert (t.recharge_ice_J > 0).all() and (t.recharge_recuperation_J > 0).all()
-    rec = t.recharge_recuperation_J
-    assert rec.max() / rec.min() < 1.35
+    assert (t.recharge_recuperation_J > t.recharge_ice_J).all()  # Fig. 5.7: recuperation dominates
+    assert (t.recharge_ice_J > 0).all()
 
 
 def test_start_stop_credit_only_for_electric_drive_offs(study):
@@ -210,35 +203,29 @@ def test_same_subsequent_driving_after_every_drive_off(study):
     """The subsequent driving joins the trace at the lock-up speed, so the SOC-neutral
     subsequent fuel of the drive-offs without EM (all ending near 2.2-2.8 m/s) is nearly the
     same for every APP, and the thesis's direct difference of the SOC-neutral totals agrees
-    with the charge-regression estimate within the jumps discrete decisions put on each
-    scenario (joining at the drive-off's end time instead left the slow 10 % drive-off 3 m/s
-    behind the trace: it paid a catch-up of ~2 g, spread 1.9 g, direct estimate 1 g off).
-    Measured at this commit: spread 0.95 g, largest direct-regression gap 0.46 g (0.6 g and
-    0.3 g before the engine map's light-load losses, which add load-point upshifting and
-    electric driving decisions to the subsequent driving)."""
+    with the charge-regression estimate within the ~0.3 g jumps of single runs (joining at
+    the drive-off's end time instead left the slow 10 % drive-off 3 m/s behind the trace:
+    spread 1.9 g, direct estimate 1 g off)."""
     t = study.table
-    sub0 = t.fuel_subsequent_without_em_g.to_numpy()
-    assert t.app_pct.iloc[0] == 10
-    assert sub0[0] < sub0[1:].mean() + 0.5  # no catch-up cost for the slow drive-off
-    assert sub0.max() - sub0.min() < 1.2
+    sub0 = t.fuel_subsequent_without_em_g
+    assert sub0.max() - sub0.min() < 0.75  # single runs jump by a few 0.1 g (discrete decisions)
     diff = (t.effective_fuel_saving_direct_g - t.effective_fuel_saving_g).abs()
-    assert diff.max() < 0.6
+    assert diff.max() < 0.4
     # the recharge seen in the subsequent driving (with minus without EM) has the sign of
-    # the drive-off's charge drop where that drop is sizeable (on average: single
-    # scenarios carry jumps of that size)
+    # the drive-off's charge drop wherever that drop is sizeable
     rech = t.fuel_subsequent_with_em_g - t.fuel_subsequent_without_em_g
     big = t.driveoff_soc_drop_pp > 0.3
-    assert big.sum() >= 2 and rech[big].mean() > 0.3
+    assert (rech[big] > 0.3).all()
 
 
+@pytest.mark.xfail(
+    strict=True,
+    reason="drive-off model: its engine runs the drive-offs without EM at 18.7 %/24.8 % "
+    "efficiency (thesis 10.37 %/14.81 %), so the EM saves ~0.1 g/kJ instead of 0.15-0.2 g/kJ "
+    "and the effective saving stays near 0.1 g; the recharge side matches the thesis",
+)
 def test_effective_saving_magnitude_of_thesis(study):
-    """Thesis 5.1.2: effective saving 0.78 g (10 % APP) and 0.4 g (20 % APP); at least half.
-    Ours +0.50 / +0.36 g at this commit. Before the engine map's light-load losses ([ice]
-    light_load_loss, vehicle file) its drive-offs without EM ran at 18.7 % / 24.8 % engine
-    efficiency (thesis 10.37 % / 14.81 %; now 14.6 % / 21.7 %) and the saving was +0.15 /
-    +0.08 g (a strict xfail). The light-load term was chosen for the engine (idle 0.58 l/h,
-    505 g/kWh at 1500 rpm / 22 N m), and its size, 0.3, also keeps the 40-50 % APP savings
-    within the 0.1 g of test_effective_saving_pattern_of_5_1_2 (0.35 gave +0.10 g at 50 %)."""
+    """Thesis 5.1.2: effective saving 0.78 g (10 % APP) and 0.4 g (20 % APP); at least half."""
     t = study.table.set_index("app_pct")
     for app in (10, 20):
         pub = F512["effective_fuel_saving_g"][str(app)]

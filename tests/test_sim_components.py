@@ -89,40 +89,41 @@ def test_engine_full_load_and_bsfc_are_realistic():
     )
 
 
-def test_light_load_term_of_the_fuel_map():
-    """The light-load loss (vehicle file [ice] light_load_loss, light_load_scale_Nm) against
-    a hand computation of the Willans form at one point; with the loss set to 0 the plain
-    form comes back; BSFC still falls with torque up to the enrichment region at every
-    speed (the loss never makes more torque cheaper per kWh below 85 % load)."""
+@pytest.mark.parametrize("loss", [0.3, 0.8])
+def test_light_load_term_of_the_fuel_map(loss):
+    """The optional light-load loss (vehicle file [ice] light_load_loss, light_load_scale_Nm;
+    off in the shipped map) against a hand computation of the Willans form at one point;
+    at 0 the plain form comes back. Up to the largest allowed loss (0.8) the fuel flow rises
+    with torque at every speed (above ~0.82 it would fall: x / (1 - L exp(-x^2)) has a
+    maximum) and BSFC falls with torque up to the enrichment region."""
     from dataclasses import replace
 
     from driveoff_sim.maps import fuel_flow_formula
 
-    ice = V.ice
+    assert V.ice.light_load_loss == 0.0  # the shipped map does not use it
+    v = replace(V, ice=replace(V.ice, light_load_loss=loss))
+    ice = v.ice
     n, t = 1500.0, 22.0
     t_ind = t + ice.drag_c0_Nm + ice.drag_c1_Nm_per_rpm * n + ice.drag_c2_Nm_per_rpm2 * n * n
     eta = ice.indicated_efficiency_max * (
         1 - ice.low_speed_loss * math.exp(-(n - ice.idle_speed_rpm) / ice.low_speed_scale_rpm)
     )
-    light = 1 - ice.light_load_loss * math.exp(-((t_ind / ice.light_load_scale_Nm) ** 2))
-    w = n * RPM
-    expect = t_ind * w / (eta * light * ice.fuel_lhv_J_per_g)
-    got = fuel_flow_formula(V, np.array([n]), np.array([t]))[0]
-    assert got == pytest.approx(expect, rel=1e-12)
-    plain = replace(V, ice=replace(ice, light_load_loss=0.0))
-    assert fuel_flow_formula(plain, np.array([n]), np.array([t]))[0] == pytest.approx(
+    light = 1 - loss * math.exp(-((t_ind / ice.light_load_scale_Nm) ** 2))
+    expect = t_ind * n * RPM / (eta * light * ice.fuel_lhv_J_per_g)
+    assert fuel_flow_formula(v, np.array([n]), np.array([t]))[0] == pytest.approx(expect, rel=1e-12)
+    assert fuel_flow_formula(V, np.array([n]), np.array([t]))[0] == pytest.approx(
         expect * light, rel=1e-12
     )
-    assert ice.light_load_loss > 0.0  # the shipped map has it
-    # warm idle of a 2.0 l petrol engine, 0.5-0.8 l/h (0.41 l/h without the term)
-    idle = fuel_flow_formula(V, np.array([800.0]), np.array([0.0]))[0] * 3600 / 745.0
-    assert 0.5 < idle < 0.8
-    for n in (1000.0, 1500.0, 2500.0, 4000.0):
-        tq = np.linspace(
-            5.0, 0.85 * np.interp(n, ice.full_load_speed_rpm, ice.full_load_torque_Nm), 80
+    for n in (800.0, 1000.0, 1500.0, 2500.0, 4000.0):
+        t_full = np.interp(n, ice.full_load_speed_rpm, ice.full_load_torque_Nm)
+        tq = np.linspace(-10.0, t_full, 400)
+        f = fuel_flow_formula(v, np.full_like(tq, n), tq)
+        fired = tq > -(
+            ice.drag_c0_Nm + ice.drag_c1_Nm_per_rpm * n + ice.drag_c2_Nm_per_rpm2 * n * n
         )
-        b = bsfc_g_per_kWh(V, np.full_like(tq, n), tq)
-        assert (np.diff(b) < 0).all(), n
+        assert (np.diff(f[fired]) > 0).all(), n
+        tq = np.linspace(5.0, 0.85 * t_full, 80)
+        assert (np.diff(bsfc_g_per_kWh(v, np.full_like(tq, n), tq)) < 0).all(), n
 
 
 def test_turbo_torque_reaches_command_and_boost_is_slower():

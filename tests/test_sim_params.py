@@ -143,8 +143,9 @@ def test_user_file_is_merged_over_defaults(tmp_path):
         ("[ice]\nenrichment_start = 1.0\n", "[ice] enrichment_start: value 1 is not physical"),
         ("[ice]\nlow_speed_loss = 1.0\n", "[ice] low_speed_loss"),
         ("[ice]\nenrichment_loss = 1.0\n", "[ice] enrichment_loss"),
-        ("[ice]\nlight_load_loss = 1.0\n", "[ice] light_load_loss"),
-        ("[ice]\nlight_load_scale_Nm = 0.0\n", "[ice] light_load_scale_Nm"),
+        ("[ice]\nlight_load_loss = 0.9\n", "[ice] light_load_loss"),  # fuel falls with torque
+        ("[ice]\nlight_load_scale_Nm = 1.0\n", "[ice] light_load_scale_Nm"),  # below the LUT step
+        ("[ice]\nlight_load_scale_Nm = 1000.0\n", "[ice] light_load_scale_Nm"),
         ("[battery]\ncapacity_kWh = 1e-9\n", "[battery] capacity_kWh: value 1e-09"),
         ("[battery]\nvoltage_V = 1e-6\n", "[battery] voltage_V: value 1e-06"),
         ("[battery]\nvoltage_V = 24.0\n", "voltage_V = 24 V: the nominal voltage must lie"),

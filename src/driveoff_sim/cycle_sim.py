@@ -1948,9 +1948,10 @@ class CycleOptions:
         recuperate (:func:`expected_recuperation_J`) — our extension, so that the SOC comes
         back to its target when the car stops. 0 = the plain Eq. 4.45.
     recuperation_cap_pct : float
-        Upper limit of that offset [percentage points]. The defaults w = 0.9 and 9.2 pp were
-        calibrated on WLTC 3b (end SOC without shooting, SOC excursion); the cap was
-        re-calibrated (10.1 → 9.2 pp) when the engine map gained its light-load losses.
+        Upper limit of that offset [percentage points]. The defaults w = 0.9 and 10.1 pp were
+        calibrated once on WLTC 3b (end SOC without shooting, SOC excursion); with the
+        engine map's light-load loss on (``[ice] light_load_loss = 0.3``) 9.2 pp ends
+        WLTC 3b charge-neutral.
     regen_decel_mps2, regen_efficiency : float
         Deceleration [m/s^2] and wheel-to-battery efficiency [-] of that expectation.
     em_drive : bool
@@ -2003,7 +2004,7 @@ class CycleOptions:
     em_candidates: int = 41
     p2_traction: float = 20.0
     recuperation_anticipation: float = 0.9
-    recuperation_cap_pct: float = 9.2
+    recuperation_cap_pct: float = 10.1
     soc_target_pct: float | None = None
     regen_decel_mps2: float = 1.0
     regen_efficiency: float = 0.8

@@ -113,8 +113,10 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "low_speed_loss": (0.0, 0.99, True),  # 1.0 divided the fuel map by zero (review)
     "naturally_aspirated_torque_fraction": (0.0, 1.0, True),
     "enrichment_loss": (0.0, 0.99, True),
-    "light_load_loss": (0.0, 0.99, True),
-    "light_load_scale_Nm": (1.0, 1000.0, True),  # indicated torque of the light-load loss
+    "light_load_loss": (0.0, 0.8, True),  # above ~0.82 more torque would burn less fuel
+    # the Gaussian must be wider than the fuel table's 7.3 N m torque step, and it is a
+    # light-load term (1000 N m scaled the whole map)
+    "light_load_scale_Nm": (10.0, 200.0, True),
     "enrichment_start": (0.0, 0.99, False),  # 1.0: a 0/0 load term (traceback, review)
     "indicated_efficiency_max": (0.0, 1.0, False),
     "copper_loss_W_per_Nm2": (0.0, math.inf, True),
