@@ -249,6 +249,30 @@ def test_cli_ingest_prints_subject_ids_verbatim(study_dir, tmp_path, capsys):
     assert "b [v2].csv: replaced 1 stored rating (subject '[s1]', profile 1" in out
 
 
+def test_subject_ids_differing_in_case_and_formula_ids_are_warned(study_dir, tmp_path):
+    """'S1' and 's1' were stored as two subjects without a note, and an id such as
+    '=cmd|...' without a word that spreadsheet programs run it as a formula."""
+    a = _random_table(np.random.default_rng(5), 2, 0.0)  # S1, S2
+    ingest_dataframe(study_dir, a, "a.csv")
+    b = _random_table(np.random.default_rng(6), 2, 0.0)
+    b["subject"] = b["subject"].map({"S1": "s1", "S2": "=cmd|' /C calc'!A0"})
+    f = tmp_path / "b.csv"
+    b.to_csv(f, index=False)
+    rep = ingest_files(study_dir, [f])
+    warn = [m for m in rep.messages if m.startswith("WARNING")]
+    assert any("differ only in case or spaces ('S1' / 's1')" in m for m in warn), warn
+    assert any("\"=cmd|' /C calc'!A0\" begin with =, +, -, @" in m for m in warn), warn
+    stored = _canonical(study_dir)
+    assert {"S1", "s1", "=cmd|' /C calc'!A0"} <= set(stored["subject"])  # verbatim
+    # ordinary ids: no such warnings
+    c = _random_table(np.random.default_rng(7), 1, 0.0)
+    c["subject"] = "P9"
+    g = tmp_path / "c.csv"
+    c.to_csv(g, index=False)
+    rep = ingest_files(study_dir, [g])
+    assert not [m for m in rep.messages if "differ only in case" in m or "formula" in m]
+
+
 def test_replace_lists_the_first_overwritten_cells_and_counts_the_rest(study_dir, tmp_path):
     df = _random_table(np.random.default_rng(2), 3, 0.0)
     ingest_dataframe(study_dir, df, "a.csv")

@@ -644,6 +644,43 @@ def _merge(
     return merged, errors
 
 
+#: First characters that make a spreadsheet program read a CSV cell as a formula.
+FORMULA_PREFIXES = ("=", "+", "-", "@")
+
+
+def _subject_id_warnings(merged: pd.DataFrame, fresh: list[ParsedFile]) -> list[str]:
+    """Warnings about the subject ids of this ingest: ids that differ from another stored
+    id only in case or surrounding spaces (probably one person typed twice; stored as two
+    subjects), and ids a spreadsheet program would read as a formula (stored verbatim)."""
+    new_ids = {str(x) for pf in fresh for x in pd.unique(pf.data["subject"])}
+    groups: dict[str, set[str]] = {}
+    for sid in pd.unique(merged["subject"].astype(str)):
+        groups.setdefault(sid.strip().casefold(), set()).add(sid)
+    twins = [
+        sorted(ids, key=natural_key) for ids in groups.values() if len(ids) > 1 and ids & new_ids
+    ]
+    out = []
+    if twins:
+        shown = "; ".join(" / ".join(repr(i) for i in t) for t in twins[:5]) + (
+            f"; … ({len(twins)} groups in all)" if len(twins) > 5 else ""
+        )
+        out.append(
+            f"WARNING: subject ids that differ only in case or spaces ({shown}) are stored as "
+            "different subjects; rename them in the files if they are one person"
+        )
+    formula = sorted((i for i in new_ids if i.startswith(FORMULA_PREFIXES)), key=natural_key)
+    if formula:
+        shown = ", ".join(repr(i) for i in formula[:5]) + (
+            f", … ({len(formula)} in all)" if len(formula) > 5 else ""
+        )
+        out.append(
+            f"WARNING: subject id(s) {shown} begin with {', '.join(FORMULA_PREFIXES)}: "
+            "spreadsheet programs read such a cell of the written CSV tables as a formula; "
+            "psychodrive stores the id verbatim"
+        )
+    return out
+
+
 def _count(n: int, noun: str) -> str:
     return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
 
@@ -746,6 +783,7 @@ def _ingest_parsed(
             report.messages.append(
                 f"{pf.name}: replaced {_count(len(cells), 'stored rating')} ({shown})"
             )
+    report.messages.extend(_subject_id_warnings(merged, fresh))
     incomplete = _incomplete_subjects(study, merged, fresh)
     if incomplete:
         shown = "; ".join(
