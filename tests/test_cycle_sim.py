@@ -169,6 +169,9 @@ def test_cli_cycle_soc_neutral(tmp_path):
         (["--mode", "ev"], "--mode"),
         (["--dt-coarse", "5"], "--dt-coarse: expected"),
         (["--dt-fine", "1"], "--dt-fine: expected"),
+        (["--lambda0", "0.1"], "--lambda0: expected 0.2..12, got 0.1"),
+        (["--recuperation-cap", "-1"], "--recuperation-cap: expected 0..50 percentage points"),
+        (["--anticipation", "3"], "--anticipation: expected a weight 0..2, got 3"),
     ],
 )
 def test_cli_cycle_bad_options(tmp_path, capsys, args, pattern):
@@ -179,6 +182,33 @@ def test_cli_cycle_bad_options(tmp_path, capsys, args, pattern):
     assert exc.value.code == 2
     assert pattern in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def test_cli_cycle_ems_calibration_options(tmp_path):
+    """--lambda0, --recuperation-cap and --anticipation reach the EMS (the A-ECMS's
+    calibration was not reachable from the command line) and are recorded in the summary;
+    the defaults are CycleOptions' (a run without them equals one that gives them)."""
+    import json
+
+    from driveoff_sim.cli import main
+
+    def run(name, *extra):
+        main(["cycle", "urban", "--no-compare", *extra, "--out", str(tmp_path / name)])
+        return json.loads((tmp_path / name / "summary.json").read_text())
+
+    base = run("base")
+    same = run("same", "--lambda0", "2.2", "--recuperation-cap", "10.1", "--anticipation", "0.9")
+    assert same["fuel_g"] == base["fuel_g"] and same["soc_end_pct"] == base["soc_end_pct"]
+    plain = run("plain", "--anticipation", "0")
+    assert plain["recuperation_anticipation"] == 0.0 and base["recuperation_anticipation"] == 0.9
+    assert base["recuperation_cap_pct"] == 10.1
+    # the weight acts (urban ends at 43.6 % with it, 47.2 % without: the offset lowers the
+    # SOC reference while moving)
+    assert plain["soc_end_pct"] > base["soc_end_pct"] + 1.0
+    ecms = run("ecms", "--strategy", "ecms", "--lambda0", "3.0")
+    assert ecms["lambda0"] == 3.0 and ecms["recuperation_cap_pct"] is None
+    conv = run("conv", "--mode", "conventional")
+    assert conv["recuperation_anticipation"] is None
 
 
 def test_vehicle_file_changes_the_cycle(tmp_path):

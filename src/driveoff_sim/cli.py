@@ -710,6 +710,29 @@ def cycle_cmd(
             "the EM alone drives it and restarts when the engine is needed.",
         ),
     ] = False,
+    lambda0: Annotated[
+        float | None,
+        typer.Option(
+            "--lambda0",
+            help="Base equivalence factor of the EMS (0.2..12; the plain ECMS's constant one; "
+            "default 2.2).",
+        ),
+    ] = None,
+    recuperation_cap: Annotated[
+        float | None,
+        typer.Option(
+            "--recuperation-cap",
+            help="A-ECMS: cap of the SOC-reference offset for the recuperation expected at the "
+            "next stop [percentage points] (0..50; default 10.1, calibrated on WLTC 3b).",
+        ),
+    ] = None,
+    anticipation: Annotated[
+        float | None,
+        typer.Option(
+            "--anticipation",
+            help="A-ECMS: weight of that offset (0..2; 0 = the plain Eq. 4.45; default 0.9).",
+        ),
+    ] = None,
     out: Annotated[str, typer.Option(help="Output folder.")] = "reports/cycle",
 ) -> None:
     """Drive a cycle with the hybrid forward/backward approach: OUT/summary.json, OUT/trace.csv,
@@ -742,9 +765,21 @@ def cycle_cmd(
         clutch_health=clutch_health,
         start_stop=start_stop,
         electric_launch=electric_launch,
+        **{
+            k: v
+            for k, v in (
+                ("lambda0", lambda0),
+                ("recuperation_cap_pct", recuperation_cap),
+                ("recuperation_anticipation", anticipation),
+            )
+            if v is not None
+        },
     )
     opt.validate(
         names={
+            "lambda0": "--lambda0",
+            "recuperation_cap_pct": "--recuperation-cap",
+            "recuperation_anticipation": "--anticipation",
             "dt_coarse_s": "--dt-coarse",
             "dt_fine_s": "--dt-fine",
             "clutch_health": "--clutch-health",

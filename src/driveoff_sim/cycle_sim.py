@@ -1910,6 +1910,11 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
 
 
 # ---------------------------------------------------------------- Python front door
+def _aecms(opt: CycleOptions) -> bool:
+    """The run is under the A-ECMS (hybrid mode, adaptive strategy)."""
+    return opt.mode == "hybrid" and opt.strategy == "a-ecms"
+
+
 @dataclass(frozen=True)
 class CycleOptions:
     """Settings of a cycle run (defaults are the documented calibration).
@@ -2053,6 +2058,18 @@ class CycleOptions:
         if self.soc_start_pct is not None and not (30.0 <= self.soc_start_pct <= 70.0):
             raise PsychodriveError(
                 f"{name('soc_start_pct')}: expected 30..70 %, got {self.soc_start_pct}"
+            )
+        if not (0.2 <= self.lambda0 <= 12.0):  # the shooting's bracket of lambda0
+            raise PsychodriveError(f"{name('lambda0')}: expected 0.2..12, got {self.lambda0:g}")
+        if not (0.0 <= self.recuperation_cap_pct <= 50.0):
+            raise PsychodriveError(
+                f"{name('recuperation_cap_pct')}: expected 0..50 percentage points, got "
+                f"{self.recuperation_cap_pct:g}"
+            )
+        if not (0.0 <= self.recuperation_anticipation <= 2.0):
+            raise PsychodriveError(
+                f"{name('recuperation_anticipation')}: expected a weight 0..2, got "
+                f"{self.recuperation_anticipation:g}"
             )
         if self.electric_launch and not self.start_stop:
             raise PsychodriveError(
@@ -2603,6 +2620,9 @@ def _collect(
         "drive_offs_from_standstill": int(driveoffs["from_standstill"].sum()),
         "shooting_iterations": 0,
         "lambda0": opt.lambda0 if opt.mode == "hybrid" else float("nan"),
+        # the A-ECMS's recuperation anticipation (ours): weight and cap of the SOC offset
+        "recuperation_anticipation": opt.recuperation_anticipation if _aecms(opt) else None,
+        "recuperation_cap_pct": opt.recuperation_cap_pct if _aecms(opt) else None,
         "energy_balance_residual_pct": residual_pct,
         "fine_step_time_s": A[A_T_FINE],
         "compute_time_s": compute_s,
