@@ -211,6 +211,29 @@ def test_cli_cycle_ems_calibration_options(tmp_path):
     assert conv["recuperation_anticipation"] is None
 
 
+def test_cli_cycle_names_an_ems_option_no_run_uses(tmp_path, capsys):
+    """--recuperation-cap under the plain ECMS without comparisons (and --lambda0 in a
+    conventional-only run) was ignored silently; with comparisons the A-ECMS comparison
+    uses it and records it."""
+    import json
+
+    from driveoff_sim.cli import main
+
+    main(["cycle", "urban", "--no-compare", "--strategy", "ecms", "--recuperation-cap", "5",
+          "--out", str(tmp_path / "a")])  # fmt: skip
+    err = capsys.readouterr().err
+    assert "--recuperation-cap 5: no A-ECMS run in this command uses it" in err
+    main(["cycle", "urban", "--no-compare", "--mode", "conventional", "--lambda0", "3",
+          "--out", str(tmp_path / "b")])  # fmt: skip
+    assert "--lambda0 3: no hybrid run in this command uses it" in capsys.readouterr().err
+    main(["cycle", "urban", "--strategy", "ecms", "--recuperation-cap", "5",
+          "--out", str(tmp_path / "c")])  # fmt: skip
+    assert "no A-ECMS run" not in capsys.readouterr().err
+    s = json.loads((tmp_path / "c" / "summary.json").read_text())
+    assert s["comparison"]["a-ecms"]["recuperation_cap_pct"] == 5.0
+    assert s["recuperation_cap_pct"] is None  # the main run is the plain ECMS
+
+
 def test_vehicle_file_changes_the_cycle(tmp_path):
     from driveoff_sim.params import load_vehicle
 

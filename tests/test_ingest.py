@@ -251,7 +251,9 @@ def test_cli_ingest_prints_subject_ids_verbatim(study_dir, tmp_path, capsys):
 
 def test_subject_ids_differing_in_case_and_formula_ids_are_warned(study_dir, tmp_path):
     """'S1' and 's1' were stored as two subjects without a note, and an id such as
-    '=cmd|...' without a word that spreadsheet programs run it as a formula."""
+    '=cmd|...' without a word that spreadsheet programs run it as a formula. The warnings
+    name the file, are given once (not again when a later file touches the id), also for
+    internal spaces and full-width characters, and spare numbers such as '-1'."""
     a = _random_table(np.random.default_rng(5), 2, 0.0)  # S1, S2
     ingest_dataframe(study_dir, a, "a.csv")
     b = _random_table(np.random.default_rng(6), 2, 0.0)
@@ -260,17 +262,31 @@ def test_subject_ids_differing_in_case_and_formula_ids_are_warned(study_dir, tmp
     b.to_csv(f, index=False)
     rep = ingest_files(study_dir, [f])
     warn = [m for m in rep.messages if m.startswith("WARNING")]
-    assert any("differ only in case or spaces ('S1' / 's1')" in m for m in warn), warn
-    assert any("\"=cmd|' /C calc'!A0\" begin with =, +, -, @" in m for m in warn), warn
+    assert (
+        "WARNING: b.csv: subject id 's1' differs from 'S1' (stored) only in case, spaces or "
+        "character width"
+    ) in " ".join(warn), warn
+    assert any("b.csv: subject id \"=cmd|' /C calc'!A0\" begins with '='" in m for m in warn)
     stored = _canonical(study_dir)
     assert {"S1", "s1", "=cmd|' /C calc'!A0"} <= set(stored["subject"])  # verbatim
-    # ordinary ids: no such warnings
-    c = _random_table(np.random.default_rng(7), 1, 0.0)
-    c["subject"] = "P9"
+    # two new variants in one ingest (internal space, full width) and a negative number
+    c = _random_table(np.random.default_rng(7), 3, 0.0)
+    c["subject"] = c["subject"].map({"S1": "S 2", "S2": "\uff33\uff12", "S3": "-1"})
     g = tmp_path / "c.csv"
     c.to_csv(g, index=False)
     rep = ingest_files(study_dir, [g])
-    assert not [m for m in rep.messages if "differ only in case" in m or "formula" in m]
+    warn = [m for m in rep.messages if m.startswith("WARNING")]
+    twins = [m for m in warn if "only in case" in m]
+    assert len(twins) == 1, warn  # one warning for the group of 'S 2', 'Ｓ２' and 'S2'
+    assert "subject id 'S 2' differs from 'S2' (stored), 'Ｓ２' (c.csv)" in twins[0]
+    assert not [m for m in warn if "formula" in m]  # '-1' is a number
+    # a file touching 's1' again: no repeated warning
+    d = b[b.subject == "s1"].copy()
+    d["rating"] = d["rating"]
+    h = tmp_path / "d.csv"
+    d.iloc[::-1].to_csv(h, index=False)
+    rep = ingest_files(study_dir, [h])
+    assert not [m for m in rep.messages if "only in case" in m], rep.messages
 
 
 def test_replace_lists_the_first_overwritten_cells_and_counts_the_rest(study_dir, tmp_path):

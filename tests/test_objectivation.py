@@ -430,6 +430,20 @@ def test_cli_fit_shows_cross_validation_progress_for_large_studies(tmp_path, mon
         outputs.append(buf.getvalue())
     assert all(f"cross-validating {c} (binary)" in outputs[0] for c in CRITERIA)
     assert "cross-validating" not in outputs[1]
+    # --kind ordinal: the ordinal refits show, and the binary comparison runs no refits
+    # (it ran a silent second cross-validation)
+    buf = io.StringIO()
+    monkeypatch.setattr(cli, "err_console", Console(file=buf, force_terminal=True, width=100))
+    monkeypatch.setattr(cli, "CV_PROGRESS_MIN_SUBJECTS", 23)
+    assert run_cli(["fit", str(study), "--kind", "ordinal", "--out", str(tmp_path / "o.json")]) == 0
+    shown = buf.getvalue()
+    assert f"cross-validating {CRITERIA[0]} (ordinal)" in shown
+    assert "(binary)" not in shown
+    # not a terminal: no bar, not even the blank line a transient bar leaves
+    buf = io.StringIO()
+    monkeypatch.setattr(cli, "err_console", Console(file=buf, force_terminal=False, width=100))
+    assert run_cli(["fit", str(study), "--out", str(tmp_path / "p.json")]) == 0
+    assert buf.getvalue() == ""
 
 
 def test_cli_fit_bad_study_exits_2(tmp_path, capsys):

@@ -310,6 +310,16 @@ def test_cli_synth_warns_about_a_constant_criterion(tmp_path, capsys):
     assert "sportiness" not in out.split("WARNING")[-1]
     ratings = load_study(dst).load_responses()
     assert set(ratings[ratings.criterion == "comfort"].rating) == {5}
+    # all high but not constant: the dichotomised fit has no low rating (study 1 has
+    # predictors); a regenerated set replaces by design and lists no replaced cells
+    raw["criteria"]["comfort"] = {"intercept": 4.5, "thresholds": [-30.0, -20.0, -10.0, 4.5]}
+    spec.write_text(spec_to_toml(parse_spec(raw)))
+    assert _run(["synth", str(dst), "--spec", str(spec), "--seed", "4"]) == 0
+    out = capsys.readouterr().out
+    comfort = set(load_study(dst).load_responses().query("criterion == 'comfort'").rating)
+    assert comfort <= {4, 5} and len(comfort) == 2, comfort
+    assert "every generated 'comfort' rating is high (high = [4, 5])" in out
+    assert "replaced" not in out
 
 
 def test_cli_synth_bad_spec_exits_2_and_writes_nothing(tmp_path, capsys):

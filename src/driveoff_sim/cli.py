@@ -822,6 +822,17 @@ def cycle_cmd(
             if mode == "hybrid":
                 other = "ecms" if strategy == "a-ecms" else "a-ecms"
                 runs[other] = run_comparison(other, replace(opt, strategy=other))
+    # an EMS option that no run of this command uses is said (it was ignored silently)
+    aecms_runs = [r for r in runs.values() if r.summary.get("recuperation_cap_pct") is not None]
+    hybrid_runs = [r for r in runs.values() if r.summary.get("mode") == "hybrid"]
+    for given, opt_name, used in (
+        (recuperation_cap, "--recuperation-cap", aecms_runs),
+        (anticipation, "--anticipation", aecms_runs),
+        (lambda0, "--lambda0", hybrid_runs),
+    ):
+        if given is not None and not used:
+            what = "A-ECMS" if opt_name != "--lambda0" else "hybrid"
+            notes.append(f"{opt_name} {given:g}: no {what} run in this command uses it")
     summary = dict(main_res.summary)
     summary["energy"] = main_res.energy
     if compare:

@@ -2108,6 +2108,8 @@ COMPARISON_EXTRA_KEYS = (
     "co2_g",
     "co2_g_per_km",
     "lambda0",
+    "recuperation_anticipation",
+    "recuperation_cap_pct",
     "mode",
     "strategy",
 )

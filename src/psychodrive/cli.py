@@ -167,7 +167,8 @@ class _CvBar:
         self.tasks: dict[str, int] = {}
 
     def __call__(self, label: str, done: int, total: int) -> None:
-        if total < CV_PROGRESS_MIN_SUBJECTS:
+        # on a pipe or file a transient bar would only leave a blank line behind
+        if total < CV_PROGRESS_MIN_SUBJECTS or not err_console.is_terminal:
             return
         if self.bar is None:
             from rich.progress import MofNCompleteColumn, Progress, TimeRemainingColumn

@@ -648,36 +648,54 @@ def _merge(
 FORMULA_PREFIXES = ("=", "+", "-", "@")
 
 
-def _subject_id_warnings(merged: pd.DataFrame, fresh: list[ParsedFile]) -> list[str]:
-    """Warnings about the subject ids of this ingest: ids that differ from another stored
-    id only in case or surrounding spaces (probably one person typed twice; stored as two
-    subjects), and ids a spreadsheet program would read as a formula (stored verbatim)."""
-    new_ids = {str(x) for pf in fresh for x in pd.unique(pf.data["subject"])}
-    groups: dict[str, set[str]] = {}
-    for sid in pd.unique(merged["subject"].astype(str)):
-        groups.setdefault(sid.strip().casefold(), set()).add(sid)
-    twins = [
-        sorted(ids, key=natural_key) for ids in groups.values() if len(ids) > 1 and ids & new_ids
-    ]
+def _id_key(sid: str) -> str:
+    """Comparison key of a subject id: case, spaces and character width ignored."""
+    return re.sub(r"\s+", "", unicodedata.normalize("NFKC", sid)).casefold()
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _subject_id_warnings(existing: pd.DataFrame, fresh: list[ParsedFile]) -> list[str]:
+    """Warnings about the subject ids this ingest adds: ids that differ from another id
+    (stored or in this ingest) only in case, spaces or character width (probably one person
+    typed twice; stored as two subjects), and ids a spreadsheet program would read as a
+    formula (stored verbatim). Each names the file that brings the id."""
+    stored = (
+        {str(x) for x in pd.unique(existing["subject"].astype(str))} if len(existing) else set()
+    )
+    source: dict[str, str] = {}
+    for pf in fresh:
+        for x in pd.unique(pf.data["subject"]):
+            source.setdefault(str(x), pf.name)
+    added = [i for i in sorted(source, key=natural_key) if i not in stored]
+    groups: dict[str, list[str]] = {}
+    for sid in sorted(stored | set(source), key=natural_key):
+        groups.setdefault(_id_key(sid), []).append(sid)
     out = []
-    if twins:
-        shown = "; ".join(" / ".join(repr(i) for i in t) for t in twins[:5]) + (
-            f"; … ({len(twins)} groups in all)" if len(twins) > 5 else ""
-        )
+    for sid in added:
+        others = [o for o in groups[_id_key(sid)] if o != sid]
+        if others and not any(o in added and added.index(o) < added.index(sid) for o in others):
+            where = ", ".join(f"{o!r} ({'stored' if o in stored else source[o]})" for o in others)
+            out.append(
+                f"WARNING: {source[sid]}: subject id {sid!r} differs from {where} only in case, "
+                "spaces or character width; they are stored as different subjects (rename one "
+                "in the files if they are one person)"
+            )
+    formula = [i for i in added if i.startswith(FORMULA_PREFIXES) and not _is_number(i)]
+    for sid in formula[:5]:
         out.append(
-            f"WARNING: subject ids that differ only in case or spaces ({shown}) are stored as "
-            "different subjects; rename them in the files if they are one person"
+            f"WARNING: {source[sid]}: subject id {sid!r} begins with {sid[0]!r}: spreadsheet "
+            "programs read such a cell of the written CSV tables as a formula; psychodrive "
+            "stores the id verbatim"
         )
-    formula = sorted((i for i in new_ids if i.startswith(FORMULA_PREFIXES)), key=natural_key)
-    if formula:
-        shown = ", ".join(repr(i) for i in formula[:5]) + (
-            f", … ({len(formula)} in all)" if len(formula) > 5 else ""
-        )
-        out.append(
-            f"WARNING: subject id(s) {shown} begin with {', '.join(FORMULA_PREFIXES)}: "
-            "spreadsheet programs read such a cell of the written CSV tables as a formula; "
-            "psychodrive stores the id verbatim"
-        )
+    if len(formula) > 5:
+        out.append(f"WARNING: … and {len(formula) - 5} more such subject ids")
     return out
 
 
@@ -776,14 +794,14 @@ def _ingest_parsed(
         report.messages.append(msg)
         report.added.append(pf.name)
         cells = replaced.get(pf.name, [])
-        if cells:
+        if cells and not supersede_prefix:  # a regenerated synthetic set replaces by design
             shown = "; ".join(cells[:REPLACED_SHOWN]) + (
                 f"; … ({len(cells)} in all)" if len(cells) > REPLACED_SHOWN else ""
             )
             report.messages.append(
                 f"{pf.name}: replaced {_count(len(cells), 'stored rating')} ({shown})"
             )
-    report.messages.extend(_subject_id_warnings(merged, fresh))
+    report.messages.extend(_subject_id_warnings(existing, fresh))
     incomplete = _incomplete_subjects(study, merged, fresh)
     if incomplete:
         shown = "; ".join(

@@ -862,7 +862,9 @@ def fit_models(
     return FitResult(model, coefs, statistics, warns, se_type)
 
 
-def fit_study(study: Study, *, kind: str = "binary", se_type: str = "cluster") -> FitResult:
+def fit_study(
+    study: Study, *, kind: str = "binary", se_type: str = "cluster", cv: bool = True
+) -> FitResult:
     """Fit the objectivation models a study declares.
 
     Parameters
@@ -871,6 +873,9 @@ def fit_study(study: Study, *, kind: str = "binary", se_type: str = "cluster") -
         Study with ``[objectivation] predictors`` and ingested responses.
     kind : {"binary", "ordinal"}
     se_type : {"cluster", "ordinary"}
+    cv : bool
+        Run the leave-one-subject-out cross-validation (one refit per subject and
+        criterion).
 
     Returns
     -------
@@ -897,6 +902,7 @@ def fit_study(study: Study, *, kind: str = "binary", se_type: str = "cluster") -
         se_type=se_type,
         where=str(study.responses_path),
         synthetic=bool(study.synthetic),
+        cv=cv,
     )
 
 
@@ -1004,7 +1010,9 @@ def compare_ordinal_binary(study: Study, ordinal: ModelSet) -> pd.DataFrame:
         ``p_ordinal``, ``p_binary``.
     """
     responses = study.load_responses()
-    binary = fit_study(study, kind="binary").model
+    # only the binary model's predictions are compared: no cross-validation refits (they
+    # ran silently after the ordinal fit's, one per subject and criterion)
+    binary = fit_study(study, kind="binary", cv=False).model
     out = profile_predictions(ordinal, responses, where=str(study.responses_path))
     out = out.rename(columns={"p_model": "p_ordinal"})
     out["p_binary"] = profile_predictions(binary, responses, where=str(study.responses_path))[

@@ -921,6 +921,7 @@ def synth_study(
     )
     # a spec whose effects and noise leave a criterion constant generated silently; its
     # analyses then fail on zero variance (study-CLI review)
+    high = set(study.scale.high)
     for crit, ratings in df.groupby("criterion", sort=False)["rating"]:
         values = pd.unique(ratings.dropna())
         if len(values) == 1:
@@ -928,5 +929,12 @@ def synth_study(
                 f"WARNING: {spec_path}: every generated {crit!r} rating is {int(values[0])}; "
                 "the statistics cannot test a constant criterion (zero variance): check the "
                 "spec's effects and noise for it"
+            )
+        elif study.predictors and len({int(v) in high for v in values}) == 1:
+            side = "high" if int(values[0]) in high else "low"
+            report.messages.append(
+                f"WARNING: {spec_path}: every generated {crit!r} rating is {side} (high = "
+                f"{sorted(high)}); the objectivation's logistic fit needs both high and low "
+                "ratings"
             )
     return report
