@@ -12,6 +12,7 @@ from driveoff_sim import __version__
 from driveoff_sim.params import MAPS_LABEL
 from psychodrive._cli import make_app, run_app
 from psychodrive._io import written_summary
+from psychodrive._read import is_number
 from psychodrive.errors import PsychodriveError
 
 app = make_app(
@@ -130,7 +131,7 @@ def _extras_follow(option: str, extra: list[str]) -> None:
         t = toks[k]
         if t == "--":
             break
-        if t.startswith("-") and t not in ("-",) and not _is_number(t):
+        if t.startswith("-") and t not in ("-",) and not is_number(t):
             name, eq, _ = t.partition("=")
             if name == option:
                 in_list, prev = True, name
@@ -153,14 +154,6 @@ def _extras_follow(option: str, extra: list[str]) -> None:
                 f"unexpected value {t} {where} (only {option} takes several values)"
             )
         k += 1
-
-
-def _is_number(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
 
 
 def _em_modes(em: str) -> list[bool]:

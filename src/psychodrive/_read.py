@@ -175,6 +175,15 @@ def _as_comma_csv(text: str, label: str) -> str | None:
     return out.getvalue()
 
 
+def is_number(text: str) -> bool:
+    """``text`` parses as a float (e.g. ``"-1"``, ``"2.5e3"``, ``"nan"``)."""
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
 def file_row(table: pd.DataFrame, i: int) -> int:
     """File row (header = row 1) of data row ``i`` of a table.
 

@@ -45,6 +45,7 @@ from psychodrive._io import (
     json_text,
     sha256_bytes,
 )
+from psychodrive._read import is_number
 from psychodrive.errors import InputError, shown
 from psychodrive.study import RESPONSE_COLUMNS, Study, load_study, natural_key
 
@@ -653,14 +654,6 @@ def _id_key(sid: str) -> str:
     return re.sub(r"\s+", "", unicodedata.normalize("NFKC", sid)).casefold()
 
 
-def _is_number(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
-
-
 def _subject_id_warnings(existing: pd.DataFrame, fresh: list[ParsedFile]) -> list[str]:
     """Warnings about the subject ids this ingest adds: ids that differ from another id
     (stored or in this ingest) only in case, spaces or character width (probably one person
@@ -687,7 +680,7 @@ def _subject_id_warnings(existing: pd.DataFrame, fresh: list[ParsedFile]) -> lis
                 "spaces or character width; they are stored as different subjects (rename one "
                 "in the files if they are one person)"
             )
-    formula = [i for i in added if i.startswith(FORMULA_PREFIXES) and not _is_number(i)]
+    formula = [i for i in added if i.startswith(FORMULA_PREFIXES) and not is_number(i)]
     for sid in formula[:5]:
         out.append(
             f"WARNING: {source[sid]}: subject id {sid!r} begins with {sid[0]!r}: spreadsheet "
