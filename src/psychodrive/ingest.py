@@ -671,9 +671,12 @@ def _subject_id_warnings(existing: pd.DataFrame, fresh: list[ParsedFile]) -> lis
     for sid in sorted(stored | set(source), key=natural_key):
         groups.setdefault(_id_key(sid), []).append(sid)
     out = []
+    warned: set[str] = set()  # one warning per group, at its first added id
     for sid in added:
-        others = [o for o in groups[_id_key(sid)] if o != sid]
-        if others and not any(o in added and added.index(o) < added.index(sid) for o in others):
+        key = _id_key(sid)
+        others = [o for o in groups[key] if o != sid]
+        if others and key not in warned:
+            warned.add(key)
             where = ", ".join(f"{o!r} ({'stored' if o in stored else source[o]})" for o in others)
             out.append(
                 f"WARNING: {source[sid]}: subject id {sid!r} differs from {where} only in case, "

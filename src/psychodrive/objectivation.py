@@ -397,24 +397,39 @@ def _loso_predictions(
     """Held-out probabilities of leave-one-subject-out refits (NaN where a refit fails)."""
     import statsmodels.api as sm
 
-    out = np.full(len(y), np.nan)
+    def held_out(test: np.ndarray) -> np.ndarray | None:
+        train = ~test
+        if y[train].min() == y[train].max():
+            return None
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            try:
+                res = sm.Logit(y[train], X[train]).fit(method="newton", maxiter=100, disp=0)
+            except (np.linalg.LinAlgError, ValueError):
+                return None
+        return logistic(X[test] @ res.params)
+
+    return _loso(groups, len(y), held_out, label)
+
+
+def _loso(
+    groups: np.ndarray,
+    n_rows: int,
+    held_out: Callable[[np.ndarray], np.ndarray | None],
+    label: str,
+) -> np.ndarray:
+    """Leave-one-subject-out loop: ``held_out(test_mask)`` gives the held-out values of one
+    refit (``None``: the refit is skipped or failed, NaN); every refit is reported to the
+    :func:`cv_progress` callback."""
+    out = np.full(n_rows, np.nan)
     subjects = np.unique(groups)
     tick = _cv_ticker(label, len(subjects))
     for g in subjects:
         test = groups == g
-        train = ~test
-        try:
-            if y[train].min() == y[train].max():
-                continue
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                try:
-                    res = sm.Logit(y[train], X[train]).fit(method="newton", maxiter=100, disp=0)
-                except (np.linalg.LinAlgError, ValueError):
-                    continue
-            out[test] = logistic(X[test] @ res.params)
-        finally:
-            tick()
+        values = held_out(test)
+        if values is not None:
+            out[test] = values
+        tick()
     return out
 
 
@@ -566,13 +581,12 @@ def _binary_criterion(
     if not converged:
         warn.append(f"criterion {crit!r}: Newton iterations did not converge")
     warn.extend(f"criterion {crit!r}: {m}" for m in dict.fromkeys(msgs))
-    n_groups = int(len(np.unique(groups)))
-    if sep is None and n_groups <= X.shape[1]:
+    if sep is None and n_subj <= X.shape[1]:
         # the cluster-robust covariance of G clusters has rank <= G - 1: with no more
         # subjects than coefficients its SEs, z, p and CIs are not usable (review: 2
         # subjects, 3 coefficients, p values written without comment)
         warn.append(
-            f"criterion {crit!r}: {n_groups} subjects for {X.shape[1]} coefficients: the "
+            f"criterion {crit!r}: {n_subj} subjects for {X.shape[1]} coefficients: the "
             "subject-clustered SEs (and z, p, CIs) rest on too few clusters; use the ordinary "
             "SE (Wald columns) with care too"
         )
@@ -712,33 +726,27 @@ def _ordinal_loso_p_high(
     the full-data estimate ``start`` when the refit has the same rating categories)."""
     from statsmodels.miscmodels.ordinal_model import OrderedModel
 
-    out = np.full(len(ratings), np.nan)
-    subjects = np.unique(groups)
-    tick = _cv_ticker(label, len(subjects))
-    for g in subjects:
-        test = groups == g
+    def held_out(test: np.ndarray) -> np.ndarray | None:
         r = ratings[~test]
         labels = np.unique(r)
         low = [v for v in labels if v not in high]
-        try:
-            if not low or len(low) == len(labels):
-                continue
-            mod = OrderedModel(r, x[~test], distr="logit")
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                try:
-                    same = start is not None and len(labels) == len(np.unique(ratings))
-                    res = mod.fit(
-                        start_params=start if same else None, method="bfgs", maxiter=2000, disp=0
-                    )
-                except (np.linalg.LinAlgError, ValueError):
-                    continue
-            params = np.asarray(res.params, dtype=float)
-            theta, c = _ordinal_cut(mod, params, labels, high)
-            out[test] = logistic(x[test] @ params[: x.shape[1]] - theta[c])
-        finally:
-            tick()
-    return out
+        if not low or len(low) == len(labels):
+            return None
+        mod = OrderedModel(r, x[~test], distr="logit")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            try:
+                same = start is not None and len(labels) == len(np.unique(ratings))
+                res = mod.fit(
+                    start_params=start if same else None, method="bfgs", maxiter=2000, disp=0
+                )
+            except (np.linalg.LinAlgError, ValueError):
+                return None
+        params = np.asarray(res.params, dtype=float)
+        theta, c = _ordinal_cut(mod, params, labels, high)
+        return logistic(x[test] @ params[: x.shape[1]] - theta[c])
+
+    return _loso(groups, len(ratings), held_out, label)
 
 
 def _ordinal_null_llf(ratings: np.ndarray) -> float:
