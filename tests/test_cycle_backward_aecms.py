@@ -202,6 +202,45 @@ def test_time_of_arrival_is_bounded_and_signed_like_the_distance(dv, d_vir, a_ma
         assert a == pytest.approx(float(np.clip(dv * dv / d_vir, -a_max, a_max)))
 
 
+def _split_p5(veh, p5, t_em_prev, t_req=250.0, soc=0.5, lam=2.5):
+    from driveoff_sim.params import P_P5
+
+    p, maps, moff = veh
+    p = p.copy()
+    p[P_P5] = p5
+    return aecms.select_split(
+        t_req, 10.0, I3, I_EM2, 200.0, 600.0, soc, lam, 0.0, True, True, p, maps, moff, 41,
+        -1.0, t_em_prev,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("t_req", "soc"), [(250.0, 0.5), (120.0, 0.6), (600.0, 0.4), (-300.0, 0.5)]
+)
+def test_em_change_cost_is_a_hysteresis(veh, t_req, soc):
+    """C5 = p5 |T_EM - T_EM(t-1)| w_EM (our extension): the previous decision stays the
+    decision (its C5 is zero), its cost is the plain cost plus C5, and a larger weight never
+    moves the motor further from its last torque (for minimisers of f + g d with g1 < g2,
+    (g2 - g1)(d2 - d1) <= 0); a large weight holds the last torque when it is a candidate."""
+    t0, e0, _, c0 = _split_p5(veh, 0.0, 0.0, t_req, soc)
+    assert _split_p5(veh, 0.5, e0, t_req, soc)[1] == pytest.approx(e0, abs=1e-12)
+    for prev in (-25.0, 0.0, 12.5, 25.0):
+        dist = [
+            abs(_split_p5(veh, g, prev, t_req, soc)[1] - prev) for g in (0.0, 0.05, 0.2, 1.0, 5.0)
+        ]
+        assert (np.diff(dist) <= 1e-9).all(), (prev, dist)
+        if prev == 0.0:
+            assert dist[-1] == 0.0  # "EM idle" is always a candidate
+    # the returned cost is the plain cost of the chosen pair plus its C5
+    g, prev = 0.2, 25.0
+    ti, te, _, c = _split_p5(veh, g, prev, t_req, soc)
+    held = _split_p5(veh, 1e6, te, t_req, soc)  # te held: C5 = 0, the plain cost of te
+    assert held[:2] == (ti, te)
+    assert c == pytest.approx(held[3] + g * abs(te - prev) * 600.0, rel=1e-9)
+    # with the weight off the previous torque does not matter
+    assert _split_p5(veh, 0.0, 25.0, t_req, soc)[:2] == (t0, e0)
+
+
 def test_exact_candidate_is_not_lost_to_rounding(veh):
     """The exact candidate puts the engine at its drag torque; rounding around t_ice_lo used
     to drop it (brake ~ -1e-13 counted as motoring against the brake) or fuel it at drag, so

@@ -1272,6 +1272,42 @@ def test_lumped_temperature_does_not_depend_on_the_sampling(cuts, t0):
     assert many[-1] == pytest.approx(one, rel=1e-10)
 
 
+def _light_load_vehicle(tmp_path, p5):
+    from driveoff_sim.params import load_vehicle
+
+    f = tmp_path / f"ll_{p5}.toml"
+    f.write_text(f"[ice]\nlight_load_loss = 0.3\n[controller]\np5_em_jerk = {p5}\n")
+    return load_vehicle(f)
+
+
+def test_em_change_cost_calms_the_light_load_ems(tmp_path):
+    """With the opt-in light-load engine loss (0.3) the EMS's nearly flat costs switched the
+    motor 0 <-> 25.3 N m 16 times in a 12 % hill drive-off and made the urban gear sequence
+    and clutch peaks depend on --dt-fine (21 / 21 / 22 shifts, 2.7 K). The motor-torque
+    change cost C5 (p5_em_jerk = 0.3) is the hysteresis that calms both (measured 4
+    switches, as with the shipped map; 20 shifts at every fine step, peaks within 0.05 K)."""
+    t = np.arange(60.0)
+    v = np.interp(t, [0, 2, 6, 50, 54, 59], [0, 0, 1.85, 1.85, 0, 0])
+    hill = cycles.cycle_from_arrays("c", t, v, np.full_like(t, 12.0))
+    switches = {}
+    for p5 in (0.0, 0.3):
+        r = cycle_sim.simulate(
+            hill, _light_load_vehicle(tmp_path, p5), cycle_sim.CycleOptions(mode="hybrid")
+        )
+        on = r.trace.em_torque_Nm.to_numpy() > 5.0
+        switches[p5] = int((on[1:] != on[:-1]).sum())
+    assert switches[0.3] <= switches[0.0] / 2, switches
+    veh = _light_load_vehicle(tmp_path, 0.3)
+    shifts, peaks = [], []
+    for dtf in (0.0005, 0.001, 0.002):
+        opt = cycle_sim.CycleOptions(mode="hybrid", dt_fine_s=dtf)
+        s = cycle_sim.simulate(cycles.urban(), veh, opt).summary
+        shifts.append(s["shifts"])
+        peaks.append((s["clutch1_max_temperature_C"], s["clutch2_max_temperature_C"]))
+    assert len(set(shifts)) == 1, shifts
+    assert np.ptp(np.array(peaks), axis=0).max() < 0.1
+
+
 def test_cycle_clutch_heat_and_temperature_columns():
     """trace.csv's cumulative clutch heats end at the energy balance's C1 and C2 losses;
     the plate temperatures start at the oil temperature, never fall below it, peak in a

@@ -296,15 +296,22 @@ def test_build_maps_marks_equidistant_grids():
     st.floats(0.0, 15.0),  # wheel speed
     st.floats(0.32, 0.68),  # SOC
     st.floats(0.0, 150.0),  # previous ICE torque
+    st.sampled_from([0.0, 0.3, 2.0]),  # weight of C5 (motor-torque change, our extension)
+    st.floats(-25.0, 25.0),  # previous EM decision
 )
-def test_ecms_split_is_no_worse_than_any_breakpoint_candidate(t_req, w_ice, w_wheel, soc, t_prev):
+def test_ecms_split_is_no_worse_than_any_breakpoint_candidate(
+    t_req, w_ice, w_wheel, soc, t_prev, p5, t_em_prev
+):
     from driveoff_sim.controller import ecms_cost, ecms_split
-    from driveoff_sim.params import pack_params
+    from driveoff_sim.params import P_P5, pack_params
 
     p = pack_params(V, True)
+    p[P_P5] = p5
     i1, i2 = 14.736, 10.1
     v = w_wheel * 0.31
-    t_ice, t_em = ecms_split(p, M, OFF, t_req, w_ice, w_wheel, v, soc, t_prev, i1, i2, 2.0, 5.0)
+    t_ice, t_em = ecms_split(
+        p, M, OFF, t_req, w_ice, w_wheel, v, soc, t_prev, i1, i2, 2.0, 5.0, t_em_prev
+    )
     w_em = 2.8 * i2 * w_wheel
     t_em_max = motor.em_torque_limit(M, OFF, w_em)
     t_ice_max = engine.full_load_torque(M, OFF, w_ice)
@@ -328,6 +335,7 @@ def test_ecms_split_is_no_worse_than_any_breakpoint_candidate(t_req, w_ice, w_wh
             2.0,
             t_ice_max,
             t_em_max,
+            t_em_prev,
         )
 
     best = cost(t_ice, t_em)

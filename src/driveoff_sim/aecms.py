@@ -10,7 +10,8 @@ wins: C1 fuel power + penalised equivalent electric power (4.42, 4.43), C2 tract
 power error when the ICE saturates (4.48), C3 hard constraints on speeds, torques and
 battery current (4.49–4.50) and the SOC window (no discharging at SOC_min, no charging at
 SOC_max; a motoring candidate while the friction brake holds is dominated and skipped),
-C4 engine-torque jerk (4.51). In the adaptive variant (A-ECMS) the equivalence factor
+C4 engine-torque jerk (4.51), and (our extension, off at weight 0) C5 the motor-torque change
+against the previous step, a hysteresis between motor and engine. In the adaptive variant (A-ECMS) the equivalence factor
 follows a PI law on the SOC deviation (4.44–4.45); plain ECMS keeps it constant.
 
 Maps and parameters are the flat arrays of :mod:`driveoff_sim.maps` and
@@ -49,6 +50,7 @@ from driveoff_sim.params import (
     P_LHV,
     P_P2,
     P_P4,
+    P_P5,
     P_R_DYN,
     P_SOC_MAX,
     P_SOC_MIN,
@@ -158,6 +160,7 @@ def select_split(
     moff: np.ndarray,
     n_cand: int,
     soc_target: float = -1.0,
+    t_em_prev: float = 0.0,
 ) -> tuple[float, float, float, float]:
     """Choose the ICE/EM torque pair of least extended-ECMS cost (Eqs. 4.46–4.51).
 
@@ -189,6 +192,9 @@ def select_split(
         Number of EM torque candidates (plus "EM idle").
     soc_target : float
         SOC reference of the penalty (Eq. 4.43) [-]; negative = the vehicle's target.
+    t_em_prev : float
+        EM torque of the previous step [N·m]: C5 = ``|T_EM - T_EM(t-1)| w_EM``, the
+        motor-torque change cost of our extension (weight ``[controller] p5_em_jerk``).
 
     Returns
     -------
@@ -279,7 +285,8 @@ def select_split(
         c1 = fuel * p[P_LHV] + p_soc * lam * e_el
         c2 = shortfall * v_des / r_dyn if shortfall > 0.0 else 0.0
         c4 = abs(t_ice - t_ice_prev) * w_ice
-        cost = c1 + p[P_P2] * c2 + p[P_P4] * c4
+        c5 = abs(t_em - t_em_prev) * abs(w_em)
+        cost = c1 + p[P_P2] * c2 + p[P_P4] * c4 + p[P_P5] * c5
         if cost < best_cost:
             best_cost = cost
             best_ice = t_ice

@@ -60,6 +60,7 @@ from driveoff_sim.params import (
     P_P2,
     P_P3,
     P_P4,
+    P_P5,
     P_R_DYN,
     P_SOC_MAX,
     P_SOC_MIN,
@@ -154,8 +155,9 @@ def ecms_cost(
     lam: float,
     t_ice_max: float,
     t_em_max: float,
+    t_em_prev: float = 0.0,
 ) -> float:
-    """Extended ECMS cost C = C1 + p2 C2 + p3 C3 + p4 C4 of one candidate (Eqs. 4.42-4.51) [W].
+    """Extended ECMS cost C = C1 + p2 C2 + p3 C3 + p4 C4 + p5 C5 of one candidate (Eqs. 4.42-4.51) [W].
 
     * C1 (4.42): fuel power ``m_fuel h_fuel`` plus the SOC-penalised (4.43) equivalent
       electric power ``p(SOC) lambda P_DC / eta_batt^sign`` (P_DC includes the EM losses).
@@ -164,6 +166,8 @@ def ecms_cost(
       square makes large torque deficits dear and small ones cheap).
     * C3 (4.49-4.50): 1 when a limit is violated (torques, battery current, SOC window).
     * C4 (4.51): engine torque jerk ``|T_ICE - T_ICE(t-1)| w_ICE``.
+    * C5 (ours, not in the thesis): motor torque change ``|T_EM - T_EM(t-1)| w_EM``, a
+      hysteresis between motor and engine (``t_em_prev`` = the previous decision).
     """
     i_em = p[P_I_EM]
     eta_b = p[P_ETA_BATT]
@@ -185,7 +189,8 @@ def ecms_cost(
     if (soc <= p[P_SOC_MIN] and p_dc > 0.0) or (soc >= p[P_SOC_MAX] and p_dc < 0.0):
         c3 = 1.0
     c4 = abs(t_ice - t_ice_prev) * w_ice
-    return c1 + p[P_P2] * c2 + p[P_P3] * c3 + p[P_P4] * c4
+    c5 = abs(t_em - t_em_prev) * abs(w_em)
+    return c1 + p[P_P2] * c2 + p[P_P3] * c3 + p[P_P4] * c4 + p[P_P5] * c5
 
 
 @nb.njit(cache=True, inline="always")
@@ -214,6 +219,7 @@ def ecms_split(
     i_even: float,
     lam: float,
     t_ice_min: float = 0.0,
+    t_em_prev: float = 0.0,
 ) -> tuple[float, float]:
     """Torque split (T_ICE, T_EM) minimising :func:`ecms_cost` over the candidate grid [N m].
 
@@ -241,6 +247,9 @@ def ecms_split(
     t_ice_min : float
         Smallest ICE share a slipping clutch can control [N m]: shares in
         ``(0, t_ice_min)`` violate C3 (0 while the clutch is closed).
+    t_em_prev : float
+        EM torque of the previous decision [N m]: C5, the motor-torque change cost
+        ``p5 |T_EM - T_EM(t-1)| w_EM`` (our extension; ``[controller] p5_em_jerk``).
 
     Returns
     -------
@@ -260,6 +269,7 @@ def ecms_split(
     eta_b = p[P_ETA_BATT]
     p2 = p[P_P2]
     p4 = p[P_P4]
+    p5w = p[P_P5] * abs(w_em)
     # candidate-independent parts of the cost (hoisted out of the loops)
     pen = soc_penalty(soc, p[P_SOC_TARGET], p[P_SOC_MIN], p[P_SOC_MAX], p[P_ECMS_AP])
     v_oc = open_circuit_voltage(maps, moff, soc)
@@ -286,7 +296,7 @@ def ecms_split(
         # EM part of C1 and C3
         p_dc = t_em * w_em + interp2_at(maps, moff[M_EM_LOSS], ei, ew, abs(t_em))  # em_dc_power
         p_chem = p_dc / eta_b if p_dc >= 0.0 else p_dc * eta_b
-        c_em = pen * lam * p_chem
+        c_em = pen * lam * p_chem + p5w * abs(t_em - t_em_prev)
         cur = battery_current(p_dc, v_oc, r_b, eta_b)
         if (
             cur > p[P_I_DIS_MAX]

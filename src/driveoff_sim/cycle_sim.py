@@ -139,6 +139,7 @@ from driveoff_sim.params import (
     P_N_EM_CAND,
     P_P2,
     P_P4,
+    P_P5,
     P_P_EM_MAX,
     P_Q_BATT_AS,
     P_R_DYN,
@@ -1100,7 +1101,7 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
         if mode == MODE_OPEN:
             t_ice, t_em, brake, _c = select_split(
                 t_req, v_des, i_g, i_em, w_idle, w_em, S[S_SOC], lam, S[S_TICE], em_on, False,
-                p, maps, moff, n_cand, soc_ref,
+                p, maps, moff, n_cand, soc_ref, S[S_TEM],
             )  # fmt: skip
             if em_on and v <= 1e-6 and t_req <= 0.0:
                 lo = p[P_SOC_MIN]
@@ -1140,14 +1141,14 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
             w_g = w_wh * i_g
             ti1, te1, br1, c_cpl = select_split(
                 t_req, v_des, i_g, i_em, w_g, w_em, S[S_SOC], lam, S[S_TICE], em_on, True,
-                p, maps, moff, n_cand, soc_ref,
+                p, maps, moff, n_cand, soc_ref, S[S_TEM],
             )  # fmt: skip
             c_dec = 1e300
             ti2, te2, br2 = 0.0, 0.0, 0.0
             if em_on and cp[C_EMDRIVE] > 0.5:
                 ti2, te2, br2, c_dec = select_split(
                     t_req, v_des, i_g, i_em, w_g, w_em, S[S_SOC], lam, S[S_TICE], em_on, False,
-                    p, maps, moff, n_cand, soc_ref,
+                    p, maps, moff, n_cand, soc_ref, S[S_TEM],
                 )  # fmt: skip
                 c_dec += fuel_idle * p[P_LHV]
             margin = 0.05 * abs(c_cpl) + 200.0
@@ -1413,6 +1414,9 @@ def _launch(
                 # C4 penalises the change against the previous block's engine command
                 # (not against the best candidate so far)
                 t_ice_prev_blk = t_ice_cmd
+                # C5 (our extension) against the previous block's motor decision
+                t_em_prev_blk = t_em_tgt
+                p5w = p[P_P5] * abs(w_em)
                 for c in range(n_cand):
                     t_em_c = t_hi * c / (n_cand - 1) if n_cand > 1 else 0.0
                     t_ice_c = max(t_req - t_em_c * k_eq, 0.0)
@@ -1429,6 +1433,7 @@ def _launch(
                         fuel_c * p[P_LHV]
                         + p_soc * lam * pdc / p[P_ETA_BATT]
                         + p[P_P4] * abs(t_ice_c - t_ice_prev_blk) * w_eval
+                        + p5w * abs(t_em_c - t_em_prev_blk)
                     )
                     if cost < best:
                         best = cost

@@ -764,6 +764,7 @@ def driveoff_control(
                 i_even,
                 p[P_ECMS_LAMBDA],
                 t_min,
+                x[X_TEM_ECMS],
             )
             x[X_TICE_SHARE] = t_share
             x[X_TEM_ECMS] = t_em

@@ -132,6 +132,7 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "asr_safety": (0.0, 10.0, False),
     "p2_traction": (0.0, math.inf, True),
     "p4_jerk": (0.0, math.inf, True),
+    "p5_em_jerk": (0.0, 10.0, True),
     "oil_temperature_C": (-40.0, 200.0, True),
     "ramp_gain": (0.0, 0.95, True),
     "map_app_pct": (0.0, 100.0, True),
@@ -656,6 +657,7 @@ PARAM_NAMES = (
     "na_fraction",
     "v_ref_min",
     "e_batt_J",  # nominal battery energy (capacity at the nominal voltage) [J]
+    "p5",  # weight of the motor-torque change cost C5 (our extension of Eq. 4.47)
 )
 N_PARAMS = len(PARAM_NAMES)
 P_MASS = 0
@@ -752,6 +754,7 @@ P_TAU_BOOST = 90
 P_NA_FRACTION = 91
 P_V_REF_MIN = 92
 P_E_BATT_J = 93
+P_P5 = 94
 __all__ += [f"P_{_n.upper()}" for _n in PARAM_NAMES]
 
 RPM = math.pi / 30.0
@@ -869,6 +872,7 @@ def pack_params(v: Vehicle, em_enabled: bool = True) -> np.ndarray:
         "p2": ctl.p2_traction,
         "p3": ctl.p3_constraint,
         "p4": ctl.p4_jerk,
+        "p5": ctl.p5_em_jerk,
         "n_em_cand": float(ctl.em_candidates),
         "ts_ecms": ctl.ecms_sample_time_s,
         "em_enabled": 1.0 if em_enabled else 0.0,
