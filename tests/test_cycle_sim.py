@@ -1285,7 +1285,8 @@ def test_em_change_cost_calms_the_light_load_ems(tmp_path):
     motor 0 <-> 25.3 N m 16 times in a 12 % hill drive-off and made the urban gear sequence
     and clutch peaks depend on --dt-fine (21 / 21 / 22 shifts, 2.7 K). The motor-torque
     change cost C5 (p5_em_jerk = 0.3) is the hysteresis that calms both (measured 4
-    switches, as with the shipped map; 20 shifts at every fine step, peaks within 0.05 K)."""
+    switches, as with the shipped map; 20 shifts at every fine step, peaks within 0.05 K;
+    without C5 since the fuel table's drag-line fix 21 / 21 / 22 shifts, 1.4 K)."""
     t = np.arange(60.0)
     v = np.interp(t, [0, 2, 6, 50, 54, 59], [0, 0, 1.85, 1.85, 0, 0])
     hill = cycles.cycle_from_arrays("c", t, v, np.full_like(t, 12.0))
@@ -1430,8 +1431,8 @@ def test_electric_launch_keeps_the_engine_off_into_drive_offs(electric_launch_ru
 
 
 def test_electric_launch_saves_fuel_at_equal_charge():
-    """SOC-neutral (shooting), the electric launch saves fuel on WLTC 3b (measured 1024.91 ->
-    1022.23 g) and drive-off clutch heat (2.85 -> 1.25 kJ: 5 of the 8 drive-offs stay
+    """SOC-neutral (shooting), the electric launch saves fuel on WLTC 3b (measured 1024.28 ->
+    1021.54 g) and drive-off clutch heat (2.84 -> 1.24 kJ: 5 of the 8 drive-offs stay
     electric up to first-gear lock-up)."""
     from driveoff_sim.fuel import soc_neutral
 

@@ -260,7 +260,9 @@ def select_split(
             else:
                 if t_ice > t_ice_hi:
                     t_ice = t_ice_hi
-                fuel = interp2_at(maps, moff[M_FUEL], i_f, w_f, t_ice)
+                # the table reaches zero on the drag line (clamped: a hair below it
+                # between two speed rows)
+                fuel = max(interp2_at(maps, moff[M_FUEL], i_f, w_f, t_ice), 0.0)
             t_wh_ice = wheel_from_shaft(t_ice, i_gear, eta_tr)
         else:
             t_ice = 0.0

@@ -1190,7 +1190,11 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
         if locked:
             w_e_mid = w_wh_mid * i_g
             t_drag = interp1(maps, moff[M_DRAG], w_e_mid)
-            fuel = 0.0 if t_ice <= t_drag + 1e-9 else interp2(maps, moff[M_FUEL], w_e_mid, t_ice)
+            fuel = (
+                0.0
+                if t_ice <= t_drag + 1e-9
+                else max(interp2(maps, moff[M_FUEL], w_e_mid, t_ice), 0.0)
+            )
             p_e = t_ice * w_e_mid
             A[A_L_TR] += p_e * h - wheel_from_shaft(t_ice, i_g, p[P_ETA_DCT]) * w_wh_mid * h
             S[S_WE] = v_new * i_g / r
@@ -1539,7 +1543,11 @@ def _launch(
         w_co_mid = v_mid * i1 / r
         w_em_mid = v_mid * i_em / r
         # ---- energy
-        fuel = 0.0 if eoff or t_e <= t_drag + 1e-9 else interp2(maps, moff[M_FUEL], w_e_mid, t_e)
+        fuel = (
+            0.0
+            if eoff or t_e <= t_drag + 1e-9
+            else max(interp2(maps, moff[M_FUEL], w_e_mid, t_e), 0.0)
+        )
         if eoff:
             A[A_T_ENGINE_OFF] += dt
         A[A_FUEL_G] += fuel * dt
@@ -1836,7 +1844,7 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
         else:
             A[A_L_CL2] += q
         A[A_L_TR] += loss_tr * h
-        fuel = 0.0 if t_e <= t_drag + 1e-9 else interp2(maps, moff[M_FUEL], w_e_mid, t_e)
+        fuel = 0.0 if t_e <= t_drag + 1e-9 else max(interp2(maps, moff[M_FUEL], w_e_mid, t_e), 0.0)
         A[A_FUEL_G] += fuel * h
         A[A_E_FUEL] += fuel * p[P_LHV] * h
         A[A_L_ICE] += fuel * p[P_LHV] * h - t_e * w_e_mid * h

@@ -239,6 +239,24 @@ def fuel_flow_formula(v: Vehicle, speed_rpm: np.ndarray, torque_Nm: np.ndarray) 
     return t_ind * w / (eta * ice.fuel_lhv_J_per_g)
 
 
+def _fuel_table(v: Vehicle, n_f: np.ndarray, t_f: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Fuel table whose bilinear interpolant is zero on the drag line [g/s].
+
+    The formula is zero at and below the drag torque; on a torque grid that does not pass
+    through the drag line, the cell holding it interpolated between 0 and the next node's
+    flow, so the table burned up to ~0.07 g/s more than the formula just above drag. The
+    node below the drag line gets the linear extrapolation of the cell's upper node instead
+    (a negative value, never read below drag: fuel is cut there, and lookups clamp at 0).
+    """
+    z = z.copy()
+    t_drag = ice_drag_torque(v, n_f)
+    for i, td in enumerate(t_drag):
+        j = int(np.searchsorted(t_f, td, side="left")) - 1  # t_f[j] < td <= t_f[j + 1]
+        if 0 <= j < t_f.size - 1 and z[i, j + 1] > 0.0:
+            z[i, j] = z[i, j + 1] * (t_f[j] - td) / (t_f[j + 1] - td)
+    return z
+
+
 def bsfc_g_per_kWh(v: Vehicle, speed_rpm: np.ndarray, torque_Nm: np.ndarray) -> np.ndarray:
     """Brake-specific fuel consumption of the reconstructed engine [g/kWh] (Fig. 4.3)."""
     n = np.asarray(speed_rpm, dtype=float)
@@ -320,7 +338,7 @@ def build_maps(v: Vehicle) -> MapSet:
     n_f = np.linspace(500.0, ice.max_speed_rpm, 57)
     t_f = np.linspace(-80.0, ice.max_torque_Nm, 60)
     nn, tt = np.meshgrid(n_f, t_f, indexing="ij")
-    add2(M_FUEL, n_f * RPM, t_f, fuel_flow_formula(v, nn, tt))
+    add2(M_FUEL, n_f * RPM, t_f, _fuel_table(v, n_f, t_f, fuel_flow_formula(v, nn, tt)))
     # motor loss map and torque limit
     em = v.em
     w_em = np.linspace(0.0, em.max_speed_rpm * RPM, 61)
