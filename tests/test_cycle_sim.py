@@ -1686,3 +1686,20 @@ def test_a_stop_within_an_upshift_abandons_it(dec):
     stood = tr[(tr.time_s > 8.0)]
     assert stood.v_mps.abs().max() < 1e-9
     assert abs(r.summary["energy_balance_residual_pct"]) < 1e-9
+
+
+def test_coarse_phase_em_change_cost_is_anchored_on_the_last_torque():
+    """The coarse phase's C5 compares against the motor torque of the previous step
+    (S_TEM, also after a drive-off or an upshift): with a large weight (10) the EM torque
+    of WLTC 3b changes in 2.2 % of the coarse steps (54 % at 0) but keeps its level (mean
+    3.2 N m in coarse rows). Anchored on 0 instead, C5 is a motor-use penalty: the torque
+    fell to a mean of 0.6 N m."""
+    from driveoff_sim.params import default_vehicle, with_overrides
+
+    v = with_overrides(default_vehicle(), controller={"p5_em_jerk": 10.0})
+    tr = cycle_sim.simulate(cycles.wltc3b(), v, cycle_sim.CycleOptions(mode="hybrid")).trace
+    em = tr.em_torque_Nm.to_numpy()
+    co = (tr.phase == cycle_sim.PH_COARSE).to_numpy()
+    both = np.where(co[1:] & co[:-1])[0] + 1
+    assert (np.abs(em[both] - em[both - 1]) > 0.5).mean() < 0.05
+    assert np.abs(em[co]).mean() > 2.0

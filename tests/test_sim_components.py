@@ -93,27 +93,21 @@ def test_fuel_table_meets_the_formula_on_the_drag_line():
     """The formula is zero at the drag torque and rises linearly above it; the table's torque
     grid (7.3 N m steps) does not pass through the drag line, so the cell holding it
     interpolated between 0 and the next node: up to 0.067 g/s (mean 0.006 g/s) more than the
-    formula within 8 N m above drag. The node below the line now carries the cell's linear
-    extrapolation: the table meets the formula there within 0.002 g/s (0.005 g/s on the
-    line itself, through the drag table), never below zero, and elsewhere the table is
-    unchanged."""
+    formula within 8 N m above drag. The two nodes below the line now carry the cell's
+    linear extrapolation (one left 0.003 g/s between speed rows whose drag lines lie in
+    neighbouring cells, review): on a dense scan the table meets the formula within
+    0.0005 g/s from the drag line to 10 N m above it, never below zero, and elsewhere the
+    table is unchanged."""
     from driveoff_sim.maps import M_FUEL, fuel_flow_formula, ice_drag_torque
 
-    rng = np.random.default_rng(7)
-    n = rng.uniform(600.0, 6000.0, 3000)
-    t_d = ice_drag_torque(V, n)
-    t = t_d + rng.uniform(1e-6, 8.0, n.size)
-    table = np.array([engine.fuel_flow(M, OFF, a * RPM, b) for a, b in zip(n, t, strict=True)])
-    formula = fuel_flow_formula(V, n, t)
-    assert np.abs(table - formula).max() < 0.002
-    assert (table >= 0.0).all()
-    # on the drag line itself the flow is zero from both sides (fuel cut below, ~0 above)
-    at = np.array(
-        [engine.fuel_flow(M, OFF, a * RPM, b + 1e-9) for a, b in zip(n, t_d, strict=True)]
-    )
-    assert at.max() < 0.005
-    # on the grid nodes the table is the formula, except one node per speed row: the one
-    # just below the drag line, which holds the (non-positive) extrapolation
+    n = np.linspace(600.0, 6000.0, 1501)
+    for dt in np.linspace(1e-6, 10.0, 41):
+        t = ice_drag_torque(V, n) + dt
+        table = np.array([engine.fuel_flow(M, OFF, a * RPM, b) for a, b in zip(n, t, strict=True)])
+        assert np.abs(table - fuel_flow_formula(V, n, t)).max() < 0.0005, dt
+        assert (table >= 0.0).all()
+    # on the grid nodes the table is the formula, except the two nodes per speed row just
+    # below the drag line, which hold the (non-positive) extrapolation
     o = int(OFF[M_FUEL])
     nx, ny = int(abs(M[o])), int(abs(M[o + 1]))
     xs, ys = M[o + 2 : o + 2 + nx], M[o + 2 + nx : o + 2 + nx + ny]
@@ -121,10 +115,9 @@ def test_fuel_table_meets_the_formula_on_the_drag_line():
     nn, tt = np.meshgrid(xs / RPM, ys, indexing="ij")
     exact = fuel_flow_formula(V, nn, tt)
     moved = ~np.isclose(z, exact, rtol=1e-12, atol=1e-15)
-    assert (moved.sum(axis=1) == 1).all()
+    assert (moved.sum(axis=1) == 2).all()
     assert (z[moved] <= 0.0).all() and (exact[moved] == 0.0).all()
-    below = tt < ice_drag_torque(V, nn)
-    assert below[moved].all()  # the moved node lies below the drag line
+    assert (tt < ice_drag_torque(V, nn))[moved].all()  # below the drag line
 
 
 @pytest.mark.parametrize("loss", [0.3, 0.8])

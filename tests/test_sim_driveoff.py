@@ -325,3 +325,25 @@ def test_current_limited_torque_sits_on_the_limit():
             assert t == t_in
         else:
             assert abs(t) < abs(t_in) and abs(current(t)) == pytest.approx(lim, rel=1e-6)
+
+
+def test_em_change_cost_smooths_the_drive_off_motor_torque():
+    """C5 (p5_em_jerk, our extension) in the drive-off simulator's EMS, anchored on the
+    previous decision: with the light-load engine (0.3) and p5 = 2 the motor torque varies
+    less (total variation 30.5 -> 22.1 N m at 20 % APP, 41.1 -> 25.3 at 40 %) and the 10 %
+    drive-off stays electric (no clutch heat). Anchored on 0 instead, C5 becomes a motor-use
+    penalty: the variation rose to 35 / 99 / 51 N m and the 10 % drive-off took 138 J."""
+    from driveoff_sim.params import default_vehicle, with_overrides
+
+    base = with_overrides(default_vehicle(), ice={"light_load_loss": 0.3})
+    calm = with_overrides(base, controller={"p5_em_jerk": 2.0})
+    for app in (10.0, 20.0, 40.0):
+        tv = []
+        for v in (base, calm):
+            r = simulate_driveoff(app, True, v, 1e-3)
+            tv.append(np.abs(np.diff(r.trace["em_torque_Nm"].to_numpy())).sum())
+            if app == 10.0:
+                assert r.metrics["heat_J"] == pytest.approx(0.0, abs=1.0)
+        assert tv[1] <= tv[0] + 1e-9, (app, tv)
+        if app > 10.0:
+            assert tv[1] < 0.85 * tv[0], (app, tv)

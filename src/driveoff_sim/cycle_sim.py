@@ -1424,7 +1424,7 @@ def _launch(
                 for c in range(n_cand):
                     t_em_c = t_hi * c / (n_cand - 1) if n_cand > 1 else 0.0
                     t_ice_c = max(t_req - t_em_c * k_eq, 0.0)
-                    fuel_c = interp2_at(maps, moff[M_FUEL], i_f, w_f, t_ice_c)
+                    fuel_c = max(interp2_at(maps, moff[M_FUEL], i_f, w_f, t_ice_c), 0.0)
                     if eoff and t_ice_c <= 1e-9:
                         fuel_c = 0.0  # the engine stays off (a restart is judged only by fuel rate)
                     pdc = 0.0
@@ -1917,6 +1917,9 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
         SH[nsh, 5] = 1.0
         nsh += 1
     S[S_TICE] = 0.0 if aborted else t_e
+    # the motor torque the shift ended with (cut when braking, unloaded in a resync, current-
+    # or ratio-limited) is the previous torque of the next decision (C5)
+    S[S_TEM] = t_em
     S[S_TGEAR] = 0.0
     S[S_MODE] = MODE_OPEN if aborted else MODE_LOCKED
     return ntr, nsh

@@ -247,13 +247,19 @@ def _fuel_table(v: Vehicle, n_f: np.ndarray, t_f: np.ndarray, z: np.ndarray) -> 
     flow, so the table burned up to ~0.07 g/s more than the formula just above drag. The
     node below the drag line gets the linear extrapolation of the cell's upper node instead
     (a negative value, never read below drag: fuel is cut there, and lookups clamp at 0).
+    So does the node below it: between two speed rows whose drag lines lie in neighbouring
+    cells the bilinear interpolant mixes both rows, and with one extrapolated node it stayed
+    up to 0.003 g/s above the formula there (review); with two, 0.0002 g/s.
     """
     z = z.copy()
     t_drag = ice_drag_torque(v, n_f)
     for i, td in enumerate(t_drag):
         j = int(np.searchsorted(t_f, td, side="left")) - 1  # t_f[j] < td <= t_f[j + 1]
         if 0 <= j < t_f.size - 1 and z[i, j + 1] > 0.0:
-            z[i, j] = z[i, j + 1] * (t_f[j] - td) / (t_f[j + 1] - td)
+            slope = z[i, j + 1] / (t_f[j + 1] - td)
+            for jj in (j, j - 1):
+                if jj >= 0:
+                    z[i, jj] = slope * (t_f[jj] - td)
     return z
 
 
