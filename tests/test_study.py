@@ -152,6 +152,29 @@ BASE = (STUDIES / "study1_acc_jerk" / "study.toml").read_text()
             lambda t: t.replace('validation = "study1_validation"', 'validation = "s"'),
             r"study.validation.*is this study's own folder",
         ),
+        # typos in four sections were ignored: the aliases never matched at ingest, the
+        # models were silently dropped (walkthrough review)
+        (
+            lambda t: t.replace('aliases = ["Sportlichkeit"', 'alias = ["Sportlichkeit"'),
+            r"criteria\[0\].alias': unknown key \(did you mean 'aliases'\?\)",
+        ),
+        (
+            lambda t: t.replace("levels = [", "level = [", 1),
+            r"factors\[0\].level': unknown key \(did you mean 'levels'\?\)",
+        ),
+        (
+            lambda t: t.replace("high = [4, 5]", "high = [4, 5]\nhihg = [3]"),
+            r"scale.hihg': unknown key",
+        ),
+        (
+            lambda t: t.replace("predictors = [", "predictor = ["),
+            r"objectivation.predictor': unknown key \(did you mean 'predictors'\?\)",
+        ),
+        (  # a stray key on one profile became a one-profile covariate
+            lambda t: t.replace("id = 2\n", "id = 2\nmean_jerks = 5.0\n"),
+            r"covariate 'mean_jerks' is given on profile\(s\) 2 only \(1 of 9\).*did you mean "
+            r"the factor 'mean_jerk'",
+        ),
     ],
 )
 def test_schema_errors_name_the_key(tmp_path, edit, message):

@@ -14,6 +14,7 @@ the file and key at fault.
 
 from __future__ import annotations
 
+import difflib
 import itertools
 import math
 import tomllib
@@ -412,6 +413,16 @@ def _number(ctx: _Ctx, key: str, val: Any) -> float:
     return float(val)
 
 
+def _no_unknown_keys(ctx: _Ctx, table: dict, where: str, known: tuple[str, ...]) -> None:
+    """Refuse a key the schema does not know (a typo such as ``alias`` or ``predictor`` was
+    ignored silently: the aliases never matched, the models were dropped; review)."""
+    extra = sorted(set(table) - set(known))
+    if extra:
+        close = difflib.get_close_matches(extra[0], known, n=1)
+        hint = f" (did you mean '{close[0]}'?)" if close else ""
+        raise ctx.fail(f"{where}.{extra[0]}", f"unknown key{hint}; expected {', '.join(known)}")
+
+
 _KNOWN_TOP = {
     "study",
     "scale",
@@ -503,6 +514,7 @@ def load_study(path: str | Path) -> Study:
         raise ctx.fail(f"study.{sorted(extra)[0]}", "unknown key")
 
     sc = _get(ctx, data, "scale", "", dict)
+    _no_unknown_keys(ctx, sc, "scale", ("min", "max", "high"))
     smin = _get(ctx, sc, "min", "scale", int)
     smax = _get(ctx, sc, "max", "scale", int)
     if smax <= smin:
@@ -537,6 +549,7 @@ def load_study(path: str | Path) -> Study:
         w = f"factors[{i}]"
         if not isinstance(f, dict):
             raise ctx.fail(w, "expected a table")
+        _no_unknown_keys(ctx, f, w, ("name", "unit", "levels"))
         fname = _check_name(ctx, f"{w}.name", _get(ctx, f, "name", w, str))
         unit = _get(ctx, f, "unit", w, str)
         levels = _get(ctx, f, "levels", w, list)
@@ -560,6 +573,7 @@ def load_study(path: str | Path) -> Study:
         w = f"criteria[{i}]"
         if not isinstance(c, dict):
             raise ctx.fail(w, "expected a table")
+        _no_unknown_keys(ctx, c, w, ("name", "low", "high", "aliases"))
         cname = _check_name(ctx, f"{w}.name", _get(ctx, c, "name", w, str))
         aliases = _get(ctx, c, "aliases", w, list, required=False, default=[])
         if not all(isinstance(a, str) and a for a in aliases):
@@ -633,8 +647,8 @@ def load_study(path: str | Path) -> Study:
                 "profiles must form the full factorial of the factors: " + "; ".join(problems),
             )
 
-    cov_units_raw = _get(ctx, data, "covariate_units", "", dict, required=False, default={})
     cov_names = {k for p in profiles for k in p.covariates}
+    cov_units_raw = _get(ctx, data, "covariate_units", "", dict, required=False, default={})
     cov_units: dict[str, str] = {}
     for k, v in cov_units_raw.items():
         if k not in cov_names:
@@ -693,6 +707,7 @@ def load_study(path: str | Path) -> Study:
             )
 
     obj = _get(ctx, data, "objectivation", "", dict, required=False, default={})
+    _no_unknown_keys(ctx, obj, "objectivation", ("predictors",))
     preds = _get(ctx, obj, "predictors", "objectivation", list, required=False, default=[])
     known = set(fnames) | cov_names
     for k in preds:
@@ -718,6 +733,19 @@ def load_study(path: str | Path) -> Study:
                     f"{', '.join(map(str, lacking))}; give it on every profile",
                 )
 
+    for k in sorted(cov_names):
+        having = [p.id for p in profiles if k in p.covariates]
+        if len(having) < len(profiles):
+            # a stray or misspelled key on one profile became a one-profile covariate ("-" on
+            # every other profile of the report, review)
+            close = difflib.get_close_matches(k, fnames, n=1)
+            hint = f"; did you mean the factor '{close[0]}'?" if close else ""
+            raise ctx.fail(
+                "profiles",
+                f"covariate {k!r} is given on profile(s) {', '.join(map(str, having))} only "
+                f"({len(having)} of {len(profiles)}); give it on every profile or remove "
+                f"it{hint}",
+            )
     return Study(
         name=name,
         title=title,
