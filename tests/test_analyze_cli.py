@@ -356,6 +356,9 @@ def test_edt_cli_on_analyze_output_round_trips(tmp_path, capsys):
         ),
         (["fit", "{study}", "--out", "{d}"], "--out {d}: is a folder; expected a file name"),
         (["plan", "{study}", "--sims", "5", "--out", "{f}"], "--out {f}: {f} is a file"),
+        # typer's range checks printed a usage block instead of the error line
+        (["plan", "{study}", "--sims", "0", "--out", "{d}/p"], "--sims: expected an integer in 1"),
+        (["plan", "{study}", "--seed", "-1", "--out", "{d}/p"], "--seed: expected a non-negative"),
         (["pipeline", "--studies", "{studies}", "--out", "{f}"], "--out {f}: {f} is a file"),
     ],
 )

@@ -226,6 +226,10 @@ def test_cli_cycle_names_an_ems_option_no_run_uses(tmp_path, capsys):
     main(["cycle", "urban", "--no-compare", "--mode", "conventional", "--lambda0", "3",
           "--out", str(tmp_path / "b")])  # fmt: skip
     assert "--lambda0 3: no hybrid run in this command uses it" in capsys.readouterr().err
+    # --soc-neutral without a hybrid run was ignored silently too (walkthrough review)
+    main(["cycle", "urban", "--no-compare", "--mode", "conventional", "--soc-neutral",
+          "--out", str(tmp_path / "b2")])  # fmt: skip
+    assert "--soc-neutral: no hybrid run in this command uses it" in capsys.readouterr().err
     main(["cycle", "urban", "--strategy", "ecms", "--recuperation-cap", "5",
           "--out", str(tmp_path / "c")])  # fmt: skip
     assert "no A-ECMS run" not in capsys.readouterr().err

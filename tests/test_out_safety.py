@@ -62,8 +62,9 @@ def test_score_and_metrics_refuse_to_overwrite_their_input(tmp_path, capsys):
     assert _sim(["metrics", str(trace), "--out", str(trace)]) == 2
     assert "is the input file" in capsys.readouterr().err
     assert trace.read_bytes() == before
-    # a different output is written as before
+    # a different output is written as before, and said so on stderr (it was silent)
     assert _sim(["metrics", str(trace), "--out", str(tmp_path / "m.json")]) == 0
+    assert f"wrote {tmp_path / 'm.json'}" in capsys.readouterr().err
 
 
 def test_metrics_csv_output_is_scored_and_other_suffixes_are_refused(tmp_path, capsys):

@@ -88,7 +88,7 @@ def test_metrics_command_on_a_written_trace(tmp_path, capsys):
 @pytest.mark.parametrize(
     ("argv", "needle"),
     [
-        (["driveoff", "--app", "120"], "APP 120"),
+        (["driveoff", "--app", "120"], "--app 120 %"),
         (["driveoff", "--app", "ten"], "--app: expected numbers"),
         (["driveoff", "--app", "30", "30,30"], "--app 30: each value once"),
         (["cooling", "--flow", "1", "5", "1"], "--flow 1: each value once"),
@@ -105,8 +105,18 @@ def test_metrics_command_on_a_written_trace(tmp_path, capsys):
             ["driveoff", "--em", "maybe"],
             "--em 'maybe': expected on (motor available), off (motor disabled) or both",
         ),
-        (["cooling", "--flow", "0"], "oil flow 0"),
-        (["cooling", "--flow", "1", "0.01"], "oil flow 0.01 l/min: outside what the clutch"),
+        (["cooling", "--flow", "0"], "--flow 0 l/min: expected a positive flow rate"),
+        (["cooling", "--flow", "1", "0.01"], "--flow 0.01 l/min: outside what the clutch"),
+        # the range errors name the option, with one range for --app (walkthrough review)
+        (["driveoff", "--app"], "--app needs at least one value (got the option --out"),
+        (["driveoff", "--app", "101"], "--app 101 %: expected a pedal position between 1 and"),
+        (["driveoff", "--dt", "0.005"], "--dt 0.005 s: expected 1e-5 <= dt <= 0.002 s"),
+        (["cooling", "--t-end", "700"], "--t-end 700 s: expected a duration in (0, 600] s"),
+        (["cooling", "--app", "0"], "--app 0 %: expected a pedal position between 1 and 100"),
+        (["cooling", "--t-end", "600", "--dt", "1e-5"], "--t-end / --dt = 600 s / 1e-05 s"),
+        (["score", "--app", "0.5"], "--app 0.5 %: expected a pedal position between 1 and 100"),
+        (["score", "--app", "200"], "--app 200 %: expected a pedal position between 1 and 100"),
+        (["score", "--dt", "0.01"], "--dt 0.01 s: expected 1e-5 <= dt <= 0.002 s"),
         (["driveoff", "--app", "10", "--bogus"], "no such option '--bogus'"),
         (["driveoff", "--em", "off", "30"], "unexpected argument(s) 30"),
         (["cooling", "--app", "50", "30"], "unexpected argument(s) 30; values go after --flow"),
@@ -115,6 +125,27 @@ def test_metrics_command_on_a_written_trace(tmp_path, capsys):
 def test_bad_options_exit_2_and_write_nothing(tmp_path, capsys, argv, needle):
     out = tmp_path / "o"
     assert run([*argv, "--out", str(out)]) == 2
+    assert needle in capsys.readouterr().err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [
+        ("mass_kg = 1750\n", "key mass_kg stands outside any section; it belongs in [vehicle]"),
+        (
+            "max_torque_Nm = 300\n",
+            "key max_torque_Nm stands outside any section; it belongs in [ice] or [em]",
+        ),
+        ("massy = 1\n", "key massy stands outside any section; keys belong in one of the sections"),
+    ],
+)
+def test_vehicle_key_outside_any_section_is_named(tmp_path, capsys, text, needle):
+    """A key above every header was reported as an unknown section [mass_kg]."""
+    veh = tmp_path / "v.toml"
+    veh.write_text(text, encoding="utf-8")
+    out = tmp_path / "o"
+    assert run(["driveoff", "--app", "20", "--vehicle", str(veh), "--out", str(out)]) == 2
     assert needle in capsys.readouterr().err
     assert not out.exists()
 
@@ -153,7 +184,7 @@ def test_cooling_command(tmp_path):
 def test_bad_step_size_exit_2(tmp_path, capsys):
     out = tmp_path / "o"
     assert run(["driveoff", "--app", "20", "--dt", "0.01", "--out", str(out)]) == 2
-    assert "step size dt" in capsys.readouterr().err
+    assert "--dt 0.01 s: expected 1e-5 <= dt <= 0.002 s" in capsys.readouterr().err
     assert not out.exists()
 
 

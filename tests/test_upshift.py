@@ -88,7 +88,10 @@ def test_phased_upshift_heat_is_integral_of_torque_times_slip(downshift_case):
     assert q == pytest.approx(sh.heat_J, rel=0.1)
 
 
-def test_cli_upshift(tmp_path):
+def test_cli_upshift(tmp_path, capsys):
+    """The terminal names the settings used (the SOC defaults follow the vehicle's target)
+    and the load-point-upshifting shifts, which were only in their CSV; a shift the EM
+    carried is 0 J, not its 1.5e-11 J round-off (walkthrough review)."""
     import pandas as pd
 
     from driveoff_sim.cli import main
@@ -97,6 +100,16 @@ def test_cli_upshift(tmp_path):
     up = pd.read_csv(tmp_path / "upshifts.csv")
     assert list(up.columns[:3]) == ["gear", "heat_without_em_J", "heat_with_em_J"]
     assert (tmp_path / "load_point_upshift.csv").exists()
+    heats = up.heat_with_em_J.to_numpy()
+    assert ((heats == 0.0) | (heats > 1e-3)).all()
+    assert (heats == 0.0).any()
+    out = capsys.readouterr().out
+    assert "settings: 0.4 m/s², EM run from 60 % SOC (target 50 %)" in out
+    lpu = pd.read_csv(tmp_path / "load_point_upshift.csv")
+    charging = lpu[lpu.em_torque_with_em_Nm < -1.0]
+    assert len(charging) >= 1
+    for g in charging.gear:
+        assert f"load-point upshifting into gear {g} (" in out
 
 
 def test_fine_step_halving_changes_shift_and_driveoff_heat_little():

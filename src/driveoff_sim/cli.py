@@ -72,6 +72,12 @@ def _numbers(
                 vals.append(float(part))
             except ValueError:
                 if part.startswith("--"):
+                    if first and tok is first[0]:
+                        # "--app --out x": click took --out as --app's first value
+                        raise PsychodriveError(
+                            f"{option} needs at least one value (got the option {part} "
+                            "right after it)"
+                        ) from None
                     raise PsychodriveError(
                         f"no such option {part!r} (or {option} is missing its values)"
                     ) from None
@@ -156,6 +162,10 @@ def _extras_follow(option: str, extra: list[str]) -> None:
         k += 1
 
 
+#: How the drive-off commands' messages name their options.
+_RUN_OPTION_NAMES = {"app": "--app", "dt": "--dt", "t_end": "--t-end", "flow": "--flow"}
+
+
 def _em_modes(em: str) -> list[bool]:
     table = {"on": [True], "off": [False], "both": [False, True]}
     if em not in table:
@@ -191,12 +201,13 @@ def driveoff_cmd(
     """Simulate drive-offs (thesis 5.1): driveoffs.csv, energy.csv, traces/*.csv, Figs. 5.2-5.3."""
     from pathlib import Path
 
-    from driveoff_sim.experiments import EM_LABELS, energy_table, sweep
+    from driveoff_sim.experiments import EM_LABELS, check_run_options, energy_table, sweep
     from driveoff_sim.params import load_vehicle
     from driveoff_sim.plots import driveoff_figure
     from psychodrive._io import atomic_write_bytes, atomic_write_csv
 
     apps = _numbers(app_pct, ctx.args, "--app", (10.0, 20.0, 30.0, 40.0, 50.0))
+    check_run_options(apps, dt, names=_RUN_OPTION_NAMES)
     _check_out_dir(
         out,
         DRIVEOFF_TABLES,
@@ -375,6 +386,8 @@ def metrics_cmd(
         atomic_write_csv(out, pd.DataFrame([met]))
     elif out:
         atomic_write_json(out, met)
+    if out:  # on stderr: stdout is the metrics listing (every other command says it too)
+        err_console.print(f"wrote {out}", highlight=False, soft_wrap=True)
 
 
 @app.command(
@@ -408,7 +421,9 @@ def cooling_cmd(
         out,
         sure=COOLING_OUTPUTS,
     )
-    summary, curves = cooling_study(app_pct, flows, load_vehicle(vehicle), dt, t_end=t_end)
+    summary, curves = cooling_study(
+        app_pct, flows, load_vehicle(vehicle), dt, t_end=t_end, names=_RUN_OPTION_NAMES
+    )
     fig = cooling_figure(curves, app_pct)
     root = Path(out)
     staged = _staged(root, COOLING_OUTPUTS)
@@ -826,6 +841,11 @@ def cycle_cmd(
         if given is not None and not used:
             what = "A-ECMS" if opt_name != "--lambda0" else "hybrid"
             notes.append(f"{opt_name} {given:g}: no {what} run in this command uses it")
+    if soc_neutral and not hybrid_runs:
+        notes.append(
+            "--soc-neutral: no hybrid run in this command uses it (the conventional car does "
+            "not use its battery: its SOC stays at the start value)"
+        )
     summary = dict(main_res.summary)
     summary["energy"] = main_res.energy
     if compare:
@@ -1059,6 +1079,22 @@ def upshift_cmd(
             f"{r.heat_with_em_J:7.1f} J with EM",
             highlight=False,
         )
+    # the settings used (the SOC defaults follow the vehicle's target) and the
+    # load-point-upshifting case, which was only in its CSV (walkthrough review)
+    console.print(
+        f"settings: {acc:g} m/s², EM run from {soc_start:g} % SOC (target {target:g} %); "
+        f"load-point upshifting {lpu_acc:g} m/s² from {lpu_soc_start:g} % SOC",
+        highlight=False,
+    )
+    for _, r in lpu.iterrows():
+        if not r.em_torque_with_em_Nm < -1.0 or not r.heat_without_em_J > 0.0:
+            continue  # only the shifts with the EM charging are load-point upshifting
+        console.print(
+            f"load-point upshifting into gear {int(r.gear)} ({r.clutch}): "
+            f"{r.heat_without_em_J:.0f} → {r.heat_with_em_J:.0f} J "
+            f"(×{r.heat_with_em_J / r.heat_without_em_J:.1f}, EM {r.em_torque_with_em_Nm:.1f} N·m)",
+            highlight=False,
+        )
     console.print(written_summary(out_dir, staged.written), highlight=False)
 
 
@@ -1117,10 +1153,12 @@ def score_cmd(
     OUT/index.html (thesis 5.1.2, Table 5.5)."""
     from pathlib import Path
 
+    from driveoff_sim.experiments import check_run_options
     from driveoff_sim.score import rich_scores_tables, score_driveoffs
     from psychodrive.models import load_model
 
     apps = _score_apps(app_pct, list(ctx.args))
+    check_run_options(apps, dt, names=_RUN_OPTION_NAMES)
     m = load_model(model)
     # not reports/scoring/: that is the pipeline's, whose index links it (a standalone run
     # there replaced the pipeline's page with one for other APPs or another vehicle)

@@ -2536,6 +2536,10 @@ def _event_temperatures(trace: pd.DataFrame, shifts: pd.DataFrame, driveoffs: pd
     )
 
 
+#: Shift heats below this are the round-off of a shift without clutch load [J].
+SHIFT_HEAT_ROUNDOFF_J = 1e-6
+
+
 def _collect(
     cycle, opt, p, S, A, TR, SH, DO, soc0, ke0, compute_s, t_start, x0, veh
 ) -> CycleResult:
@@ -2550,6 +2554,8 @@ def _collect(
     )
     for c in ("from_gear", "to_gear", "clutch", "phased"):
         shifts[c] = shifts[c].astype(int)
+    # a shift the EM carried leaves round-off (1.5e-11 J): shown as such in upshifts.csv
+    shifts.loc[shifts.heat_J.abs() < SHIFT_HEAT_ROUNDOFF_J, "heat_J"] = 0.0
     driveoffs = pd.DataFrame(DO, columns=list(DO_COLUMNS))
     for c in ("em_support", "pure_electric", "locked_up", "from_standstill"):
         driveoffs[c] = driveoffs[c].astype(int)

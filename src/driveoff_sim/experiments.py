@@ -27,6 +27,7 @@ __all__ = [
     "DriveoffResult",
     "simulate_driveoff",
     "sweep",
+    "check_run_options",
     "cooling_study",
     "energy_balance",
     "energy_balance_driveoff",
@@ -138,15 +139,65 @@ MAX_T_END_S = 600.0
 MAX_STEPS = 2_000_000
 
 
-def _check_app(app_pct: float) -> float:
+def _check_app(app_pct: float, name: str = "APP") -> float:
     a = float(app_pct)
     # below 1 % the pedal does not drive off (1e-9 % ran: duration NaN, speed 1e-43 m/s)
     if not math.isfinite(a) or a < 1.0 or a > 100.0:
         raise PsychodriveError(
-            f"APP {app_pct!r} %: expected a pedal position between 1 and 100 % (the drive-off "
+            f"{name} {a:g} %: expected a pedal position between 1 and 100 % (the drive-off "
             "maps start at 1 %)"
         )
     return a
+
+
+def check_run_options(
+    apps: Iterable[float] = (),
+    dt: float | None = None,
+    t_end: float | None = None,
+    *,
+    names: dict[str, str] | None = None,
+) -> None:
+    """Check pedal positions, step size and duration of drive-off runs before simulating.
+
+    Parameters
+    ----------
+    apps : iterable of float
+        Pedal positions [%], each in 1..100.
+    dt : float, optional
+        Step size [s], 1e-5..0.002.
+    t_end : float, optional
+        Simulated time [s], (0, 600], at most 2e6 steps of ``dt``.
+    names : dict, optional
+        How messages name the quantities (``{"app": "--app", "dt": "--dt", "t_end":
+        "--t-end"}`` for a command line); default ``APP``, ``step size dt``, ``t_end``.
+
+    Raises
+    ------
+    PsychodriveError
+        Naming the quantity, the value and the range expected.
+    """
+    n = {"app": "APP", "dt": "step size dt", "t_end": "t_end", **(names or {})}
+    for a in apps:
+        _check_app(a, n["app"])
+    if dt is not None and not (1e-5 <= dt <= 2e-3):
+        raise PsychodriveError(
+            f"{n['dt']} {dt:g} s: expected 1e-5 <= dt <= 0.002 s (coarser steps do not "
+            "resolve the tire/driveline dynamics; finer ones only take longer)"
+        )
+    if t_end is not None:
+        if not (0.0 < t_end <= MAX_T_END_S):
+            # 1e9 s tried to allocate 175 TiB of trace (bad-input audit)
+            raise PsychodriveError(
+                f"{n['t_end']} {t_end:g} s: expected a duration in (0, {MAX_T_END_S:g}] s (a "
+                "drive-off, not a cycle: use driveoff-sim cycle for long runs)"
+            )
+        if dt is not None and t_end / dt > MAX_STEPS:
+            # --t-end 600 --dt 1e-5 (60 M steps) took 23.6 GB of trace (audit)
+            raise PsychodriveError(
+                f"{n['t_end']} / {n['dt']} = {t_end:g} s / {dt:g} s = {t_end / dt:.3g} steps: "
+                f"at most {MAX_STEPS:.0e} steps per run (shorten {n['t_end']} or use a "
+                f"coarser {n['dt']})"
+            )
 
 
 def simulate_driveoff(
@@ -191,23 +242,7 @@ def simulate_driveoff(
         names the time and the state).
     """
     app = _check_app(app_pct)
-    if not (1e-5 <= dt <= 2e-3):
-        raise PsychodriveError(
-            f"step size dt = {dt!r} s: expected 1e-5 <= dt <= 0.002 s (coarser steps do not "
-            "resolve the tire/driveline dynamics; finer ones only take longer)"
-        )
-    if not (0.0 < t_end <= MAX_T_END_S):
-        # 1e9 s tried to allocate 175 TiB of trace (bad-input audit)
-        raise PsychodriveError(
-            f"t_end = {t_end!r} s: expected a duration in (0, {MAX_T_END_S:g}] s (a drive-off, "
-            "not a cycle: use driveoff-sim cycle for long runs)"
-        )
-    if t_end / dt > MAX_STEPS:
-        # --t-end 600 --dt 1e-5 (60 M steps) took 23.6 GB of trace (audit)
-        raise PsychodriveError(
-            f"t_end / dt = {t_end:g} s / {dt:g} s = {t_end / dt:.3g} steps: at most "
-            f"{MAX_STEPS:.0e} steps per run (shorten --t-end or use a coarser --dt)"
-        )
+    check_run_options((), dt, t_end)
     after = -1.0 if app_after_pct is None else _check_app(app_after_pct)
     v = vehicle or default_vehicle()
     lo, hi = v.controller.map_app_pct[0], v.controller.map_app_pct[-1]
@@ -341,11 +376,13 @@ def cooling_study(
     dt: float = 1e-3,
     t_end: float = 8.0,
     app_after_pct: float = 20.0,
+    names: dict[str, str] | None = None,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Oil-flow study of Fig. 5.5: drive-off, then a short first-gear drive.
 
     After lock-up the pedal eases to ``app_after_pct`` (0.5 s after synchronisation) and
-    the car drives on in first gear until ``t_end``.
+    the car drives on in first gear until ``t_end``. ``names`` names the options in
+    messages (see :func:`check_run_options`; key ``flow`` for the oil flows).
 
     Returns
     -------
@@ -356,17 +393,20 @@ def cooling_study(
     """
     v0 = vehicle or default_vehicle()
     rows, curves = [], []
-    # every flow is checked before the first simulation
+    # every option and flow is checked before the first simulation
+    check_run_options((app_pct,), dt, t_end, names=names)
+    flow_name = (names or {}).get("flow", "oil flow")
     variants = []
     for flow in flows_l_per_min:
         f = float(flow)
         if not (math.isfinite(f) and f > 0.0):
-            raise PsychodriveError(f"oil flow {flow!r} l/min: expected a positive flow rate")
+            raise PsychodriveError(f"{flow_name} {f:g} l/min: expected a positive flow rate")
         try:
             variants.append((f, with_overrides(v0, clutch={"oil_flow_l_per_min": f})))
         except InputError as exc:
+            why = str(exc).split(": ", 1)[-1] if "(with overrides)" in str(exc) else str(exc)
             raise PsychodriveError(
-                f"oil flow {f:g} l/min: outside what the clutch cooling model covers ({exc})"
+                f"{flow_name} {f:g} l/min: outside what the clutch cooling model covers ({why})"
             ) from exc
     for f, v in variants:
         for em in (False, True):

@@ -425,6 +425,16 @@ def _check_cross_keys(merged: dict[str, dict[str, Any]], src: str) -> None:
 
 def _build(raw: dict[str, Any], src: str) -> Vehicle:
     for sec in raw:
+        if sec not in _SECTIONS and not isinstance(raw[sec], dict):
+            # "mass_kg = 1750" above every header was reported as an unknown section
+            owners = [s for s in _SECTIONS if sec in _DEFAULT_RAW[s]]
+            hint = (
+                f"; it belongs in {' or '.join(f'[{o}]' for o in owners)} (write it below "
+                "that section's header line)"
+                if owners
+                else f"; keys belong in one of the sections {', '.join(_SECTIONS)}"
+            )
+            raise InputError(f"vehicle file {src}: key {sec} stands outside any section{hint}")
         if sec not in _SECTIONS:
             raise InputError(
                 f"vehicle file {src}: unknown section [{sec}]; expected one of {', '.join(_SECTIONS)}"

@@ -217,9 +217,11 @@ def _check_apps(apps: Iterable[float]) -> tuple[float, ...]:
             v = float(a)
         except (TypeError, ValueError):
             raise PsychodriveError(f"--app {a!r}: expected a pedal position in % (0-100)") from None
-        if not (math.isfinite(v) and 0.0 < v <= 100.0):
+        if not (math.isfinite(v) and 1.0 <= v <= 100.0):
+            # one range for --app (0.5 passed here and failed later as "between 1 and 100 %")
             raise PsychodriveError(
-                f"--app {a!r}: expected a pedal position above 0 and at most 100 %"
+                f"--app {v:g} %: expected a pedal position between 1 and 100 % (the drive-off "
+                "maps start at 1 %)"
             )
         out.append(v)
     if not out:

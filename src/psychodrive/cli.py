@@ -393,11 +393,14 @@ def synth(
         Path, typer.Option("--spec", help="Generator spec TOML (see psychodrive.synth).")
     ],
     seed: Annotated[
-        int | None, typer.Option("--seed", help="Seed (overrides the spec's seed).", min=0)
+        int | None, typer.Option("--seed", help="Seed (overrides the spec's seed, >= 0).")
     ] = None,
 ) -> None:
     """Generate a synthetic dataset from SPEC and write it through the ingest path."""
     from psychodrive.synth import synth_study
+
+    if seed is not None and seed < 0:  # typer's range check printed a usage block
+        raise PsychodriveError(f"--seed: expected a non-negative integer, got {seed}")
 
     report = synth_study(study_dir, spec, seed=seed)
     for line in report.messages:
@@ -414,13 +417,13 @@ def plan(
         str, typer.Option("--subjects", help="Subject counts START:STOP:STEP, a list 10,20 or N.")
     ] = "10:60:5",
     sims: Annotated[
-        int, typer.Option("--sims", help="Simulated studies per subject count.", min=1, max=100_000)
+        int, typer.Option("--sims", help="Simulated studies per subject count (1..100000).")
     ] = 1000,
     effects: Annotated[
         str,
         typer.Option("--effects", help="'fitted' (model of the study's data) or a spec TOML file."),
     ] = "fitted",
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the simulation.", min=0)] = 0,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the simulation (>= 0).")] = 0,
     out: Annotated[
         Path | None, typer.Option("--out", help="Output folder (default reports/<study>/plan).")
     ] = None,
@@ -448,6 +451,10 @@ def plan(
     )
     from psychodrive.study import load_study
 
+    if not 1 <= sims <= 100_000:  # typer's range check printed a usage block
+        raise PsychodriveError(f"--sims: expected an integer in 1..100000, got {sims}")
+    if seed < 0:
+        raise PsychodriveError(f"--seed: expected a non-negative integer, got {seed}")
     counts = parse_subjects(subjects)
     study = load_study(study_dir)
     plan_dir = out if out is not None else Path("reports") / study.name / "plan"
