@@ -360,9 +360,9 @@ def test_app_lists_are_accepted_or_refused_clearly(apps):
     try:
         out = S._check_apps(apps)
     except PsychodriveError as exc:
-        assert "--app" in str(exc)
+        assert str(exc).startswith(("APP ", "APPs"))  # the API names the quantity
         return
-    assert all(0 < a <= 100 for a in out) and len(set(out)) == len(out) >= 1
+    assert all(1 <= a <= 100 for a in out) and len(set(out)) == len(out) >= 1
 
 
 # ------------------------------------------------------------------ simulated drive-offs

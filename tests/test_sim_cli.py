@@ -138,6 +138,7 @@ def test_bad_options_exit_2_and_write_nothing(tmp_path, capsys, argv, needle):
             "key max_torque_Nm stands outside any section; it belongs in [ice] or [em]",
         ),
         ("massy = 1\n", "key massy stands outside any section; keys belong in one of the sections"),
+        ("[[gears]]\nratio = 3\n", "unknown section [[gears]]; expected one of meta, ice"),
     ],
 )
 def test_vehicle_key_outside_any_section_is_named(tmp_path, capsys, text, needle):

@@ -347,3 +347,18 @@ def test_em_change_cost_smooths_the_drive_off_motor_torque():
         assert tv[1] <= tv[0] + 1e-9, (app, tv)
         if app > 10.0:
             assert tv[1] < 0.85 * tv[0], (app, tv)
+
+
+def test_run_option_checks_count_steps_as_the_run_does_and_show_the_value():
+    """600 s at 0.3 ms is 2 000 000 steps (the float quotient 2000000.0000000002 was refused
+    as above the limit); the messages show the value given, not 6 digits of it (100.0000001 %
+    read '100 %: expected ... between 1 and 100 %'). Review findings."""
+    E.check_run_options((), 0.0003, 600.0)  # exactly at the limit
+    with pytest.raises(PsychodriveError, match=r"= 2000001 steps: at most 2000000 steps"):
+        E.check_run_options((), 600.0 / 2000001, 600.0)
+    with pytest.raises(PsychodriveError, match=r"^APP = 100\.0000001 %: expected"):
+        E.check_run_options((100.0000001,))
+    with pytest.raises(PsychodriveError, match=r"^--dt 0\.00200000001 s: expected"):
+        E.check_run_options((), 0.00200000001, names={"dt": "--dt"})
+    with pytest.raises(PsychodriveError, match=r"^step size dt = nan s: expected"):
+        E.check_run_options((), float("nan"))

@@ -170,6 +170,14 @@ BASE = (STUDIES / "study1_acc_jerk" / "study.toml").read_text()
             lambda t: t.replace("predictors = [", "predictor = ["),
             r"objectivation.predictor': unknown key \(did you mean 'predictors'\?\)",
         ),
+        (
+            lambda t: t.replace("title = ", "titel = ", 1),
+            r"study.titel': unknown key \(did you mean 'title'",
+        ),
+        (
+            lambda t: t + "\n[objectivaton]\n",
+            r"unknown top-level key \(did you mean 'objectivation'",
+        ),
         (  # a stray key on one profile became a one-profile covariate
             lambda t: t.replace("id = 2\n", "id = 2\nmean_jerks = 5.0\n"),
             r"covariate 'mean_jerks' is given on profile\(s\) 2 only \(1 of 9\).*did you mean "

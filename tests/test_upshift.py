@@ -250,3 +250,23 @@ def test_cli_upshift_defaults_follow_the_vehicle_s_soc_window(tmp_path, monkeypa
     with pytest.raises(Stop):
         main(["upshift", "--out", str(tmp_path / "o2")])
     assert seen == [60.0, 45.0]  # the shipped vehicle: as before
+
+
+def test_upshift_soc_defaults_follow_the_vehicle_window(tmp_path, capsys):
+    """With a 40..90 % window and a 65 % target the default EM-run SOC (75 %) lies in the
+    vehicle's window but CycleOptions refused it against a fixed 30..70 % (review); the
+    cycle now checks the vehicle's own window."""
+    from driveoff_sim import cycle_sim, cycles
+    from driveoff_sim.cli import main
+    from psychodrive.errors import PsychodriveError
+
+    veh = tmp_path / "v.toml"
+    veh.write_text(
+        "[battery]\nmin_soc_pct = 40.0\nmax_soc_pct = 90.0\n[controller]\ntarget_soc_pct = 65.0\n"
+    )
+    main(["upshift", "--vehicle", str(veh), "--out", str(tmp_path / "o")])
+    assert "EM run from 75 % SOC (target 65 %)" in capsys.readouterr().out
+    with pytest.raises(
+        PsychodriveError, match=r"soc_start_pct: expected a SOC in the vehicle's window 30\.\.70 %"
+    ):
+        cycle_sim.simulate(cycles.urban(), options=cycle_sim.CycleOptions(soc_start_pct=75.0))

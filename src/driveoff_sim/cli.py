@@ -1085,6 +1085,7 @@ def upshift_cmd(
         f"settings: {acc:g} m/s², EM run from {soc_start:g} % SOC (target {target:g} %); "
         f"load-point upshifting {lpu_acc:g} m/s² from {lpu_soc_start:g} % SOC",
         highlight=False,
+        soft_wrap=True,
     )
     for _, r in lpu.iterrows():
         if not r.em_torque_with_em_Nm < -1.0 or not r.heat_without_em_J > 0.0:

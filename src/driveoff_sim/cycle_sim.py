@@ -2071,9 +2071,11 @@ class CycleOptions:
             raise PsychodriveError(
                 f"{name('clutch_health')}: expected 0..1.2 (E/E_life), got {self.clutch_health}"
             )
-        if self.soc_start_pct is not None and not (30.0 <= self.soc_start_pct <= 70.0):
+        if self.soc_start_pct is not None and not (0.0 < self.soc_start_pct < 100.0):
+            # the vehicle's own SOC window is checked by simulate() (a fixed 30..70 % here
+            # refused a default inside a 40..90 % window, review)
             raise PsychodriveError(
-                f"{name('soc_start_pct')}: expected 30..70 %, got {self.soc_start_pct}"
+                f"{name('soc_start_pct')}: expected a SOC in (0, 100) %, got {self.soc_start_pct}"
             )
         if not (0.2 <= self.lambda0 <= 12.0):  # the shooting's bracket of lambda0
             raise PsychodriveError(f"{name('lambda0')}: expected 0.2..12, got {self.lambda0:g}")
@@ -2322,6 +2324,12 @@ def simulate(
     if opt.soc_target_pct is not None:
         p[P_SOC_TARGET] = opt.soc_target_pct / 100.0
     if opt.soc_start_pct is not None:
+        lo, hi = veh.battery.min_soc_pct, veh.battery.max_soc_pct
+        if not lo <= opt.soc_start_pct <= hi:
+            raise PsychodriveError(
+                f"soc_start_pct: expected a SOC in the vehicle's window {lo:g}..{hi:g} % "
+                f"([battery] min_soc_pct..max_soc_pct), got {opt.soc_start_pct:g}"
+            )
         p_soc0 = opt.soc_start_pct / 100.0
     else:
         p_soc0 = veh.battery.initial_soc_pct / 100.0

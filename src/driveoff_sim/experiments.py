@@ -139,13 +139,20 @@ MAX_T_END_S = 600.0
 MAX_STEPS = 2_000_000
 
 
+def _named(name: str, value: float, unit: str) -> str:
+    """``--dt 0.005 s`` for an option, ``step size dt = 0.005 s`` for a quantity; 12
+    significant digits (``:g`` showed 100.0000001 % as 100 %, inside its own range)."""
+    sep = " " if name.startswith("--") else " = "
+    return f"{name}{sep}{float(value):.12g} {unit}"
+
+
 def _check_app(app_pct: float, name: str = "APP") -> float:
     a = float(app_pct)
     # below 1 % the pedal does not drive off (1e-9 % ran: duration NaN, speed 1e-43 m/s)
     if not math.isfinite(a) or a < 1.0 or a > 100.0:
         raise PsychodriveError(
-            f"{name} {a:g} %: expected a pedal position between 1 and 100 % (the drive-off "
-            "maps start at 1 %)"
+            f"{_named(name, a, '%')}: expected a pedal position between 1 and 100 % (the "
+            "drive-off maps start at 1 %)"
         )
     return a
 
@@ -181,22 +188,25 @@ def check_run_options(
         _check_app(a, n["app"])
     if dt is not None and not (1e-5 <= dt <= 2e-3):
         raise PsychodriveError(
-            f"{n['dt']} {dt:g} s: expected 1e-5 <= dt <= 0.002 s (coarser steps do not "
+            f"{_named(n['dt'], dt, 's')}: expected 1e-5 <= dt <= 0.002 s (coarser steps do not "
             "resolve the tire/driveline dynamics; finer ones only take longer)"
         )
     if t_end is not None:
         if not (0.0 < t_end <= MAX_T_END_S):
             # 1e9 s tried to allocate 175 TiB of trace (bad-input audit)
             raise PsychodriveError(
-                f"{n['t_end']} {t_end:g} s: expected a duration in (0, {MAX_T_END_S:g}] s (a "
-                "drive-off, not a cycle: use driveoff-sim cycle for long runs)"
+                f"{_named(n['t_end'], t_end, 's')}: expected a duration in (0, "
+                f"{MAX_T_END_S:g}] s (a drive-off, not a cycle: use driveoff-sim cycle for long "
+                "runs)"
             )
-        if dt is not None and t_end / dt > MAX_STEPS:
+        # counted as the run counts them (600 s / 0.0003 s is 2000000.0000000002)
+        steps = round(t_end / dt) if dt is not None else 0
+        if steps > MAX_STEPS:
             # --t-end 600 --dt 1e-5 (60 M steps) took 23.6 GB of trace (audit)
             raise PsychodriveError(
-                f"{n['t_end']} / {n['dt']} = {t_end:g} s / {dt:g} s = {t_end / dt:.3g} steps: "
-                f"at most {MAX_STEPS:.0e} steps per run (shorten {n['t_end']} or use a "
-                f"coarser {n['dt']})"
+                f"{n['t_end']} / {n['dt']} = {t_end:.12g} s / {dt:.12g} s = {steps} steps: at "
+                f"most {MAX_STEPS} steps per run (shorten {n['t_end']} or use a coarser "
+                f"{n['dt']})"
             )
 
 

@@ -425,6 +425,14 @@ def _check_cross_keys(merged: dict[str, dict[str, Any]], src: str) -> None:
 
 def _build(raw: dict[str, Any], src: str) -> Vehicle:
     for sec in raw:
+        tables = (
+            isinstance(raw[sec], list) and raw[sec] and all(isinstance(t, dict) for t in raw[sec])
+        )
+        if sec not in _SECTIONS and tables:
+            raise InputError(
+                f"vehicle file {src}: unknown section [[{sec}]]; expected one of "
+                f"{', '.join(_SECTIONS)} (single [section] tables)"
+            )
         if sec not in _SECTIONS and not isinstance(raw[sec], dict):
             # "mass_kg = 1750" above every header was reported as an unknown section
             owners = [s for s in _SECTIONS if sec in _DEFAULT_RAW[s]]

@@ -216,18 +216,19 @@ def _check_apps(apps: Iterable[float]) -> tuple[float, ...]:
         try:
             v = float(a)
         except (TypeError, ValueError):
-            raise PsychodriveError(f"--app {a!r}: expected a pedal position in % (0-100)") from None
+            raise PsychodriveError(f"APP {a!r}: expected a pedal position in % (1-100)") from None
         if not (math.isfinite(v) and 1.0 <= v <= 100.0):
-            # one range for --app (0.5 passed here and failed later as "between 1 and 100 %")
+            # one range for the APP (0.5 passed here and failed later as "between 1 and
+            # 100 %"); the command line names it --app before this is reached
             raise PsychodriveError(
-                f"--app {v:g} %: expected a pedal position between 1 and 100 % (the drive-off "
+                f"APP {v:.12g} %: expected a pedal position between 1 and 100 % (the drive-off "
                 "maps start at 1 %)"
             )
         out.append(v)
     if not out:
-        raise PsychodriveError("--app: give at least one pedal position")
+        raise PsychodriveError("APPs: give at least one pedal position")
     if len(set(out)) != len(out):
-        raise PsychodriveError(f"--app {out}: each pedal position once")
+        raise PsychodriveError(f"APPs {out}: each pedal position once")
     return tuple(out)
 
 

@@ -471,9 +471,10 @@ def load_study(path: str | Path) -> Study:
         raise StudyDefinitionError(f"{file}: not valid TOML ({exc})") from exc
     unknown = set(data) - _KNOWN_TOP
     if unknown:
-        raise ctx.fail(
-            sorted(unknown)[0], f"unknown top-level key; expected one of {sorted(_KNOWN_TOP)}"
-        )
+        first = sorted(unknown)[0]
+        close = difflib.get_close_matches(first, sorted(_KNOWN_TOP), n=1)
+        hint = f" (did you mean '{close[0]}'?)" if close else ""
+        raise ctx.fail(first, f"unknown top-level key{hint}; expected one of {sorted(_KNOWN_TOP)}")
 
     st = _get(ctx, data, "study", "", dict)
     name = _check_name(ctx, "study.name", _get(ctx, st, "name", "study", str))
@@ -509,9 +510,12 @@ def load_study(path: str | Path) -> Study:
             f"{validation!r} is this study's own folder (a validation study is another study, "
             "a sibling folder, whose subjects did not enter the fit)",
         )
-    extra = set(st) - {"name", "title", "description", "synthetic", "alpha", "design", "validation"}
-    if extra:
-        raise ctx.fail(f"study.{sorted(extra)[0]}", "unknown key")
+    _no_unknown_keys(
+        ctx,
+        st,
+        "study",
+        ("name", "title", "description", "synthetic", "alpha", "design", "validation"),
+    )
 
     sc = _get(ctx, data, "scale", "", dict)
     _no_unknown_keys(ctx, sc, "scale", ("min", "max", "high"))
@@ -658,12 +662,7 @@ def load_study(path: str | Path) -> Study:
         cov_units[k] = v
 
     ing = _get(ctx, data, "ingest", "", dict, required=False, default={})
-    extra = set(ing) - {"pattern", "subject_column", "missing_codes"}
-    if extra:
-        raise ctx.fail(
-            f"ingest.{sorted(extra)[0]}",
-            "unknown key; expected pattern, subject_column, missing_codes",
-        )
+    _no_unknown_keys(ctx, ing, "ingest", ("pattern", "subject_column", "missing_codes"))
     pattern = _get(
         ctx, ing, "pattern", "ingest", str, required=False, default="{criterion}_{profile}"
     )
