@@ -2519,28 +2519,37 @@ def _event_temperatures(trace: pd.DataFrame, shifts: pd.DataFrame, driveoffs: pd
     is hottest where its friction heat stops, inside that window.
     """
     t = trace.time_s.to_numpy()
-    temps = {1: trace.clutch1_temperature_C.to_numpy(), 2: trace.clutch2_temperature_C.to_numpy()}
+    # each clutch's temperatures with a -inf sentinel, so that a window ending at the last
+    # row is a valid reduceat index
+    temps = {
+        k: np.append(trace[f"clutch{k}_temperature_C"].to_numpy(dtype=float), -np.inf)
+        for k in (1, 2)
+    }
     starts = np.sort(np.concatenate([shifts.time_s.to_numpy(), driveoffs.time_s.to_numpy()]))
 
-    def peak(clutch: int, a: float, b: float) -> float:
-        i, j = np.searchsorted(t, a, side="left"), np.searchsorted(t, b, side="right")
-        j = max(j, min(i + 1, t.size))
-        return float(temps[clutch][i:j].max()) if j > i else float("nan")
+    def peaks(clutch: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """max of clutch k's temperature over the rows a <= t <= b (at least one row),
+        vectorised: one reduceat over interleaved window bounds per clutch."""
+        i = np.searchsorted(t, a, side="left")
+        j = np.searchsorted(t, b, side="right")
+        j = np.maximum(j, np.minimum(i + 1, t.size))
+        out = np.full(a.size, np.nan)
+        for k in (1, 2):
+            sel = (clutch == k) & (j > i)
+            if sel.any():
+                bounds = np.column_stack([i[sel], j[sel]]).ravel()
+                out[sel] = np.maximum.reduceat(temps[k], bounds)[::2]
+        return out
 
-    out = []
-    for ts, cl in zip(shifts.time_s.to_numpy(), shifts.clutch.to_numpy(), strict=True):
-        k = int(np.searchsorted(starts, ts, side="right"))
-        nxt = starts[k] if k < starts.size else np.inf
-        out.append(peak(int(cl), ts, min(nxt, ts + EVENT_PEAK_WINDOW_S)))
-    shifts["max_temperature_C"] = np.array(out, dtype=float)
-    driveoffs["max_temperature_C"] = np.array(
-        [
-            peak(1, ts, ts + d + 0.5)
-            for ts, d in zip(
-                driveoffs.time_s.to_numpy(), driveoffs.duration_s.to_numpy(), strict=True
-            )
-        ],
-        dtype=float,
+    ts = shifts.time_s.to_numpy(dtype=float)
+    k = np.searchsorted(starts, ts, side="right")
+    nxt = np.where(k < starts.size, starts[np.minimum(k, max(starts.size - 1, 0))], np.inf)
+    shifts["max_temperature_C"] = peaks(
+        shifts.clutch.to_numpy(), ts, np.minimum(nxt, ts + EVENT_PEAK_WINDOW_S)
+    )
+    td = driveoffs.time_s.to_numpy(dtype=float)
+    driveoffs["max_temperature_C"] = peaks(
+        np.ones(td.size, dtype=int), td, td + driveoffs.duration_s.to_numpy(dtype=float) + 0.5
     )
 
 
