@@ -94,6 +94,7 @@ from driveoff_sim.backward import control_accel, wheel_torque_request
 from driveoff_sim.battery import battery_current
 from driveoff_sim.clutch_life import cof_njit
 from driveoff_sim.cycles import Cycle
+from driveoff_sim.engine import fuel_above_drag
 from driveoff_sim.maps import (
     M_COF,
     M_DRAG,
@@ -1190,11 +1191,7 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
         if locked:
             w_e_mid = w_wh_mid * i_g
             t_drag = interp1(maps, moff[M_DRAG], w_e_mid)
-            fuel = (
-                0.0
-                if t_ice <= t_drag + 1e-9
-                else max(interp2(maps, moff[M_FUEL], w_e_mid, t_ice), 0.0)
-            )
+            fuel = fuel_above_drag(maps, moff, w_e_mid, t_ice, t_drag)
             p_e = t_ice * w_e_mid
             A[A_L_TR] += p_e * h - wheel_from_shaft(t_ice, i_g, p[P_ETA_DCT]) * w_wh_mid * h
             S[S_WE] = v_new * i_g / r
@@ -1543,11 +1540,7 @@ def _launch(
         w_co_mid = v_mid * i1 / r
         w_em_mid = v_mid * i_em / r
         # ---- energy
-        fuel = (
-            0.0
-            if eoff or t_e <= t_drag + 1e-9
-            else max(interp2(maps, moff[M_FUEL], w_e_mid, t_e), 0.0)
-        )
+        fuel = 0.0 if eoff else fuel_above_drag(maps, moff, w_e_mid, t_e, t_drag)
         if eoff:
             A[A_T_ENGINE_OFF] += dt
         A[A_FUEL_G] += fuel * dt
@@ -1844,7 +1837,7 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
         else:
             A[A_L_CL2] += q
         A[A_L_TR] += loss_tr * h
-        fuel = 0.0 if t_e <= t_drag + 1e-9 else max(interp2(maps, moff[M_FUEL], w_e_mid, t_e), 0.0)
+        fuel = fuel_above_drag(maps, moff, w_e_mid, t_e, t_drag)
         A[A_FUEL_G] += fuel * h
         A[A_E_FUEL] += fuel * p[P_LHV] * h
         A[A_L_ICE] += fuel * p[P_LHV] * h - t_e * w_e_mid * h
@@ -2542,8 +2535,7 @@ def _event_temperatures(trace: pd.DataFrame, shifts: pd.DataFrame, driveoffs: pd
         return out
 
     ts = shifts.time_s.to_numpy(dtype=float)
-    k = np.searchsorted(starts, ts, side="right")
-    nxt = np.where(k < starts.size, starts[np.minimum(k, max(starts.size - 1, 0))], np.inf)
+    nxt = np.append(starts, np.inf)[np.searchsorted(starts, ts, side="right")]
     shifts["max_temperature_C"] = peaks(
         shifts.clutch.to_numpy(), ts, np.minimum(nxt, ts + EVENT_PEAK_WINDOW_S)
     )

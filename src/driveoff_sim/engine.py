@@ -13,6 +13,7 @@ __all__ = [
     "drag_torque",
     "turbo_torque_step",
     "fuel_flow",
+    "fuel_above_drag",
     "crankshaft_acceleration",
 ]
 
@@ -90,7 +91,25 @@ def fuel_flow(maps: np.ndarray, moff: np.ndarray, w_ice: float, t_ice: float) ->
 
     Zero at or below the drag torque (fuel cut in overrun).
     """
-    if t_ice <= drag_torque(maps, moff, w_ice):
+    return fuel_above_drag(maps, moff, w_ice, t_ice, drag_torque(maps, moff, w_ice), 0.0)
+
+
+@nb.njit(cache=True)
+def fuel_above_drag(
+    maps: np.ndarray,
+    moff: np.ndarray,
+    w_ice: float,
+    t_ice: float,
+    t_drag: float,
+    tol: float = 1e-9,
+) -> float:
+    """:func:`fuel_flow` with the drag torque ``t_drag`` [N m] already at hand [g/s].
+
+    Zero up to ``t_drag + tol`` (fuel cut); above it the table, clamped at 0 (its nodes below
+    the drag line hold negative extrapolations, so between two speed rows the interpolant
+    can dip a hair below zero just above drag).
+    """
+    if t_ice <= t_drag + tol:
         return 0.0
     f = interp2(maps, moff[M_FUEL], w_ice, t_ice)
     return f if f > 0.0 else 0.0
