@@ -188,6 +188,34 @@ def test_with_fuel_without_the_fuel_experiment_fails_and_writes_nothing(tmp_path
     assert not out.exists()
 
 
+@pytest.mark.parametrize(
+    ("module", "message"),
+    [
+        ("no function", "has no fuel_improvement"),
+        (lambda apps, vehicle, progress=None: pd.DataFrame({"app_pct": apps}), "did not return"),
+    ],
+)
+def test_with_fuel_from_a_broken_fuel_module_is_named_for_both_callers(
+    tmp_path, monkeypatch, module, message
+):
+    """A stand-in without the function or returning no saving column is refused before
+    anything is written; the message names the CLI option and the API argument alike (it
+    said only --with-fuel to a Python caller)."""
+    import types
+
+    stub = (
+        types.SimpleNamespace()
+        if isinstance(module, str)
+        else types.SimpleNamespace(fuel_improvement=module)
+    )
+    monkeypatch.setitem(sys.modules, "driveoff_sim.fuel", stub)
+    out = tmp_path / "out"
+    with pytest.raises(PsychodriveError, match=message) as err:
+        S.score_driveoffs("published", out, with_fuel=True, driveoffs=thesis_driveoffs())
+    assert "--with-fuel" in str(err.value) and "with_fuel=False" in str(err.value)
+    assert not out.exists()
+
+
 def test_with_fuel_takes_the_saving_from_the_fuel_experiment(tmp_path, monkeypatch):
     """The adapter to driveoff_sim.fuel (stubbed here: its physics is tested in its own
     tests): the saving of each APP lands on its with-EM row, the call gets the APPs."""

@@ -14,6 +14,7 @@ from driveoff_sim.params import (
     N_PARAMS,
     P_MASS,
     P_MF_C,
+    OverrideError,
     default_vehicle,
     load_vehicle,
     magic_formula_factors,
@@ -252,10 +253,21 @@ def test_any_single_key_override_is_accepted_or_named(sec_key, value):
     """Whatever one key of the vehicle file is set to, the vehicle loads or an InputError
     names that key; never another exception."""
     sec, key = sec_key
+    base = default_vehicle()
     try:
-        with_overrides(default_vehicle(), **{sec: {key: value}})
+        with_overrides(base, **{sec: {key: value}})
     except InputError as exc:
         assert key in str(exc) or "Magic Formula" in str(exc) or "Nusselt" in str(exc)
+        # the check's own message follows the vehicle-file prefix exactly (the cooling study
+        # names --flow with it; it had split the text at the first ': ')
+        assert isinstance(exc, OverrideError)
+        assert str(exc) == f"vehicle file {base.source} (with overrides): {exc.detail}"
+
+
+def test_an_override_of_an_unknown_section_is_named():
+    with pytest.raises(OverrideError, match=r"unknown section \[clutches\]") as err:
+        with_overrides(default_vehicle(), clutches={"oil_flow_l_per_min": 1.0})
+    assert err.value.detail == "unknown section [clutches]"
 
 
 def test_cycle_battery_energy_follows_capacity_not_48_volts(tmp_path):

@@ -20,7 +20,13 @@ import pandas as pd
 from driveoff_sim import kernel as K
 from driveoff_sim.maps import MapSet, build_maps
 from driveoff_sim.metrics import METRIC_NAMES, driveoff_metrics
-from driveoff_sim.params import Vehicle, default_vehicle, pack_params, with_overrides
+from driveoff_sim.params import (
+    OverrideError,
+    Vehicle,
+    default_vehicle,
+    pack_params,
+    with_overrides,
+)
 from psychodrive.errors import InputError, PsychodriveError
 
 __all__ = [
@@ -413,10 +419,10 @@ def cooling_study(
             raise PsychodriveError(f"{flow_name} {f:g} l/min: expected a positive flow rate")
         try:
             variants.append((f, with_overrides(v0, clutch={"oil_flow_l_per_min": f})))
-        except InputError as exc:
-            why = str(exc).split(": ", 1)[-1] if "(with overrides)" in str(exc) else str(exc)
+        except OverrideError as exc:
             raise PsychodriveError(
-                f"{flow_name} {f:g} l/min: outside what the clutch cooling model covers ({why})"
+                f"{flow_name} {f:g} l/min: outside what the clutch cooling model covers "
+                f"({exc.detail})"
             ) from exc
     for f, v in variants:
         for em in (False, True):

@@ -564,14 +564,39 @@ def with_overrides(base: Vehicle, /, **sections: dict[str, Any]) -> Vehicle:
     """A copy of ``base`` with some keys replaced, validated like a file.
 
     Example: ``with_overrides(v, clutch={"oil_flow_l_per_min": 1.0})``.
+
+    Raises
+    ------
+    OverrideError
+        An unknown section or a value the vehicle-file checks refuse (``detail`` holds the
+        check's message without the vehicle-file prefix).
     """
     vehicle = base
     raw = vehicle.to_dict()
     for sec, upd in sections.items():
         if sec not in raw:
-            raise InputError(f"override: unknown section [{sec}]")
+            raise OverrideError(f"override: unknown section [{sec}]", f"unknown section [{sec}]")
         raw[sec] = {**raw[sec], **upd}
-    return _build(raw, f"{vehicle.source} (with overrides)")
+    label = f"{vehicle.source} (with overrides)"
+    try:
+        return _build(raw, label)
+    except InputError as exc:
+        # every check of _build names the source as "vehicle file <label>: "
+        msg = str(exc)
+        raise OverrideError(msg, msg.removeprefix(f"vehicle file {label}: ")) from exc
+
+
+class OverrideError(InputError):
+    """An override :func:`with_overrides` refuses.
+
+    ``str(exc)`` names the vehicle file like any vehicle-file error; ``exc.detail`` is the
+    check's own message (key, value, expected range) for callers that name the option the
+    value came from.
+    """
+
+    def __init__(self, message: str, detail: str) -> None:
+        super().__init__(message)
+        self.detail = detail
 
 
 _DEFAULT = _build(_DEFAULT_RAW, DEFAULT_VEHICLE_FILE)

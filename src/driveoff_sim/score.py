@@ -86,6 +86,10 @@ ECOLOGICAL_COLUMNS = (
 EFFICIENCY_COLUMNS = ("ice_efficiency_pct", "em_efficiency_pct")
 #: SOC-neutral effective fuel saving of the EM support (Table 5.4), with ``--with-fuel``.
 FUEL_COLUMN = "effective_fuel_saving_g"
+#: How the fuel-saving errors name what was asked for and how to go on without it; the
+#: same words from the command line (``--with-fuel``) and the Python API (``with_fuel``).
+_FUEL_WHAT = "fuel saving (score --with-fuel, fuel_savings())"
+_FUEL_WITHOUT = "score without it (no --with-fuel; with_fuel=False)"
 #: ``--em`` choices → motor availability per run (``False`` = without EM).
 EM_MODES: dict[str, tuple[bool, ...]] = {"off": (False,), "on": (True,), "both": (False, True)}
 
@@ -319,14 +323,14 @@ def fuel_savings(
         fuel_mod = importlib.import_module("driveoff_sim.fuel")
     except ImportError:
         raise PsychodriveError(
-            "--with-fuel: the SOC-neutral fuel-improvement experiment (driveoff_sim.fuel, "
+            f"{_FUEL_WHAT}: the SOC-neutral fuel-improvement experiment (driveoff_sim.fuel, "
             "'driveoff-sim fuel-improvement') is not available in this installation; "
-            "run without --with-fuel"
+            f"{_FUEL_WITHOUT}"
         ) from None
     fn = getattr(fuel_mod, "fuel_improvement", None)
     if fn is None:
         raise PsychodriveError(
-            "--with-fuel: driveoff_sim.fuel has no fuel_improvement() function; run without --with-fuel"
+            f"{_FUEL_WHAT}: driveoff_sim.fuel has no fuel_improvement() function; {_FUEL_WITHOUT}"
         )
     veh, _ = _vehicle(vehicle)
     if progress:
@@ -340,8 +344,8 @@ def fuel_savings(
     table = res if isinstance(res, pd.DataFrame) else getattr(res, "table", None)
     if not isinstance(table, pd.DataFrame) or not {"app_pct", FUEL_COLUMN} <= set(table.columns):
         raise PsychodriveError(
-            "--with-fuel: driveoff_sim.fuel.fuel_improvement() did not return a table with "
-            f"columns app_pct, {FUEL_COLUMN}"
+            f"{_FUEL_WHAT}: driveoff_sim.fuel.fuel_improvement() did not return a table with "
+            f"columns app_pct, {FUEL_COLUMN}; {_FUEL_WITHOUT}"
         )
     return table[["app_pct", FUEL_COLUMN]].reset_index(drop=True)
 
