@@ -392,7 +392,8 @@ LAMBDA_MAX_FRACTION = 3.0
 EV_END, EV_LAUNCH, EV_UPSHIFT = 0, 1, 2
 
 # shift log columns: time, from, to, clutch, heat, kind (0 impulsive, 1 phased upshift)
-N_SH = 6
+SHIFT_COLUMNS = ("time_s", "from_gear", "to_gear", "clutch", "heat_J", "phased")
+N_SH = len(SHIFT_COLUMNS)
 # drive-off log columns
 DO_COLUMNS = (
     "time_s",
@@ -2470,6 +2471,24 @@ def clutch_temperatures(trace: pd.DataFrame, p: np.ndarray) -> tuple[np.ndarray,
     width their plate packs have the same friction area and mass within 1 %. The
     temperature does not act back on the cycle (the CoF map does not depend on it).
     """
+    return _plate_temperatures(
+        trace.dt_s.to_numpy(dtype=float),
+        *(
+            (trace[f"clutch{k}_heat_J"].to_numpy(), trace[f"clutch{k}_engaged"].to_numpy())
+            for k in (1, 2)
+        ),
+        p,
+    )
+
+
+def _plate_temperatures(
+    dt: np.ndarray,
+    c1: tuple[np.ndarray, np.ndarray],
+    c2: tuple[np.ndarray, np.ndarray],
+    p: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`clutch_temperatures` on the columns: step sizes [s] and per clutch its
+    (heat [J], engaged 0/1) per row."""
     from driveoff_sim import params as K
     from driveoff_sim.clutch import heat_transfer_coefficient, lumped_temperature
 
@@ -2482,7 +2501,6 @@ def clutch_temperatures(trace: pd.DataFrame, p: np.ndarray) -> tuple[np.ndarray,
         p[K.P_C_OIL],
         p[K.P_K_OIL],
     )
-    dt = trace.dt_s.to_numpy(dtype=float)
     args = (
         float(p[K.P_T_OIL_C]),
         float(p[K.P_T_OIL_C]),
@@ -2491,12 +2509,14 @@ def clutch_temperatures(trace: pd.DataFrame, p: np.ndarray) -> tuple[np.ndarray,
         float(p[K.P_AREA_CONV_OPEN]),
         float(alpha),
     )
-    out = []
-    for k in (1, 2):
-        heat = trace[f"clutch{k}_heat_J"].to_numpy(dtype=float)
-        engaged = trace[f"clutch{k}_engaged"].to_numpy(dtype=float)
-        out.append(lumped_temperature(dt, heat, engaged, *args))
-    return out[0], out[1]
+    dt = np.asarray(dt, dtype=float)
+    t1, t2 = (
+        lumped_temperature(
+            dt, np.asarray(heat, dtype=float), np.asarray(engaged, dtype=float), *args
+        )
+        for heat, engaged in (c1, c2)
+    )
+    return t1, t2
 
 
 #: Longest window after a shift's start in which its clutch's peak temperature is sought [s]
@@ -2552,22 +2572,30 @@ SHIFT_HEAT_ROUNDOFF_J = 1e-6
 def _collect(
     cycle, opt, p, S, A, TR, SH, DO, soc0, ke0, compute_s, t_start, x0, veh
 ) -> CycleResult:
-    trace = pd.DataFrame(TR, columns=list(TRACE_COLUMNS))
+    # the frames are built once from their columns (int columns as ints; setting them
+    # one by one on a built frame cost ~5 ms of a ~65 ms WLTC run)
+    col = {name: TR[:, k] for k, name in enumerate(TRACE_COLUMNS)}
     for c in ("clutch1_engaged", "clutch2_engaged"):
-        trace[c] = trace[c].astype(int)
-    t1, t2 = clutch_temperatures(trace, p)
-    trace[TEMPERATURE_COLUMNS[0]] = t1
-    trace[TEMPERATURE_COLUMNS[1]] = t2
-    shifts = pd.DataFrame(
-        SH, columns=["time_s", "from_gear", "to_gear", "clutch", "heat_J", "phased"]
+        col[c] = col[c].astype(int)
+    t1, t2 = _plate_temperatures(
+        col["dt_s"],
+        (col["clutch1_heat_J"], col["clutch1_engaged"]),
+        (col["clutch2_heat_J"], col["clutch2_engaged"]),
+        p,
     )
+    col[TEMPERATURE_COLUMNS[0]] = t1
+    col[TEMPERATURE_COLUMNS[1]] = t2
+    trace = pd.DataFrame(col)
+    sh = {name: SH[:, k] for k, name in enumerate(SHIFT_COLUMNS)}
     for c in ("from_gear", "to_gear", "clutch", "phased"):
-        shifts[c] = shifts[c].astype(int)
+        sh[c] = sh[c].astype(int)
     # a shift the EM carried leaves round-off (1.5e-11 J): shown as such in upshifts.csv
-    shifts.loc[shifts.heat_J.abs() < SHIFT_HEAT_ROUNDOFF_J, "heat_J"] = 0.0
-    driveoffs = pd.DataFrame(DO, columns=list(DO_COLUMNS))
+    sh["heat_J"] = np.where(np.abs(sh["heat_J"]) < SHIFT_HEAT_ROUNDOFF_J, 0.0, sh["heat_J"])
+    shifts = pd.DataFrame(sh)
+    do = {name: DO[:, k] for k, name in enumerate(DO_COLUMNS)}
     for c in ("em_support", "pure_electric", "locked_up", "from_standstill"):
-        driveoffs[c] = driveoffs[c].astype(int)
+        do[c] = do[c].astype(int)
+    driveoffs = pd.DataFrame(do)
     _event_temperatures(trace, shifts, driveoffs)
     ke_end = 0.5 * float(_m_vehicle(p)) * S[S_V] ** 2 + 0.5 * p[P_J_E] * S[S_WE] ** 2
     losses = {
@@ -2607,7 +2635,9 @@ def _collect(
     # an upshift under way at the cycle's end is completed past it (<= ~2 s): the error
     # integral then covers the simulated span, so it is averaged over that span
     duration = max(float(cycle.time_s[-1] - t_start), float(S[S_T] - t_start))
-    err = (trace.v_mps - trace.v_des_mps).abs()
+    dts = col["dt_s"]
+    soc_dev = col["soc_pct"] - 100.0 * soc0
+    err = np.abs(col["v_mps"] - col["v_des_mps"])
     w_max_rpm = float(p[P_W_ICE_MAX]) / RPM
     summary = {
         "cycle": cycle.name,
@@ -2630,14 +2660,9 @@ def _collect(
         "soc_start_pct": 100.0 * soc0,
         "soc_end_pct": 100.0 * S[S_SOC],
         # deviation from the start SOC, over the logged samples (coarse steps, 20 ms in fine phases)
-        "soc_max_deviation_pct": float(np.max(np.abs(trace.soc_pct - 100.0 * soc0)))
-        if len(trace)
-        else 0.0,
+        "soc_max_deviation_pct": float(np.max(np.abs(soc_dev))) if len(trace) else 0.0,
         "soc_rms_deviation_pct": float(
-            np.sqrt(
-                np.sum(trace.dt_s * (trace.soc_pct - 100.0 * soc0) ** 2)
-                / max(trace.dt_s.sum(), 1e-9)
-            )
+            np.sqrt(np.sum(dts * soc_dev**2) / max(float(dts.sum()), 1e-9))
         )
         if len(trace)
         else 0.0,
@@ -2668,12 +2693,12 @@ def _collect(
         # cycle following beyond the average: the largest speed error and the time outside
         # the ±2 km/h band of the WLTP speed tolerance (logged samples)
         "max_speed_error_mps": float(err.max()) if len(trace) else 0.0,
-        "time_outside_2kmh_s": float(trace.dt_s[err > SPEED_BAND_MPS].sum()),
-        "max_engine_speed_rpm": float(trace.engine_speed_rpm.max()) if len(trace) else 0.0,
+        "time_outside_2kmh_s": float(dts[err > SPEED_BAND_MPS].sum()),
+        "max_engine_speed_rpm": float(col["engine_speed_rpm"].max()) if len(trace) else 0.0,
         # plate temperatures (lumped model of 4.3.1 fed with each clutch's heat; ours)
         "clutch1_max_temperature_C": float(t1.max()) if len(trace) else float(p[P_T_OIL_C]),
         "clutch2_max_temperature_C": float(t2.max()) if len(trace) else float(p[P_T_OIL_C]),
-        "engine_overspeed_s": float(trace.dt_s[trace.engine_speed_rpm > w_max_rpm].sum()),
+        "engine_overspeed_s": float(dts[col["engine_speed_rpm"] > w_max_rpm].sum()),
         "engine_max_speed_rpm": w_max_rpm,
         "time_in_mode_s": time_in_mode(trace),
         "dt_coarse_s": opt.dt_coarse_s,
