@@ -738,7 +738,7 @@ def cycle_cmd(
         float | None,
         typer.Option(
             "--anticipation",
-            help="A-ECMS: weight of that offset (0..2; 0 = the plain Eq. 4.45; default 0.9).",
+            help="A-ECMS: weight of that offset (0..2; 0 = the plain Eq. 4.45; default 0.92).",
         ),
     ] = None,
     out: Annotated[str, typer.Option(help="Output folder.")] = "reports/cycle",

@@ -1747,20 +1747,24 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
             v_des_next, _ = _cycle_at(ct, cv, cg, S[S_T] + blk)
             a_des_blk = (v_des_next - v_des) / blk
             t_next_slow = S[S_T] + blk
-            if phase == 0:
-                t_em = 0.0 if resync else t_em_hold
-                i_em = i_em_from
-            else:
-                i_em = i_em_to
-                t_em_max = interp1(maps, moff[M_EM_TMAX], abs(v * i_em / r))
-                t_em = min(max(t_em_hold, -t_em_max), t_em_max)
+            i_em = i_em_from if phase == 0 else i_em_to
+            unloaded = phase == 0 and resync
+            t_em_max = interp1(maps, moff[M_EM_TMAX], abs(v * i_em / r))
+            if abs(v * i_em / r) > p[P_W_EM_MAX]:
+                t_em_max = 0.0
+            t_em = 0.0 if unloaded else min(max(t_em_hold, -t_em_max), t_em_max)
             w_em_blk = v * i_em / r
             ocv = interp1(maps, moff[M_OCV], S[S_SOC])
             r_b = interp2(maps, moff[M_RBATT], S[S_SOC], p[P_BATT_TEMP_K])
-            if t_req < 0.0 and t_em > 0.0:
+            if t_req < 0.0 and not unloaded:
                 # the driver brakes: the held motoring torque is cut (it drove into the brake,
-                # 7 kJ of motor work over 1.5 s of WLTC 3b)
-                t_em = 0.0
+                # 7 kJ of motor work over 1.5 s of WLTC 3b) and the motor recuperates what
+                # its torque, the battery current and the SOC window allow, as in the
+                # coarse phase; the friction brake takes the rest (it took all of it: 13 kJ
+                # of braking in WLTC 3b's shifts)
+                t_em = max(shaft_from_wheel(t_req, i_em, eta), -t_em_max)
+                if not em_on or S[S_SOC] >= p[P_SOC_MAX]:
+                    t_em = 0.0
             if em_on:
                 t_em = current_limited_em_torque(
                     maps,
@@ -1963,7 +1967,7 @@ class CycleOptions:
         recuperate (:func:`expected_recuperation_J`) — our extension, so that the SOC comes
         back to its target when the car stops. 0 = the plain Eq. 4.45.
     recuperation_cap_pct : float
-        Upper limit of that offset [percentage points]. The defaults w = 0.9 and 10.1 pp were
+        Upper limit of that offset [percentage points]. The defaults w = 0.92 and 10.1 pp were
         calibrated once on WLTC 3b (end SOC without shooting, SOC excursion); with the
         engine map's light-load loss on (``[ice] light_load_loss = 0.3``) 9.2 pp ends
         WLTC 3b charge-neutral.
@@ -2018,7 +2022,7 @@ class CycleOptions:
     log_every_fine: int = 20
     em_candidates: int = 41
     p2_traction: float = 20.0
-    recuperation_anticipation: float = 0.9
+    recuperation_anticipation: float = 0.92
     recuperation_cap_pct: float = 10.1
     soc_target_pct: float | None = None
     regen_decel_mps2: float = 1.0
