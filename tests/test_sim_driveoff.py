@@ -362,3 +362,60 @@ def test_run_option_checks_count_steps_as_the_run_does_and_show_the_value():
         E.check_run_options((), 0.00200000001, names={"dt": "--dt"})
     with pytest.raises(PsychodriveError, match=r"^step size dt = nan s: expected"):
         E.check_run_options((), float("nan"))
+
+
+# ------------------------------------------------------------- hill-start assist (ours)
+def _hill(grade_pct: float, hold_s: float):
+    from driveoff_sim.params import default_vehicle, with_overrides
+
+    return with_overrides(
+        default_vehicle(),
+        vehicle={"road_grade_pct": grade_pct},
+        controller={"hill_hold_s": hold_s},
+    )
+
+
+@pytest.mark.parametrize(("app", "em"), [(10, False), (10, True), (50, False), (50, True)])
+def test_hill_hold_changes_nothing_on_the_flat(app, em):
+    """On the flat no torque is needed to hold the car: the assist releases on the first
+    step and the trace is bit-identical to the thesis's car without it."""
+    a = simulate_driveoff(app, em, _hill(0.0, 0.0))
+    b = simulate_driveoff(app, em, _hill(0.0, 2.0))
+    assert a.trace.equals(b.trace)
+
+
+@pytest.mark.parametrize("em", [False, True])
+def test_hill_hold_stops_the_roll_back_of_a_hill_start(em):
+    """12 % grade, 30 % APP: without the assist the car rolls back (0.19 m/s without EM,
+    0.009 m/s with) until the clutch (and motor) torque climbs the grade; held, it waits
+    at standstill and moves off forward (the tyre force's relaxation at release leaves
+    < 0.1 mm/s backwards). It still locks up, and the energy balance closes (the held
+    wheels do not move, so the brake does no work)."""
+    free = simulate_driveoff(30, em, _hill(12.0, 0.0))
+    held = simulate_driveoff(30, em, _hill(12.0, 2.0))
+    back_free = -float(free.trace.speed_mps.min())
+    back_held = -float(held.trace.speed_mps.min())
+    assert back_free > (0.1 if not em else 0.005)
+    assert back_held < 1e-4
+    assert math.isfinite(held.sync_time_s)
+    assert abs(held.energy["residual_pct"]) < 1e-9
+
+
+def test_hill_hold_releases_after_its_time_and_the_car_may_roll_back():
+    """5 % grade, 10 % APP without EM: the pedal's torque does not climb the grade; the car
+    is held for the 1 s of hill_hold_s and rolls back after it."""
+    r = simulate_driveoff(10, False, _hill(5.0, 1.0), t_end=3.0)
+    t = r.trace.time_s.to_numpy()
+    v = r.trace.speed_mps.to_numpy()
+    assert v[t <= 1.0].min() >= 0.0
+    assert v[t > 1.0].min() < -0.01
+
+
+def test_hill_hold_key_is_checked(tmp_path):
+    from driveoff_sim.params import load_vehicle
+    from psychodrive.errors import InputError
+
+    f = tmp_path / "v.toml"
+    f.write_text("[controller]\nhill_hold_s = -1\n")
+    with pytest.raises(InputError, match=r"\[controller\] hill_hold_s"):
+        load_vehicle(f)

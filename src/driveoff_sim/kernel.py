@@ -24,6 +24,7 @@ State vector ``x`` (float64, length :data:`N_STATE`), indices ``X_*``:
 ``X_ALPHA``            clutch heat-transfer coefficient, computed on the first step from
                        the parameters and cached (set 0 after changing the oil flow) [W/(m^2 K)]
 ``X_SNAP_*``           energies and speeds at the end of the drive-off (:func:`mark_sync`)
+``X_HOLD``             1 while the hill-start assist's brake holds the car (ours, opt-in)
 =====================  ===============================================================
 
 Allocate states with :func:`initial_state` (length :data:`N_STATE`): the compiled code
@@ -101,6 +102,7 @@ from driveoff_sim.params import (
     P_ETA_DCT,
     P_GRADE_RAD,
     P_GROOVE_AREA,
+    P_HILL_HOLD_S,
     P_I_CHG_MAX,
     P_I_DIS_MAX,
     P_I_EM,
@@ -239,6 +241,7 @@ STATE_NAMES = (
     "snap_ww",
     "snap_we",
     "tem_ecms",
+    "hold",
 )
 N_STATE = len(STATE_NAMES)
 X_T = 0
@@ -309,6 +312,7 @@ X_SNAP_V = 64
 X_SNAP_WW = 65
 X_SNAP_WE = 66
 X_TEM_ECMS = 67
+X_HOLD = 68
 
 #: Loss accumulators, in the order of the energy-balance table.
 LOSS_NAMES = (
@@ -425,6 +429,8 @@ def initial_state(
     # idle torque balances the crankshaft damping
     x[X_TICE] = p[P_D_CS] * p[P_W_IDLE]
     x[X_TICE_CMD] = x[X_TICE]
+    # hill-start assist ([controller] hill_hold_s > 0): the brake holds the car from the start
+    x[X_HOLD] = 1.0 if p[P_HILL_HOLD_S] > 0.0 else 0.0
     return x
 
 
@@ -575,6 +581,18 @@ def plant_step(
         )
         a_w = wheel_acceleration(t_out, 0.0, t_roll, r, f_tr, jw)
     acc = vehicle_acceleration(m_eff, f_tr, f_aero, f_grade, f_roll_r)
+    held = False
+    if x[X_HOLD] > 0.5:
+        # hill-start assist (ours): the brake holds wheels and car at standstill until the
+        # drive torque at the wheels climbs the grade or the hold time is over (released
+        # for good); while held no part moves on the wheel side, so the brake does no work
+        # and the tyre carries the grade force
+        if t_out >= r * f_grade or x[X_T] >= p[P_HILL_HOLD_S]:
+            x[X_HOLD] = 0.0
+        else:
+            held = True
+            a_w = 0.0
+            acc = 0.0
 
     # --- integrate (velocities) --------------------------------------------------------
     ww1 = ww + a_w * dt
@@ -646,7 +664,7 @@ def plant_step(
     slip = asr_slip(r, ww1, v1, p[P_ETA_ASR], v_marg)
     f_static = magic_formula(slip, p[P_MF_B], p[P_MF_C], p[P_MF_D], p[P_MF_E]) * fz_f
     tau_t = relaxation_time_constant(p[P_L_RELAX], r, ww1, p[P_V_RELAX_MIN])
-    x[X_FTR] = traction_force_step(f_tr, f_static, tau_t, dt)
+    x[X_FTR] = f_grade if held else traction_force_step(f_tr, f_static, tau_t, dt)
 
     # --- write back ------------------------------------------------------------------
     x[X_T] += dt

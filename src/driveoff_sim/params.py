@@ -133,6 +133,7 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "p2_traction": (0.0, math.inf, True),
     "p4_jerk": (0.0, math.inf, True),
     "p5_em_jerk": (0.0, 10.0, True),
+    "hill_hold_s": (0.0, 10.0, True),
     "oil_temperature_C": (-40.0, 200.0, True),
     "ramp_gain": (0.0, 0.95, True),
     "map_app_pct": (0.0, 100.0, True),
@@ -701,6 +702,7 @@ PARAM_NAMES = (
     "v_ref_min",
     "e_batt_J",  # nominal battery energy (capacity at the nominal voltage) [J]
     "p5",  # weight of the motor-torque change cost C5 (our extension of Eq. 4.47)
+    "hill_hold_s",  # longest hill-start-assist hold after the pedal step [s] (0 = off)
 )
 N_PARAMS = len(PARAM_NAMES)
 P_MASS = 0
@@ -798,6 +800,7 @@ P_NA_FRACTION = 91
 P_V_REF_MIN = 92
 P_E_BATT_J = 93
 P_P5 = 94
+P_HILL_HOLD_S = 95
 __all__ += [f"P_{_n.upper()}" for _n in PARAM_NAMES]
 
 RPM = math.pi / 30.0
@@ -916,6 +919,7 @@ def pack_params(v: Vehicle, em_enabled: bool = True) -> np.ndarray:
         "p3": ctl.p3_constraint,
         "p4": ctl.p4_jerk,
         "p5": ctl.p5_em_jerk,
+        "hill_hold_s": ctl.hill_hold_s,
         "n_em_cand": float(ctl.em_candidates),
         "ts_ecms": ctl.ecms_sample_time_s,
         "em_enabled": 1.0 if em_enabled else 0.0,
