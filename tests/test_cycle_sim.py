@@ -1442,7 +1442,7 @@ def test_electric_launch_saves_fuel_at_equal_charge():
     SOC-neutral fuel of one calibration scatters by about +-2 g (a few discrete EMS and
     shift decisions), so the saving is asserted over three A-ECMS anticipation weights
     around the shipped 0.92: measured 2.63 / 0.64 / 6.12 g at 0.90 / 0.92 / 0.94 (heat
-    3.13 -> 1.26, 3.03 -> 1.47, 3.05 -> 1.49 kJ)."""
+    3.13 -> 1.26, 3.03 -> 1.46, 3.05 -> 1.49 kJ)."""
     from driveoff_sim.fuel import soc_neutral
 
     w = cycles.wltc3b()
@@ -1686,7 +1686,7 @@ def test_the_friction_brake_acts_within_an_upshift(mode):
     if mode == "conventional":
         assert braking.brake_torque_Nm.min() < -150.0
     else:
-        # WLTC 3b's braking within shifts (up to -706 N m at the wheel) is the motor's: it
+        # WLTC 3b's braking within shifts (403 rows, to -706 N m at the wheel) is the motor's: it
         # recuperates in every such row and the friction brake is not needed (13 kJ of
         # friction braking before the motor recuperated within upshifts)
         assert (braking.em_torque_Nm < 0.0).all()
@@ -1725,6 +1725,10 @@ def test_the_motor_recuperates_within_an_upshift_and_the_brake_takes_the_rest(g_
         if mode == "hybrid":
             assert (braking.em_torque_Nm < 0.0).all()
             assert braking.em_torque_Nm.min() >= -25.3 - 1e-9
+            # that charge is recuperation, not engine charging (10-17 kJ of it were booked
+            # as ICE charge; the ramp has no load-point upshifting: 0 J measured)
+            e = r.energy
+            assert e["battery_charge_ice_J"] <= 0.01 * e["battery_charge_recuperation_J"]
         assert abs(r.summary["energy_balance_residual_pct"]) < 1e-9
     assert brake_J["conventional"] > 1000.0
     assert brake_J["hybrid"] < 0.8 * brake_J["conventional"]

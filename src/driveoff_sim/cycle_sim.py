@@ -1852,7 +1852,9 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
         w_em_mid = v_mid * i_em / r
         if em_on:
             A[A_L_TR] += t_em * w_em_mid * h - wheel_from_shaft(t_em, i_em, eta) * v_mid / r * h
-        _em_batt_book(t_em, w_em_mid, w_em_blk, p_dc, i_b, ocv, h, S, A, p, em_on, False)
+        # charge while the driver brakes is recuperation (it was booked as engine charging:
+        # 21.5 kJ of WLTC 3b, review), else the held load-point-upshifting torque's
+        _em_batt_book(t_em, w_em_mid, w_em_blk, p_dc, i_b, ocv, h, S, A, p, em_on, t_req < 0.0)
         v_des_end = v_des_now + a_des_blk * h
         A[A_DVABS] += 0.5 * (abs(v_des_now - v) + abs(v_des_end - v_new)) * h
         _integrate_soc_error(S, cp, p, soc_ref, h)

@@ -88,8 +88,8 @@ EFFICIENCY_COLUMNS = ("ice_efficiency_pct", "em_efficiency_pct")
 FUEL_COLUMN = "effective_fuel_saving_g"
 #: How the fuel-saving errors name what was asked for and how to go on without it; the
 #: same words from the command line (``--with-fuel``) and the Python API (``with_fuel``).
-_FUEL_WHAT = "fuel saving (score --with-fuel, fuel_savings())"
-_FUEL_WITHOUT = "score without it (no --with-fuel; with_fuel=False)"
+_FUEL_WHAT = "fuel saving (driveoff-sim score --with-fuel, score.fuel_savings())"
+_FUEL_WITHOUT = "score without it (no --with-fuel; score.score_driveoffs(..., with_fuel=False))"
 #: ``--em`` choices → motor availability per run (``False`` = without EM).
 EM_MODES: dict[str, tuple[bool, ...]] = {"off": (False,), "on": (True,), "both": (False, True)}
 
@@ -1512,7 +1512,8 @@ def score_driveoffs(
     if with_fuel:
         if modes != EM_MODES["both"]:
             raise PsychodriveError(
-                "--with-fuel compares each APP with and without EM: use --em both"
+                "--with-fuel (with_fuel=True) compares each APP with and without EM: use "
+                "--em both (em='both')"
             )
         fuel = fuel_savings(apps, vehicle, progress=progress)
     if driveoffs is None:
