@@ -29,6 +29,9 @@ def test_csv_cycle_with_grade_books_potential_energy(tmp_path):
     expected = 1620 * 9.81 * np.sin(np.arctan(0.04)) * dist
     assert r.energy["grade_work_J"] == pytest.approx(expected, rel=0.05)
     assert abs(r.energy["energy_balance_residual_pct"]) < 0.5
+    # no energy management without the motor: no equivalence factor in the trace (review:
+    # it showed the A-ECMS law's λ)
+    assert x.equivalence_factor.isna().all()
 
 
 def test_bad_options_are_reported():

@@ -2591,6 +2591,10 @@ def _collect(
     )
     col[TEMPERATURE_COLUMNS[0]] = t1
     col[TEMPERATURE_COLUMNS[1]] = t2
+    if opt.mode != "hybrid":
+        # no energy management without the motor: the λ the loop kept computing is not one
+        # (a conventional trace showed the A-ECMS law of the shipped anticipation weight)
+        col["equivalence_factor"] = np.full(len(col["time_s"]), np.nan)
     trace = pd.DataFrame(col)
     sh = {name: SH[:, k] for k, name in enumerate(SHIFT_COLUMNS)}
     for c in ("from_gear", "to_gear", "clutch", "phased"):
