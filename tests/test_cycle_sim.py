@@ -1444,8 +1444,8 @@ def test_electric_launch_saves_fuel_at_equal_charge():
     clutch heat (5 of the 8 drive-offs stay electric up to first-gear lock-up). The
     SOC-neutral fuel of one calibration scatters by about +-2 g (a few discrete EMS and
     shift decisions), so the saving is asserted over three A-ECMS anticipation weights
-    around the shipped 0.92: measured 2.63 / 0.64 / 6.12 g at 0.90 / 0.92 / 0.94 (heat
-    3.13 -> 1.26, 3.03 -> 1.46, 3.05 -> 1.49 kJ)."""
+    around the shipped 0.92: measured 2.68 / 2.15 / 5.23 g at 0.90 / 0.92 / 0.94 (heat
+    3.03 -> 1.33, 3.01 -> 1.32, 3.05 -> 1.49 kJ)."""
     from driveoff_sim.fuel import soc_neutral
 
     w = cycles.wltc3b()
@@ -1689,7 +1689,7 @@ def test_the_friction_brake_acts_within_an_upshift(mode):
     if mode == "conventional":
         assert braking.brake_torque_Nm.min() < -150.0
     else:
-        # WLTC 3b's braking within shifts (403 rows, to -706 N m at the wheel) is the motor's: it
+        # WLTC 3b's braking within shifts (401 rows, to -705 N m at the wheel) is the motor's: it
         # recuperates in every such row and the friction brake is not needed (13 kJ of
         # friction braking before the motor recuperated within upshifts)
         assert (braking.em_torque_Nm < 0.0).all()
@@ -1697,6 +1697,26 @@ def test_the_friction_brake_acts_within_an_upshift(mode):
     a = np.diff(tr.v_mps.to_numpy()) / np.diff(tr.time_s.to_numpy())
     assert a.min() > -2.0
     assert abs(r.summary["energy_balance_residual_pct"]) < 1e-9
+
+
+def test_braking_before_an_upshifts_speed_adjustment_fuel_cuts_the_engine():
+    """Braked in the preparation or torque transfer of an upshift (engine on the off-going
+    gear), the conventional car's engine was held at 0 N m and fuelled while the friction
+    brake acted; the braking split is now the coarse phase's EMS, so where the brake acts
+    the engine is fuel-cut at its drag torque (WLTC 3b: 5 logged rows at 677 s, -16.9 N m)."""
+    import pandas as pd
+
+    r = cycle_sim.simulate(cycles.wltc3b(), options=cycle_sim.CycleOptions(mode="conventional"))
+    rows = r.trace[r.trace.phase == cycle_sim.PH_SHIFT].sort_values("time_s")
+    starts = r.shifts[r.shifts.phased == 1][["time_s", "from_gear"]].sort_values("time_s")
+    m = pd.merge_asof(
+        rows, starts.rename(columns={"time_s": "t_shift"}), left_on="time_s",
+        right_on="t_shift", direction="backward",
+    )  # fmt: skip
+    braked = m[(m.gear == m.from_gear) & (m.brake_torque_Nm < -1.0)]
+    assert len(braked) >= 3
+    assert (braked.fuel_rate_gps == 0.0).all()
+    assert (braked.engine_torque_Nm < -5.0).all()
 
 
 @pytest.mark.parametrize("g_to", [4, 5, 6])

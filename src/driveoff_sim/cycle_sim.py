@@ -1756,12 +1756,25 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
             w_em_blk = v * i_em / r
             ocv = interp1(maps, moff[M_OCV], S[S_SOC])
             r_b = interp2(maps, moff[M_RBATT], S[S_SOC], p[P_BATT_TEMP_K])
-            if t_req < 0.0 and not unloaded:
-                # the driver brakes: the held motoring torque is cut (it drove into the brake,
-                # 7 kJ of motor work over 1.5 s of WLTC 3b) and the motor recuperates what
-                # its torque, the battery current and the SOC window allow, as in the
-                # coarse phase; the friction brake takes the rest (it took all of it: 13 kJ
-                # of braking in WLTC 3b's shifts)
+            t_full = interp1(maps, moff[M_FULL_LOAD], max(w_e, p[P_W_IDLE]))
+            t_drag = interp1(maps, moff[M_DRAG], w_e)
+            t_e_brake = 0.0
+            if t_req < 0.0 and phase < 2:
+                # the driver brakes before the speed adjustment, the engine still on the
+                # off-going gear: the coarse phase's EMS splits the request between the
+                # engine (fuel-cut at drag or fuelled above it) and the motor in its gear
+                # (none while its shaft is re-synchronised); the friction brake takes the
+                # rest (it took all of it: 13 kJ in WLTC 3b's shifts, the engine fuelled
+                # at 0 N m, 0.84 g)
+                t_e_brake, t_em, _b, _c = select_split(
+                    t_req, v_des, i_f, i_em, w_e, abs(v * i_em / r), S[S_SOC], lam,
+                    S[S_TICE], em_on and not unloaded and t_em_max > 0.0, True,
+                    p, maps, moff, int(cp[C_N_CAND]), _soc_ref(S, cp, p), t_em_hold,
+                )  # fmt: skip
+            elif t_req < 0.0 and not unloaded:
+                # braking in the speed adjustment (the engine follows the on-coming shaft):
+                # the motor recuperates what its torque, the battery current and the SOC
+                # window allow, the friction brake takes the rest
                 t_em = max(shaft_from_wheel(t_req, i_em, eta), -t_em_max)
                 if not em_on or S[S_SOC] >= p[P_SOC_MAX]:
                     t_em = 0.0
@@ -1778,15 +1791,16 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
                     p[P_I_CHG_MAX],
                 )
             t_wh_em = wheel_from_shaft(t_em, i_em, eta)
-            t_full = interp1(maps, moff[M_FULL_LOAD], max(w_e, p[P_W_IDLE]))
-            t_drag = interp1(maps, moff[M_DRAG], w_e)
             p_dc = em_dc_power(maps, moff, w_em_blk, t_em) if em_on else 0.0
             i_b = battery_current(p_dc, ocv, r_b, p[P_ETA_BATT])
             soc_ref = _soc_ref(S, cp, p)
         v_des_now = v_des + a_des_blk * (S[S_T] - (t_next_slow - max(h, dt_slow)))
         w_on = v * i_t / r
         if phase < 2:
-            t_e = min(max(shaft_from_wheel(max(t_req - t_wh_em, 0.0), i_f, eta), 0.0), t_full)
+            if t_req < 0.0:
+                t_e = min(max(t_e_brake, t_drag), t_full)
+            else:
+                t_e = min(max(shaft_from_wheel(max(t_req - t_wh_em, 0.0), i_f, eta), 0.0), t_full)
             frac = 0.0 if phase == 0 else (tau - t_prep) / t_tt
             t_on_dem = min(max(shaft_from_wheel(max(t_req - t_wh_em, 0.0), i_t, eta), 0.0), t_full)
             slip = w_e - w_on
@@ -1795,8 +1809,8 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
                 if phase == 1
                 else 0.0
             )
-            if t_on > t_e:
-                t_on = t_e
+            if t_on > max(t_e, 0.0):
+                t_on = max(t_e, 0.0)
             t_off = t_e - t_on
             t_wh = wheel_from_shaft(t_off, i_f, eta) + wheel_from_shaft(t_on, i_t, eta) + t_wh_em
             # the driver brakes while the gearbox shifts: a braking request is the friction
