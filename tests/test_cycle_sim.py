@@ -1442,8 +1442,8 @@ def test_electric_launch_keeps_the_engine_off_into_drive_offs(electric_launch_ru
 def test_electric_launch_saves_fuel_at_equal_charge():
     """SOC-neutral (shooting), the electric launch saves fuel on WLTC 3b and drive-off
     clutch heat (5 of the 8 drive-offs stay electric up to first-gear lock-up). The
-    SOC-neutral fuel of one calibration scatters by about +-2 g (a few discrete EMS and
-    shift decisions), so the saving is asserted over three A-ECMS anticipation weights
+    saving of one calibration scatters between 2 and 5 g (a few discrete EMS and shift
+    decisions; 0.64 g was measured once), so it is asserted over three A-ECMS anticipation weights
     around the shipped 0.92: measured 2.68 / 2.15 / 5.23 g at 0.90 / 0.92 / 0.94 (heat
     3.03 -> 1.33, 3.01 -> 1.32, 3.05 -> 1.49 kJ)."""
     from driveoff_sim.fuel import soc_neutral

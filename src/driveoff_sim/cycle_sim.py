@@ -56,7 +56,9 @@ the even shaft in the even gear next below the engaged odd gear (or above it if 
 would overspeed); during an upshift the EM keeps the torque of the last EMS decision,
 except that for an upshift *into an even gear* the even shaft is re-synchronised from
 the EM's gear to the target gear in the preparation phase (EM unloaded), after which
-the EM drives through the (longer) target gear; rotor and shaft inertias are neglected
+the EM drives through the (longer) target gear, and that while the driver brakes the
+coarse phase's EMS splits the request (preparation and torque transfer, engine on the
+off-going gear) or the EM recuperates within its limits (speed adjustment); rotor and shaft inertias are neglected
 against the vehicle mass (< 1 %); the tyre is rigid; in EM-drive mode the engine idles.
 Safeguards of ours: the adaptive λ is floored at :data:`LAMBDA_MIN_FRACTION` × λ0 with
 anti-windup of ΣΔSOC; every EMS keeps the SOC window; the shift map (built on the flat) is
