@@ -58,8 +58,9 @@ except that for an upshift *into an even gear* the even shaft is re-synchronised
 the EM's gear to the target gear in the preparation phase (EM unloaded), after which
 the EM drives through the (longer) target gear, and that while the driver brakes the
 coarse phase's EMS splits the request (preparation and torque transfer, engine on the
-off-going gear) or the EM recuperates within its limits (speed adjustment); rotor and shaft inertias are neglected
-against the vehicle mass (< 1 %); the tyre is rigid; in EM-drive mode the engine idles.
+off-going gear) or the EM recuperates within its limits (speed adjustment); rotor and
+shaft inertias are neglected against the vehicle mass (< 1 %); the tyre is rigid; in
+EM-drive mode the engine idles.
 Safeguards of ours: the adaptive λ is floored at :data:`LAMBDA_MIN_FRACTION` × λ0 with
 anti-windup of ΣΔSOC; every EMS keeps the SOC window; the shift map (built on the flat) is
 entered at the grade-equivalent acceleration ``a + g sin δ``; the integral part of Eq. 4.39
@@ -1751,11 +1752,11 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
             t_next_slow = S[S_T] + blk
             i_em = i_em_from if phase == 0 else i_em_to
             unloaded = phase == 0 and resync
-            t_em_max = interp1(maps, moff[M_EM_TMAX], abs(v * i_em / r))
-            if abs(v * i_em / r) > p[P_W_EM_MAX]:
+            w_em_blk = v * i_em / r
+            t_em_max = interp1(maps, moff[M_EM_TMAX], abs(w_em_blk))
+            if abs(w_em_blk) > p[P_W_EM_MAX]:
                 t_em_max = 0.0
             t_em = 0.0 if unloaded else min(max(t_em_hold, -t_em_max), t_em_max)
-            w_em_blk = v * i_em / r
             ocv = interp1(maps, moff[M_OCV], S[S_SOC])
             r_b = interp2(maps, moff[M_RBATT], S[S_SOC], p[P_BATT_TEMP_K])
             t_full = interp1(maps, moff[M_FULL_LOAD], max(w_e, p[P_W_IDLE]))
@@ -1769,7 +1770,7 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
                 # rest (it took all of it: 13 kJ in WLTC 3b's shifts, the engine fuelled
                 # at 0 N m, 0.84 g)
                 t_e_brake, t_em, _b, _c = select_split(
-                    t_req, v_des, i_f, i_em, w_e, abs(v * i_em / r), S[S_SOC], lam,
+                    t_req, v_des, i_f, i_em, w_e, abs(w_em_blk), S[S_SOC], lam,
                     S[S_TICE], em_on and not unloaded and t_em_max > 0.0, True,
                     p, maps, moff, int(cp[C_N_CAND]), _soc_ref(S, cp, p), t_em_hold,
                 )  # fmt: skip
