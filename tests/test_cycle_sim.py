@@ -1699,6 +1699,29 @@ def test_the_friction_brake_acts_within_an_upshift(mode):
     assert abs(r.summary["energy_balance_residual_pct"]) < 1e-9
 
 
+@pytest.mark.parametrize("g_to", [4, 6])
+def test_braking_in_the_resynchronising_preparation_is_the_brakes_and_the_engines(g_to):
+    """Braked 0.06 s into the preparation of an upshift into an even gear (the motor's shaft
+    is re-synchronised, motor unloaded; review: that case had no test): the motor gives no
+    torque, the friction brake and the engine's drag (fuel cut, -16.6 / -17.0 N m at the
+    row's end) take the braking, and the energy balance closes."""
+    t = np.arange(0.0, 40.01, 0.05)
+    opt = cycle_sim.CycleOptions(dt_coarse_s=0.05)
+    ramp = cycles.cycle_from_arrays("ramp", t, np.minimum(0.8 * t, 30.0))
+    shifts = cycle_sim.simulate(ramp, options=opt).shifts
+    ts = float(shifts.time_s[shifts.to_gear == g_to].iloc[0])
+    t2 = np.arange(0.0, ts + 6.0, 0.05)
+    v2 = np.where(t2 < ts + 0.06, 0.8 * t2, 0.8 * (ts + 0.06) - 1.5 * (t2 - ts - 0.06))
+    r = cycle_sim.simulate(cycles.cycle_from_arrays("b", t2, np.maximum(v2, 0.0)), options=opt)
+    tr = r.trace
+    prep = tr[(tr.phase == cycle_sim.PH_SHIFT) & (tr.time_s > ts) & (tr.time_s <= ts + 0.2 + 1e-9)]
+    assert len(prep) >= 1 and (prep.wheel_torque_request_Nm < 0.0).all()
+    assert (prep.em_torque_Nm == 0.0).all()
+    assert (prep.brake_torque_Nm < -100.0).all()
+    assert (prep.engine_torque_Nm < -5.0).all()
+    assert abs(r.summary["energy_balance_residual_pct"]) < 1e-9
+
+
 def test_braking_before_an_upshifts_speed_adjustment_fuel_cuts_the_engine():
     """Braked in the preparation or torque transfer of an upshift (engine on the off-going
     gear), the conventional car's engine was held at 0 N m and fuelled while the friction
