@@ -215,19 +215,17 @@ def _vehicle(vehicle: Any) -> tuple[Any, Any]:
 
 
 def _check_apps(apps: Iterable[float]) -> tuple[float, ...]:
+    # the drive-off simulator's one APP range (0.5 passed here and failed later as
+    # "between 1 and 100 %"); the command line names it --app before this is reached
+    from driveoff_sim.experiments import check_run_options
+
     out = []
     for a in apps:
         try:
             v = float(a)
         except (TypeError, ValueError):
             raise PsychodriveError(f"APP {a!r}: expected a pedal position in % (1-100)") from None
-        if not (math.isfinite(v) and 1.0 <= v <= 100.0):
-            # one range for the APP (0.5 passed here and failed later as "between 1 and
-            # 100 %"); the command line names it --app before this is reached
-            raise PsychodriveError(
-                f"APP {v:.12g} %: expected a pedal position between 1 and 100 % (the drive-off "
-                "maps start at 1 %)"
-            )
+        check_run_options((v,))
         out.append(v)
     if not out:
         raise PsychodriveError("APPs: give at least one pedal position")

@@ -413,14 +413,18 @@ def _number(ctx: _Ctx, key: str, val: Any) -> float:
     return float(val)
 
 
-def _no_unknown_keys(ctx: _Ctx, table: dict, where: str, known: tuple[str, ...]) -> None:
+def _no_unknown_keys(
+    ctx: _Ctx, table: dict, where: str, known: tuple[str, ...], what: str = "unknown key"
+) -> None:
     """Refuse a key the schema does not know (a typo such as ``alias`` or ``predictor`` was
-    ignored silently: the aliases never matched, the models were dropped; review)."""
+    ignored silently: the aliases never matched, the models were dropped; review).
+    ``where`` is the table's key path (``""`` for the top level)."""
     extra = sorted(set(table) - set(known))
     if extra:
         close = difflib.get_close_matches(extra[0], known, n=1)
         hint = f" (did you mean '{close[0]}'?)" if close else ""
-        raise ctx.fail(f"{where}.{extra[0]}", f"unknown key{hint}; expected {', '.join(known)}")
+        key = f"{where}.{extra[0]}" if where else extra[0]
+        raise ctx.fail(key, f"{what}{hint}; expected {', '.join(known)}")
 
 
 _KNOWN_TOP = {
@@ -469,12 +473,7 @@ def load_study(path: str | Path) -> Study:
         data = tomllib.loads(file.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise StudyDefinitionError(f"{file}: not valid TOML ({exc})") from exc
-    unknown = set(data) - _KNOWN_TOP
-    if unknown:
-        first = sorted(unknown)[0]
-        close = difflib.get_close_matches(first, sorted(_KNOWN_TOP), n=1)
-        hint = f" (did you mean '{close[0]}'?)" if close else ""
-        raise ctx.fail(first, f"unknown top-level key{hint}; expected one of {sorted(_KNOWN_TOP)}")
+    _no_unknown_keys(ctx, data, "", tuple(sorted(_KNOWN_TOP)), "unknown top-level key")
 
     st = _get(ctx, data, "study", "", dict)
     name = _check_name(ctx, "study.name", _get(ctx, st, "name", "study", str))
