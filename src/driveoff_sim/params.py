@@ -425,16 +425,15 @@ def _check_cross_keys(merged: dict[str, dict[str, Any]], src: str) -> None:
 
 
 def _build(raw: dict[str, Any], src: str) -> Vehicle:
-    for sec in raw:
-        tables = (
-            isinstance(raw[sec], list) and raw[sec] and all(isinstance(t, dict) for t in raw[sec])
-        )
-        if sec not in _SECTIONS and tables:
+    for sec, val in raw.items():
+        if sec in _SECTIONS:
+            continue
+        if isinstance(val, list) and val and all(isinstance(t, dict) for t in val):
             raise InputError(
                 f"vehicle file {src}: unknown section [[{sec}]]; expected one of "
                 f"{', '.join(_SECTIONS)} (single [section] tables)"
             )
-        if sec not in _SECTIONS and not isinstance(raw[sec], dict):
+        if not isinstance(val, dict):
             # "mass_kg = 1750" above every header was reported as an unknown section
             owners = [s for s in _SECTIONS if sec in _DEFAULT_RAW[s]]
             hint = (
@@ -444,10 +443,9 @@ def _build(raw: dict[str, Any], src: str) -> Vehicle:
                 else f"; keys belong in one of the sections {', '.join(_SECTIONS)}"
             )
             raise InputError(f"vehicle file {src}: key {sec} stands outside any section{hint}")
-        if sec not in _SECTIONS:
-            raise InputError(
-                f"vehicle file {src}: unknown section [{sec}]; expected one of {', '.join(_SECTIONS)}"
-            )
+        raise InputError(
+            f"vehicle file {src}: unknown section [{sec}]; expected one of {', '.join(_SECTIONS)}"
+        )
     merged: dict[str, dict[str, Any]] = {}
     for sec in _SECTIONS:
         user = raw.get(sec, {})
