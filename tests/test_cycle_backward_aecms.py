@@ -266,3 +266,43 @@ def test_exact_candidate_is_not_lost_to_rounding(veh):
         ]  # fmt: skip
         jumps += max(tem) - min(tem) > 1.0
     assert jumps == 0
+
+
+def _split_overrun(veh, t_req, soc, lam, w_ice, overrun_charge):
+    p, maps, moff = veh
+    return aecms.select_split(
+        t_req, 10.0, I3, I_EM2, w_ice, w_ice * I_EM2 / I3, soc, lam, 0.0, True, True,
+        p, maps, moff, 41, -1.0, 0.0, overrun_charge,
+    )  # fmt: skip
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    t_req=st.floats(-900.0, -0.01),
+    soc=st.floats(0.36, 0.64),
+    lam=st.floats(0.5, 6.0),
+    w_ice=st.floats(90.0, 500.0),
+)
+def test_no_engine_charging_while_the_driver_brakes(veh, t_req, soc, lam, w_ice):
+    """With a braking request the coupled engine gives no positive torque (the default,
+    ``overrun_charge=False``). The rule only removes candidates: where the plain cost's
+    choice already obeys it, the choice is unchanged; otherwise the cost is not lower."""
+    ti, te, br, c = _split_overrun(veh, t_req, soc, lam, w_ice, False)
+    assert ti <= 0.0
+    assert _wheel(ti, I3) + _wheel(te, I_EM2) + br == pytest.approx(t_req, abs=1e-6)
+    free = _split_overrun(veh, t_req, soc, lam, w_ice, True)
+    if free[0] <= 0.0:
+        assert (ti, te, br, c) == free
+    else:
+        assert c >= free[3]
+
+
+def test_the_plain_cost_charges_with_the_engine_in_overrun(veh):
+    """Why the rule is there: at a high equivalence factor (λ = 5, charge worth more than
+    fuel) and -60 N m asked at the wheel, the plain cost runs the engine at +71 N m and the
+    motor generates at its limit; the rule fuel-cuts the engine's positive torque and
+    leaves the recharge to recuperation."""
+    free = _split_overrun(veh, -60.0, 0.45, 5.0, 200.0, True)
+    ti, te, br, _ = _split_overrun(veh, -60.0, 0.45, 5.0, 200.0, False)
+    assert free[0] > 50.0 and free[1] < -14.0
+    assert -10.0 < ti <= 0.0 and -5.0 < te < 0.0 and br == 0.0

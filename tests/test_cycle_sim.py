@@ -200,12 +200,12 @@ def test_cli_cycle_ems_calibration_options(tmp_path):
         return json.loads((tmp_path / name / "summary.json").read_text())
 
     base = run("base")
-    same = run("same", "--lambda0", "2.2", "--recuperation-cap", "10.1", "--anticipation", "0.92")
+    same = run("same", "--lambda0", "2.2", "--recuperation-cap", "10.2", "--anticipation", "0.92")
     assert same["fuel_g"] == base["fuel_g"] and same["soc_end_pct"] == base["soc_end_pct"]
     plain = run("plain", "--anticipation", "0")
     assert plain["recuperation_anticipation"] == 0.0 and base["recuperation_anticipation"] == 0.92
-    assert base["recuperation_cap_pct"] == 10.1
-    # the weight acts (urban ends at 43.6 % with it, 47.2 % without: the offset lowers the
+    assert base["recuperation_cap_pct"] == 10.2
+    # the weight acts (urban ends at 43.4 % with it, 47.1 % without: the offset lowers the
     # SOC reference while moving)
     assert plain["soc_end_pct"] > base["soc_end_pct"] + 1.0
     ecms = run("ecms", "--strategy", "ecms", "--lambda0", "3.0")
@@ -1740,6 +1740,69 @@ def test_braking_before_an_upshifts_speed_adjustment_fuel_cuts_the_engine():
     assert len(braked) >= 3
     assert (braked.fuel_rate_gps == 0.0).all()
     assert (braked.engine_torque_Nm < -5.0).all()
+
+
+def _braking_engine_torques(overrun_charging):
+    """Engine torques of WLTC 3b's hybrid rows braked in gear: the coarse phase, and the
+    upshifts before their speed adjustment (engine on the off-going gear)."""
+    import pandas as pd
+
+    r = cycle_sim.simulate(
+        cycles.wltc3b(), options=cycle_sim.CycleOptions(overrun_charging=overrun_charging)
+    )
+    tr = r.trace
+    braking = tr.wheel_torque_request_Nm < 0.0
+    coarse = tr[(tr.phase == cycle_sim.PH_COARSE) & (tr.gear > 0) & braking]
+    rows = tr[(tr.phase == cycle_sim.PH_SHIFT) & braking].sort_values("time_s")
+    starts = r.shifts[r.shifts.phased == 1][["time_s", "from_gear"]].sort_values("time_s")
+    m = pd.merge_asof(
+        rows, starts.rename(columns={"time_s": "t_shift"}), left_on="time_s",
+        right_on="t_shift", direction="backward",
+    )  # fmt: skip
+    return r, coarse.engine_torque_Nm, m[m.gear == m.from_gear].engine_torque_Nm
+
+
+def test_no_engine_charging_while_the_driver_brakes_in_a_cycle():
+    """The plain extended-ECMS cost ran WLTC 3b's engine at +70..125 N m in 5 braked coarse
+    rows (2.3 g) and at +27..56 N m in 20 braked upshift rows, charging through the
+    generating motor. By default the engine now gives no positive torque where the driver
+    brakes; --overrun-charging restores the plain cost. Fuel and end SOC stay where they
+    were (measured 1042.6 g / 49.99 % against 1041.8 g / 49.96 %)."""
+    r, coarse, shift = _braking_engine_torques(False)
+    assert len(coarse) > 200 and len(shift) >= 10
+    assert (coarse <= 0.0).all() and (shift <= 0.0).all()
+    assert r.summary["overrun_charging"] is False
+    r1, coarse1, shift1 = _braking_engine_torques(True)
+    assert coarse1.max() > 50.0 and shift1.max() > 20.0
+    assert r1.summary["overrun_charging"] is True
+    assert abs(r.summary["fuel_g"] - r1.summary["fuel_g"]) < 5.0
+    assert abs(r.summary["energy_balance_residual_pct"]) < 1e-9
+
+
+def test_cli_cycle_overrun_charging(tmp_path, capsys):
+    """--overrun-charging reaches the run (summary key, the page's settings table) and is
+    refused in conventional mode before anything is written."""
+    import json
+    import re
+
+    from driveoff_sim.cli import main
+
+    for flag, want in (([], "no (fuel cut)"), (["--overrun-charging"], "yes")):
+        out = tmp_path / want[:2]
+        main(["cycle", "urban", "--no-compare", *flag, "--out", str(out)])
+        s = json.loads((out / "summary.json").read_text())
+        assert s["overrun_charging"] is bool(flag)
+        html = (out / "index.html").read_text(encoding="utf-8")
+        m = re.search(
+            r"engine charging while braking \(--overrun-charging\)</td>\s*<td[^>]*>([^<]*)<", html
+        )
+        assert m and m.group(1).strip() == want
+    with pytest.raises(SystemExit) as exc:
+        main(["cycle", "urban", "--mode", "conventional", "--overrun-charging",
+              "--out", str(tmp_path / "o")])  # fmt: skip
+    assert exc.value.code == 2
+    assert "--overrun-charging: needs --mode hybrid" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
 
 
 @pytest.mark.parametrize("g_to", [4, 5, 6])

@@ -718,6 +718,15 @@ def cycle_cmd(
             "the EM alone drives it and restarts when the engine is needed.",
         ),
     ] = False,
+    overrun_charging: Annotated[
+        bool,
+        typer.Option(
+            "--overrun-charging",
+            help="Hybrid: let the EMS run the engine above zero torque to charge the battery "
+            "while the driver brakes (default: the engine is fuel-cut or only lessens its "
+            "drag, the motor alone recuperates).",
+        ),
+    ] = False,
     lambda0: Annotated[
         float | None,
         typer.Option(
@@ -731,7 +740,7 @@ def cycle_cmd(
         typer.Option(
             "--recuperation-cap",
             help="A-ECMS: cap of the SOC-reference offset for the recuperation expected at the "
-            "next stop [percentage points] (0..50; default 10.1, calibrated on WLTC 3b).",
+            "next stop [percentage points] (0..50; default 10.2, calibrated on WLTC 3b).",
         ),
     ] = None,
     anticipation: Annotated[
@@ -773,6 +782,7 @@ def cycle_cmd(
         clutch_health=clutch_health,
         start_stop=start_stop,
         electric_launch=electric_launch,
+        overrun_charging=overrun_charging,
         **{
             k: v
             for k, v in (
@@ -795,6 +805,11 @@ def cycle_cmd(
             "start_stop": "--start-stop",
         }
     )
+    if overrun_charging and mode == "conventional":
+        raise PsychodriveError(
+            "--overrun-charging: needs --mode hybrid (a conventional car has no motor to "
+            "charge through)"
+        )
     if electric_launch and mode == "conventional":
         raise PsychodriveError(
             "--electric-launch: needs --mode hybrid (a conventional car has no motor to launch on)"

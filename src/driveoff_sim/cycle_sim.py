@@ -273,8 +273,9 @@ RPM = math.pi / 30.0
     C_EMDRIVE,
     C_KECAP,
     C_EOFF_LAUNCH,
+    C_OVERRUN_CHARGE,
     N_C,
-) = range(31)
+) = range(32)
 
 # state vector
 (
@@ -1106,7 +1107,7 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
         if mode == MODE_OPEN:
             t_ice, t_em, brake, _c = select_split(
                 t_req, v_des, i_g, i_em, w_idle, w_em, S[S_SOC], lam, S[S_TICE], em_on, False,
-                p, maps, moff, n_cand, soc_ref, S[S_TEM],
+                p, maps, moff, n_cand, soc_ref, S[S_TEM], cp[C_OVERRUN_CHARGE] > 0.5,
             )  # fmt: skip
             if em_on and v <= 1e-6 and t_req <= 0.0:
                 lo = p[P_SOC_MIN]
@@ -1146,14 +1147,14 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
             w_g = w_wh * i_g
             ti1, te1, br1, c_cpl = select_split(
                 t_req, v_des, i_g, i_em, w_g, w_em, S[S_SOC], lam, S[S_TICE], em_on, True,
-                p, maps, moff, n_cand, soc_ref, S[S_TEM],
+                p, maps, moff, n_cand, soc_ref, S[S_TEM], cp[C_OVERRUN_CHARGE] > 0.5,
             )  # fmt: skip
             c_dec = 1e300
             ti2, te2, br2 = 0.0, 0.0, 0.0
             if em_on and cp[C_EMDRIVE] > 0.5:
                 ti2, te2, br2, c_dec = select_split(
                     t_req, v_des, i_g, i_em, w_g, w_em, S[S_SOC], lam, S[S_TICE], em_on, False,
-                    p, maps, moff, n_cand, soc_ref, S[S_TEM],
+                    p, maps, moff, n_cand, soc_ref, S[S_TEM], cp[C_OVERRUN_CHARGE] > 0.5,
                 )  # fmt: skip
                 c_dec += fuel_idle * p[P_LHV]
             margin = 0.05 * abs(c_cpl) + 200.0
@@ -1773,6 +1774,7 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
                     t_req, v_des, i_f, i_em, w_e, abs(w_em_blk), S[S_SOC], lam,
                     S[S_TICE], em_on and not unloaded and t_em_max > 0.0, True,
                     p, maps, moff, int(cp[C_N_CAND]), _soc_ref(S, cp, p), t_em_hold,
+                    cp[C_OVERRUN_CHARGE] > 0.5,
                 )  # fmt: skip
             elif t_req < 0.0 and not unloaded:
                 # braking in the speed adjustment (the engine follows the on-coming shaft):
@@ -1986,7 +1988,7 @@ class CycleOptions:
         recuperate (:func:`expected_recuperation_J`) — our extension, so that the SOC comes
         back to its target when the car stops. 0 = the plain Eq. 4.45.
     recuperation_cap_pct : float
-        Upper limit of that offset [percentage points]. The defaults w = 0.92 and 10.1 pp were
+        Upper limit of that offset [percentage points]. The defaults w = 0.92 and 10.2 pp were
         calibrated once on WLTC 3b (end SOC without shooting, SOC excursion); with the
         engine map's light-load loss on (``[ice] light_load_loss = 0.3``) 9.2 pp ends
         WLTC 3b charge-neutral.
@@ -2013,6 +2015,13 @@ class CycleOptions:
         idle, at the same restart fuel) when the EMS first asks for engine torque or first
         gear could lock; ``False`` (default): restarted one step before every drive-off, so
         that the engine idles through the drive-off's electric part.
+    overrun_charging : bool
+        Hybrid only. ``False`` (default): with a braking request the coupled engine gives
+        no positive torque. It is fuel-cut at drag, or fuelled only to lessen its drag, and
+        the motor alone recharges by recuperating. ``True``: the EMS of the coarse phase and of
+        the braking split within upshifts may also run the engine above zero torque while
+        the driver brakes, to charge the battery through the generating motor. This is the plain extended-ECMS cost of Eqs.
+        4.46–4.51 without that rule, as the runs before 2026-12-24 had it.
     """
 
     mode: str = "hybrid"
@@ -2042,13 +2051,14 @@ class CycleOptions:
     em_candidates: int = 41
     p2_traction: float = 20.0
     recuperation_anticipation: float = 0.92
-    recuperation_cap_pct: float = 10.1
+    recuperation_cap_pct: float = 10.2
     soc_target_pct: float | None = None
     regen_decel_mps2: float = 1.0
     regen_efficiency: float = 0.8
     em_drive: bool = True
     start_stop: bool = False
     electric_launch: bool = False
+    overrun_charging: bool = False
 
     def validate(self, names: dict[str, str] | None = None) -> None:
         """Raise :class:`PsychodriveError` for an invalid option.
@@ -2268,6 +2278,7 @@ def _cycle_params(opt: CycleOptions, p: np.ndarray, restart_fuel_g: float = 0.0)
     cp[C_EBATT] = p[P_E_BATT_J]
     cp[C_START_STOP] = restart_fuel_g  # 0 without start-stop (simulate passes it)
     cp[C_EOFF_LAUNCH] = 1.0 if restart_fuel_g > 0.0 and _electric_launch(opt) else 0.0
+    cp[C_OVERRUN_CHARGE] = 1.0 if opt.overrun_charging else 0.0
     return cp
 
 
@@ -2714,6 +2725,7 @@ def _collect(
         "engine_fuel_in_electric_driveoffs_g": A[A_FUEL_ENGINE_ELEC_DO],
         "start_stop": bool(opt.start_stop),
         "electric_launch": _electric_launch(opt),
+        "overrun_charging": bool(opt.overrun_charging and opt.mode == "hybrid"),
         "engine_restarts": int(A[A_N_RESTART]),
         "engine_off_s": A[A_T_ENGINE_OFF],
         "restart_fuel_g": A[A_FUEL_RESTART],
