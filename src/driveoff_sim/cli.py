@@ -132,11 +132,21 @@ def _extras_follow(option: str, extra: list[str]) -> None:
             for name in (*prm.opts, *prm.secondary_opts):
                 arity[name] = n
     toks = argv[argv.index(ctx.info_name) + 1 :]
+    # the command's positional arguments (e.g. compare's CYCLE) are not stray values
+    positional = [
+        str(ctx.params.get(prm.name))
+        for prm in ctx.command.params
+        if getattr(prm, "param_type_name", "") == "argument"
+    ]
     k, in_list, prev = 0, False, None
     while k < len(toks):
         t = toks[k]
         if t == "--":
             break
+        if not in_list and t in positional:
+            positional.remove(t)
+            k += 1
+            continue
         if t.startswith("-") and t not in ("-",) and not is_number(t):
             name, eq, _ = t.partition("=")
             if name == option:
@@ -936,6 +946,139 @@ def cycle_cmd(
             f"({s['restart_fuel_g']:.2f} g)",
             highlight=False,
         )
+    console.print(written_summary(out_dir, staged.written), highlight=False)
+
+
+COMPARE_OUTPUTS = ("comparison.csv", "comparison_runs.csv", "comparison.json", "comparison.png")
+
+
+@app.command(
+    "compare",
+    context_settings={"allow_extra_args": True, "ignore_unknown_options": False},
+    short_help="Compare cycle variants at equal charge over a calibration neighbourhood.",
+)
+def compare_cmd(
+    ctx: typer.Context,
+    cycle: Annotated[
+        str,
+        typer.Argument(metavar="CYCLE", help="wltc3b, urban or the path of a cycle CSV."),
+    ],
+    variant: Annotated[
+        list[str],
+        typer.Option(
+            "--variant",
+            help="NAME:key=value,... (twice or more; the first is the reference). Keys: "
+            "vehicle (a TOML file), mode, strategy, start_stop, electric_launch, "
+            "overrun_charging, driveoff_em, em_drive (yes/no), clutch_health, lambda0, "
+            "recuperation_cap_pct.",
+        ),
+    ],
+    weights: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--weights",
+            help="A-ECMS anticipation weights of the neighbourhood, e.g. --weights 0.9 0.92 "
+            "0.94 (default 0.90 0.91 0.92 0.93 0.94).",
+        ),
+    ] = None,
+    out: Annotated[str, typer.Option(help="Output folder.")] = "reports/compare",
+) -> None:
+    """Run each variant SOC-neutral at each weight and pair the runs of equal weight:
+    OUT/comparison.csv (savings against the first variant: mean, SD, range, verdict),
+    OUT/comparison_runs.csv, OUT/comparison.json and OUT/comparison.png."""
+    import time
+    from pathlib import Path
+
+    import pandas as pd
+    from rich.progress import Progress
+
+    from driveoff_sim import compare
+    from driveoff_sim.cycle_sim import CycleOptions
+    from driveoff_sim.cycles import get_cycle
+    from driveoff_sim.params import load_vehicle
+    from psychodrive._io import atomic_write_csv, atomic_write_json
+
+    ws = _numbers(weights, list(ctx.args), "--weights", compare.DEFAULT_WEIGHTS)
+    variants = [compare.parse_variant(v, f"--variant {k + 1}") for k, v in enumerate(variant)]
+    cyc = get_cycle(cycle)
+    vehicles = {v.vehicle: load_vehicle(v.vehicle) for v in variants}
+    out_dir = Path(out)
+    _check_out_dir(
+        out_dir,
+        COMPARE_OUTPUTS,
+        inputs=(cycle, *(v.vehicle for v in variants)),
+        sure=COMPARE_OUTPUTS,
+    )
+    n_runs = sum(
+        len(ws) if (o := v.options()).mode == "hybrid" and o.strategy == "a-ecms" else 1
+        for v in variants
+    )
+    t0 = time.perf_counter()
+    with Progress(console=console, transient=True) as prog:
+        task = prog.add_task("SOC-neutral runs", total=n_runs)
+        res = compare.compare_variants(
+            cyc, variants, ws, vehicles, progress=lambda _m: prog.advance(task)
+        )
+    staged = _staged(out_dir, COMPARE_OUTPUTS)
+    with staged as stage:
+        atomic_write_csv(stage / "comparison.csv", res.table)
+        atomic_write_csv(stage / "comparison_runs.csv", res.runs)
+        compare.plot_comparison(res, stage)
+        atomic_write_json(
+            stage / "comparison.json",
+            {
+                "cycle": cyc.name,
+                "reference": variants[0].name,
+                "weights": list(res.weights),
+                "calibrated_weight": CycleOptions().recuperation_anticipation,
+                "variants": res.table.to_dict(orient="records"),
+                "failed_runs": res.runs[res.runs.note != ""][
+                    ["variant", "anticipation", "note"]
+                ].to_dict(orient="records"),
+                "compute_time_s": time.perf_counter() - t0,
+                "maps": MAPS_LABEL,
+            },
+        )
+    from rich.markup import escape
+
+    from driveoff_sim._terminal import terminal_table
+
+    t = res.table
+    dash = ["—"]
+    shown = pd.DataFrame(
+        {
+            "variant": t.variant,
+            "runs": t.runs.astype(str),
+            "fuel": [f"{v:.2f}" for v in t.fuel_mean_g],
+            "saving": dash + [f"{v:+.2f}" for v in t.saving_mean_g[1:]],
+            "saving_sd": dash + [f"{v:.2f}" for v in t.saving_sd_g[1:]],
+            "lo": dash + [f"{v:+.2f}" for v in t.saving_min_g[1:]],
+            "hi": dash + [f"{v:+.2f}" for v in t.saving_max_g[1:]],
+            "verdict": t.verdict,
+        }
+    )
+    console.print(
+        terminal_table(
+            shown,
+            [
+                ("variant", "variant"),
+                ("runs", "runs"),
+                ("fuel", "fuel\n[g]"),
+                ("saving", "saving\n[g]"),
+                ("saving_sd", "SD\n[g]"),
+                ("lo", "min\n[g]"),
+                ("hi", "max\n[g]"),
+                ("verdict", "verdict"),
+            ],
+            f"{cyc.name} at equal charge, w = {' '.join(f'{w:g}' for w in res.weights)}; "
+            f"saving against {variants[0].name}",
+            lambda _c, v: escape(str(v)),
+            left=("variant", "verdict"),
+        )
+    )
+    console.print(f"({MAPS_LABEL})", highlight=False)
+    for r in res.runs[res.runs.note != ""].itertuples():
+        err_console.print(f"warning: {r.variant} at w = {r.anticipation:g} left out: {r.note}")
     console.print(written_summary(out_dir, staged.written), highlight=False)
 
 

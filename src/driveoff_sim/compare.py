@@ -1,0 +1,447 @@
+"""Compare cycle variants at equal charge over a calibration neighbourhood.
+
+A single SOC-neutral cycle run carries the scatter of the EMS's discrete decisions (gear,
+mode, a motor switched on one step earlier): on WLTC 3b the start-stop run of one
+calibration ends between 1023 and 1026 g when the A-ECMS anticipation weight ``w`` moves
+by ±0.02, and the electric launch's saving over it between 5.7 and 8.1 g. A difference of
+two variants is therefore only read against that scatter. :func:`compare_variants` runs
+every variant SOC-neutral (:func:`driveoff_sim.fuel.soc_neutral`) at each weight of a
+neighbourhood of the calibrated ``w`` and pairs the runs of equal ``w``: the saving of a
+variant is ``fuel(reference, w) - fuel(variant, w)`` per weight, summarised by its mean,
+standard deviation and range. A variant without the A-ECMS (``mode = conventional`` or
+``strategy = ecms``) does not depend on ``w``; it runs once and pairs with every weight.
+
+The variant specification of the command line is ``NAME:key=value,key=value`` with the keys
+of :data:`VARIANT_KEYS` (e.g. ``el:start_stop=yes,electric_launch=yes``).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from driveoff_sim.cycle_sim import CycleOptions
+from driveoff_sim.cycles import Cycle
+from psychodrive.errors import InputError, PsychodriveError
+
+__all__ = [
+    "COMPARISON_COLUMNS",
+    "DEFAULT_WEIGHTS",
+    "RUN_COLUMNS",
+    "VARIANT_KEYS",
+    "Comparison",
+    "Variant",
+    "compare_variants",
+    "parse_variant",
+    "plot_comparison",
+]
+
+#: Anticipation weights of the default neighbourhood (the calibrated 0.92 ± 0.02).
+DEFAULT_WEIGHTS = (0.90, 0.91, 0.92, 0.93, 0.94)
+
+#: Keys of a variant: option of :class:`~driveoff_sim.cycle_sim.CycleOptions` (or
+#: ``vehicle``, a vehicle TOML file) → its kind.
+VARIANT_KEYS: dict[str, str] = {
+    "vehicle": "path",
+    "mode": "hybrid|conventional",
+    "strategy": "a-ecms|ecms",
+    "start_stop": "bool",
+    "electric_launch": "bool",
+    "overrun_charging": "bool",
+    "driveoff_em": "bool",
+    "em_drive": "bool",
+    "clutch_health": "float",
+    "lambda0": "float",
+    "recuperation_cap_pct": "float",
+}
+
+#: Columns of ``comparison_runs.csv`` (one SOC-neutral run per variant and weight).
+RUN_COLUMNS = (
+    "variant",
+    "anticipation",
+    "fuel_g",
+    "fuel_l_per_100km",
+    "soc_start_pct",
+    "soc_end_pct",
+    "shooting_iterations",
+    "shifts",
+    "clutch_heat_J",
+    "saving_vs_reference_g",
+    "note",
+)
+
+#: Columns of ``comparison.csv`` (one row per variant; savings against the first variant).
+COMPARISON_COLUMNS = (
+    "variant",
+    "spec",
+    "runs",
+    "pairs",
+    "fuel_mean_g",
+    "fuel_sd_g",
+    "fuel_min_g",
+    "fuel_max_g",
+    "saving_mean_g",
+    "saving_sd_g",
+    "saving_min_g",
+    "saving_max_g",
+    "saving_mean_pct",
+    "verdict",
+)
+
+_TRUE = ("yes", "true", "on", "1")
+_FALSE = ("no", "false", "off", "0")
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]{0,39}")
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One variant: a name, its settings and where it was given.
+
+    Attributes
+    ----------
+    name : str
+        Label in the tables (unique within a comparison).
+    settings : dict
+        Key → value, keys of :data:`VARIANT_KEYS` (``vehicle`` a path string).
+    spec : str
+        The specification as given (``NAME:key=value,...``).
+    """
+
+    name: str
+    settings: dict = field(default_factory=dict)
+    spec: str = ""
+
+    def options(self, base: CycleOptions | None = None) -> CycleOptions:
+        """The variant's cycle options on top of ``base`` (default :class:`CycleOptions`)."""
+        kw = {k: v for k, v in self.settings.items() if k != "vehicle"}
+        return replace(base or CycleOptions(), **kw)
+
+    @property
+    def vehicle(self) -> str | None:
+        """The variant's vehicle TOML file, ``None`` for the shipped vehicle."""
+        return self.settings.get("vehicle")
+
+
+def _value(key: str, raw: str, where: str):
+    kind = VARIANT_KEYS[key]
+    v = raw.strip()
+    if kind == "bool":
+        if v.lower() in _TRUE:
+            return True
+        if v.lower() in _FALSE:
+            return False
+        raise InputError(f"{where}: {key}={raw!r}: expected yes or no")
+    if kind == "float":
+        try:
+            x = float(v)
+        except ValueError:
+            x = math.nan
+        if not math.isfinite(x):
+            raise InputError(f"{where}: {key}={raw!r}: expected a number")
+        return x
+    if kind == "path":
+        if not v:
+            raise InputError(f"{where}: vehicle=: expected the path of a vehicle TOML file")
+        return v
+    allowed = kind.split("|")
+    if v.lower() not in allowed:
+        raise InputError(f"{where}: {key}={raw!r}: expected one of {', '.join(allowed)}")
+    return v.lower()
+
+
+def parse_variant(spec: str, where: str = "--variant") -> Variant:
+    """Parse ``NAME:key=value,key=value`` (or ``NAME`` alone: the default options).
+
+    Parameters
+    ----------
+    spec : str
+        The specification. Keys are those of :data:`VARIANT_KEYS`; booleans are yes/no
+        (true/false, on/off, 1/0); a key may appear once.
+    where : str
+        How an error names the specification (e.g. ``"--variant 2"``).
+
+    Returns
+    -------
+    Variant
+
+    Raises
+    ------
+    InputError
+        Naming the specification, the key and what was expected.
+    """
+    name, sep, rest = spec.partition(":")
+    name = name.strip()
+    if not _NAME.fullmatch(name):
+        raise InputError(
+            f"{where} {spec!r}: expected NAME:key=value,... with a NAME of letters, digits, "
+            "'_', '.', '+' or '-' (at most 40 characters)"
+        )
+    where = f"{where} {name}"
+    settings: dict = {}
+    if sep and rest.strip():
+        for item in rest.split(","):
+            key, eq, raw = item.partition("=")
+            key = key.strip()
+            if not eq:
+                raise InputError(f"{where}: {item.strip()!r}: expected key=value")
+            if key not in VARIANT_KEYS:
+                raise InputError(
+                    f"{where}: unknown key {key!r}; expected one of {', '.join(VARIANT_KEYS)}"
+                )
+            if key in settings:
+                raise InputError(f"{where}: {key} given twice")
+            settings[key] = _value(key, raw, where)
+    variant = Variant(name, settings, spec)
+    opt = variant.options()
+    try:
+        opt.validate(names={k: k for k in VARIANT_KEYS})
+    except PsychodriveError as exc:
+        raise InputError(f"{where}: {exc}") from None
+    if opt.mode == "conventional":
+        for key in ("electric_launch", "overrun_charging"):
+            if settings.get(key):
+                raise InputError(f"{where}: {key}=yes needs mode=hybrid")
+    return variant
+
+
+def _aecms(opt: CycleOptions) -> bool:
+    return opt.mode == "hybrid" and opt.strategy == "a-ecms"
+
+
+@dataclass
+class Comparison:
+    """Result of :func:`compare_variants`.
+
+    Attributes
+    ----------
+    table : pandas.DataFrame
+        One row per variant, :data:`COMPARISON_COLUMNS`.
+    runs : pandas.DataFrame
+        One row per SOC-neutral run, :data:`RUN_COLUMNS`.
+    weights : tuple of float
+        The anticipation weights of the neighbourhood.
+    cycle : str
+        The cycle's name.
+    """
+
+    table: pd.DataFrame
+    runs: pd.DataFrame
+    weights: tuple[float, ...]
+    cycle: str
+
+
+def _verdict(s: np.ndarray) -> str:
+    if np.all(s == 0.0):
+        return "no difference"
+    if s.min() > 0.0:
+        return "saves (every w)"
+    if s.max() < 0.0:
+        return "costs (every w)"
+    return "within scatter"
+
+
+def compare_variants(
+    cycle: Cycle,
+    variants: Sequence[Variant],
+    weights: Sequence[float] = DEFAULT_WEIGHTS,
+    vehicles: dict | None = None,
+    progress: Callable[[str], None] | None = None,
+    max_iter: int = 40,
+) -> Comparison:
+    """Run each variant SOC-neutral at each anticipation weight and pair the runs.
+
+    Parameters
+    ----------
+    cycle : Cycle
+        The driving cycle.
+    variants : sequence of Variant
+        Two or more; the first is the reference of the savings.
+    weights : sequence of float
+        A-ECMS anticipation weights ``w`` of the neighbourhood [-] (each 0..2).
+    vehicles : dict, optional
+        Vehicle file → loaded :class:`~driveoff_sim.params.Vehicle` (``None`` key: the
+        shipped one); loaded on demand when missing.
+    progress : callable, optional
+        Called with a label after each SOC-neutral run.
+    max_iter : int
+        Cycle runs of one shooting before it is given up [-]. A weight whose shooting
+        fails (for any variant) is left out of the pairing; the run's ``note`` says why.
+
+    Returns
+    -------
+    Comparison
+        Fuel per run [g] and, per variant, the paired saving against the reference [g]:
+        mean, sample standard deviation (0 for one run), minimum and maximum, and the
+        verdict ``saves (every w)`` (saving > 0 at every paired weight), ``costs (every
+        w)`` (< 0 at every one), ``within scatter`` (the sign changes) or ``no difference``.
+
+    Raises
+    ------
+    PsychodriveError
+        Fewer than two variants, repeated names, a weight outside 0..2, or a variant
+        without one SOC-neutral run to pair (naming the variant).
+    """
+    from driveoff_sim.fuel import soc_neutral
+    from driveoff_sim.params import load_vehicle
+
+    if len(variants) < 2:
+        raise InputError("--variant: expected at least two variants (the first is the reference)")
+    names = [v.name for v in variants]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise InputError(f"--variant: the name {dup[0]!r} is given twice")
+    ws = tuple(float(w) for w in weights)
+    if not ws:
+        raise InputError("--weights: expected at least one anticipation weight")
+    for w in ws:
+        if not (0.0 <= w <= 2.0):
+            raise InputError(f"--weights {w:g}: expected an anticipation weight in 0..2")
+    if len(set(ws)) != len(ws):
+        raise InputError("--weights: a weight is given twice")
+    vehicles = dict(vehicles or {})
+    rows = []
+    for var in variants:
+        if var.vehicle not in vehicles:
+            vehicles[var.vehicle] = load_vehicle(var.vehicle)
+        veh = vehicles[var.vehicle]
+        base = var.options()
+        run_ws = ws if _aecms(base) else (math.nan,)
+        for w in run_ws:
+            opt = base if math.isnan(w) else replace(base, recuperation_anticipation=w)
+            try:
+                s = soc_neutral(cycle, veh, opt, max_iter=max_iter).summary
+                note = ""
+            except PsychodriveError as exc:
+                # the end SOC of discrete decisions is only piecewise continuous: a weight
+                # whose shooting fails is left out of the pairing, and said so
+                s = {k: math.nan for k in RUN_COLUMNS}
+                s["shooting_iterations"] = max_iter
+                note = f"shooting failed: {exc}"
+            rows.append(
+                {
+                    "variant": var.name,
+                    "anticipation": w,
+                    **{k: s[k] for k in RUN_COLUMNS[2:-2]},
+                    "note": note,
+                }
+            )
+            if progress is not None:
+                progress(var.name)
+    runs = pd.DataFrame(rows)
+    ok = runs.fuel_g.notna()
+    for var in variants:
+        if not ok[runs.variant == var.name].any():
+            first = runs.note[runs.variant == var.name].iloc[0]
+            raise PsychodriveError(f"variant {var.name}: no SOC-neutral run to compare ({first})")
+    ref = runs[(runs.variant == variants[0].name) & ok]
+    ref_f = ref.fuel_g.to_numpy()
+    ref_w = ref.anticipation.to_numpy()
+
+    def paired(mine: pd.DataFrame) -> tuple[np.ndarray, list[float]]:
+        """Reference minus variant fuel at equal weight (a run without w pairs with every
+        weight; a failed run pairs with none): the savings, and each run's saving."""
+        f = mine.fuel_g.to_numpy()
+        w = mine.anticipation.to_numpy()
+        if len(ref_f) == 1 and math.isnan(ref_w[0]):
+            per = ref_f[0] - f
+            return per[~np.isnan(per)], per.tolist()
+        if len(f) == 1 and math.isnan(w[0]):
+            sv = ref_f - f[0]
+            return sv, [float(sv.mean())]
+        per = np.array(
+            [
+                ref_f[ref_w == wi][0] - fi if (ref_w == wi).any() else math.nan
+                for wi, fi in zip(w, f, strict=True)
+            ]
+        )
+        return per[~np.isnan(per)], per.tolist()
+
+    saving_col: list[float] = []
+    table_rows = []
+    for var in variants:
+        mine = runs[runs.variant == var.name]
+        s, per_run = paired(mine)
+        saving_col.extend(per_run)
+        if not len(s):
+            raise PsychodriveError(
+                f"variant {var.name}: no weight at which it and the reference "
+                f"{variants[0].name} both ran SOC-neutral"
+            )
+        mine = mine[mine.fuel_g.notna()]
+        f = mine.fuel_g.to_numpy()
+        table_rows.append(
+            {
+                "variant": var.name,
+                "spec": var.spec or var.name,
+                "runs": len(mine),  # SOC-neutral runs (failed shootings left out)
+                "pairs": len(s),  # paired savings behind the mean, SD and range
+                "fuel_mean_g": float(f.mean()),
+                "fuel_sd_g": float(f.std(ddof=1)) if len(f) > 1 else 0.0,
+                "fuel_min_g": float(f.min()),
+                "fuel_max_g": float(f.max()),
+                "saving_mean_g": float(s.mean()),
+                "saving_sd_g": float(s.std(ddof=1)) if len(s) > 1 else 0.0,
+                "saving_min_g": float(s.min()),
+                "saving_max_g": float(s.max()),
+                "saving_mean_pct": float(100.0 * s.mean() / ref_f.mean()),
+                "verdict": "reference" if var is variants[0] else _verdict(s),
+            }
+        )
+    runs["saving_vs_reference_g"] = saving_col
+    table = pd.DataFrame(table_rows, columns=list(COMPARISON_COLUMNS))
+    return Comparison(table, runs[list(RUN_COLUMNS)], ws, cycle.name)
+
+
+def plot_comparison(cmp: Comparison, out_dir: str | Path) -> list[Path]:
+    """``comparison.png``: fuel per run and the paired savings against the reference."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import seaborn as sns
+
+    from driveoff_sim.params import stamped_png
+    from psychodrive._io import atomic_write_bytes
+
+    sns.set_theme(style="whitegrid")
+    runs = cmp.runs.copy()
+    runs["w"] = runs.anticipation.map(
+        lambda w: "one run (no A-ECMS)" if math.isnan(w) else f"{w:g}"
+    )
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+    sns.stripplot(data=runs, x="variant", y="fuel_g", hue="w", ax=ax[0], size=7, jitter=0.15)
+    ax[0].set_ylabel("fuel, SOC-neutral [g]")
+    ax[0].set_xlabel("")
+    ax[0].set_title(f"{cmp.cycle}: fuel per anticipation weight w")
+    ax[0].legend(title="w", fontsize=8)
+    t = cmp.table.iloc[1:]
+    x = np.arange(len(t))
+    ax[1].bar(x, t.saving_mean_g, color="tab:blue", alpha=0.6, label="mean saving")
+    ax[1].errorbar(
+        x,
+        t.saving_mean_g,
+        yerr=[t.saving_mean_g - t.saving_min_g, t.saving_max_g - t.saving_mean_g],
+        fmt="none",
+        ecolor="k",
+        capsize=6,
+        label="range over w",
+    )
+    for k, name in enumerate(t.variant):
+        per = runs.saving_vs_reference_g[runs.variant == name].dropna()
+        ax[1].plot(np.full(len(per), float(k)), per, "o", color="k", ms=4, alpha=0.7)
+    ax[1].axhline(0.0, color="k", lw=0.8)
+    ax[1].set_xticks(x, list(t.variant))
+    ax[1].set_ylabel(f"saving against {cmp.table.variant.iloc[0]} [g]")
+    ax[1].set_title("Paired saving at equal w (synthetic maps)")
+    ax[1].legend(fontsize=8)
+    fig.tight_layout()
+    out = Path(out_dir) / "comparison.png"
+    atomic_write_bytes(out, stamped_png(fig, 110))
+    plt.close(fig)
+    return [out]
