@@ -123,10 +123,14 @@ def test_savings_are_the_paired_differences_of_direct_soc_neutral_runs(urban_pai
     assert row.saving_mean_g == pytest.approx(s.mean(), abs=1e-9)
     assert row.saving_sd_g == pytest.approx(s.std(ddof=1), abs=1e-9)
     assert (row.saving_min_g, row.saving_max_g) == pytest.approx((s.min(), s.max()), abs=1e-9)
+    pairs = urban_pair.pairs
+    el = pairs[pairs.variant == "el"]
+    assert list(el.anticipation) == [0.90, 0.92]
+    assert el.saving_g.to_numpy() == pytest.approx(s, abs=1e-9)
+    assert el.saving_g.to_numpy() == pytest.approx(el.reference_fuel_g - el.fuel_g, abs=1e-12)
+    assert row.pairs == 2 and row.runs == 2
+    assert row.verdict == {True: "saves (every w)", False: "within scatter"}[bool(s.min() > 0)]
     runs = urban_pair.runs
-    got = runs[runs.variant == "el"].saving_vs_reference_g.to_numpy()
-    assert got == pytest.approx(s, abs=1e-9)
-    assert row.verdict == ("saves (every w)" if s.min() > 0 else "within scatter")
     assert (np.abs(runs.soc_end_pct - runs.soc_start_pct) <= fuel.SOC_TOL_PP + 1e-9).all()
 
 
@@ -151,6 +155,115 @@ def test_a_variant_without_the_a_ecms_runs_once_and_pairs_with_every_weight(urba
     assert t.loc["conv", "saving_mean_pct"] == pytest.approx(
         100.0 * (ref.mean() - f) / ref.mean(), rel=1e-12
     )
+    assert t.loc["conv", "pairs"] == 2
+    pc = urban_pair.pairs[urban_pair.pairs.variant == "conv"]
+    assert list(pc.anticipation) == [0.90, 0.92]  # the reference's weights
+    assert pc.saving_g.to_numpy() == pytest.approx(ref - f, abs=1e-12)
+
+
+class _Stub:
+    """soc_neutral stand-in: fuel = f(variant, w) given in a table; None = shooting fails."""
+
+    def __init__(self, table):
+        self.table = table
+
+    def __call__(self, cycle, vehicle=None, options=None, **kw):
+        key = (
+            "conv" if options.mode == "conventional" else "el" if options.electric_launch else "ss",
+            None if options.mode == "conventional" else options.recuperation_anticipation,
+        )
+        fuel_g = self.table[key]
+        if fuel_g is None:
+            raise PsychodriveError(f"shooting did not reach SOC neutrality ({key})")
+        summary = {
+            "fuel_g": fuel_g, "fuel_l_per_100km": fuel_g / 10.0, "soc_start_pct": 50.0,
+            "soc_end_pct": 50.0, "shooting_iterations": 3, "shifts": 10, "clutch_heat_J": 1.0,
+        }  # fmt: skip
+        return _R(summary)
+
+
+class _R:
+    def __init__(self, summary):
+        self.summary = summary
+
+
+SS = compare.parse_variant("ss:start_stop=yes")
+EL = compare.parse_variant("el:start_stop=yes,electric_launch=yes")
+CONV = compare.parse_variant("conv:mode=conventional")
+
+
+def _stubbed(monkeypatch, table, variants, weights):
+    monkeypatch.setattr(fuel, "soc_neutral", _Stub(table))
+    return compare.compare_variants(cycles.urban(), variants, weights=weights)
+
+
+def test_pairs_are_matched_by_weight_when_both_sides_fail_somewhere(monkeypatch):
+    """The reference fails at 0.90, the variant at 0.91: only 0.92 pairs (matching by
+    position would pair 0.91 with 0.92); the unpaired variant run says why."""
+    c = _stubbed(
+        monkeypatch,
+        {("ss", 0.90): None, ("ss", 0.91): 100.0, ("ss", 0.92): 103.0,
+         ("el", 0.90): 95.0, ("el", 0.91): None, ("el", 0.92): 101.0},
+        [SS, EL], (0.90, 0.91, 0.92),
+    )  # fmt: skip
+    row = c.table.set_index("variant").loc["el"]
+    assert row.pairs == 1 and row.runs == 2
+    assert row.saving_mean_g == pytest.approx(2.0) and row.saving_sd_g == 0.0
+    assert row.saving_mean_pct == pytest.approx(100.0 * 2.0 / 103.0)  # the paired reference
+    assert row.fuel_mean_g == pytest.approx(98.0)  # the variant's own SOC-neutral runs
+    notes = c.runs.set_index(["variant", "anticipation"]).note
+    assert notes["el", 0.90].startswith("unpaired: the reference ss has no SOC-neutral run")
+    assert notes["el", 0.91].startswith("shooting did not reach") and notes["ss", 0.90] != ""
+    assert list(c.pairs.anticipation) == [0.92]
+
+
+def test_a_single_run_reference_pairs_with_every_weight(monkeypatch):
+    c = _stubbed(
+        monkeypatch,
+        {("conv", None): 110.0, ("ss", 0.9): 100.0, ("ss", 0.92): 104.0},
+        [CONV, SS], (0.9, 0.92),
+    )  # fmt: skip
+    row = c.table.set_index("variant").loc["ss"]
+    assert row.pairs == 2 and row.saving_min_g == pytest.approx(6.0)
+    assert row.saving_max_g == pytest.approx(10.0) and row.verdict == "saves (every w)"
+    assert row.saving_mean_pct == pytest.approx(100.0 * 8.0 / 110.0)
+    assert c.table.set_index("variant").loc["conv", "fuel_sd_g"] == 0.0  # one run: 0, not NaN
+
+
+@pytest.mark.parametrize(
+    ("el_fuel", "verdict"),
+    [
+        ((101.0, 102.0), "costs (every w)"),
+        ((100.0, 99.0), "saves or equal"),
+        ((100.0, 101.0), "costs or equal"),
+        ((99.0, 101.0), "within scatter"),
+        ((100.0, 100.0), "no difference"),
+    ],
+)
+def test_verdict_follows_the_signs_of_the_paired_savings(monkeypatch, el_fuel, verdict):
+    c = _stubbed(
+        monkeypatch,
+        {("ss", 0.9): 100.0, ("ss", 0.92): 100.0, ("el", 0.9): el_fuel[0], ("el", 0.92): el_fuel[1]},
+        [SS, EL], (0.9, 0.92),
+    )  # fmt: skip
+    assert c.table.verdict.iloc[1] == verdict
+
+
+def test_a_variant_without_a_pair_keeps_the_others(monkeypatch):
+    """A variant whose shootings all fail is kept with empty statistics ("no pair"); the
+    others are still compared. Without any reference run there is nothing to compare."""
+    c = _stubbed(
+        monkeypatch,
+        {("ss", 0.92): 100.0, ("el", 0.92): None, ("conv", None): 120.0},
+        [SS, EL, CONV], (0.92,),
+    )  # fmt: skip
+    t = c.table.set_index("variant")
+    assert t.loc["el", "verdict"] == "no pair" and np.isnan(t.loc["el", "saving_mean_g"])
+    assert t.loc["el", "runs"] == 0 and t.loc["el", "pairs"] == 0
+    assert t.loc["conv", "saving_mean_g"] == pytest.approx(-20.0)
+    assert t.loc["conv", "saving_sd_g"] == 0.0  # one pair: 0, not NaN
+    with pytest.raises(PsychodriveError, match=r"--variant 1 el \(the reference\): no SOC-neutral"):
+        _stubbed(monkeypatch, {("el", 0.92): None, ("ss", 0.92): 1.0}, [EL, SS], (0.92,))
 
 
 def test_a_failed_shooting_is_left_out_of_the_pairing(monkeypatch):
@@ -162,19 +275,12 @@ def test_a_failed_shooting_is_left_out_of_the_pairing(monkeypatch):
         return real(cycle, vehicle, options, **kw)
 
     monkeypatch.setattr(fuel, "soc_neutral", flaky)
-    vs = [
-        compare.parse_variant("ss:start_stop=yes"),
-        compare.parse_variant("el:start_stop=yes,electric_launch=yes"),
-    ]
-    c = compare.compare_variants(cycles.urban(), vs, weights=(0.90, 0.92))
+    c = compare.compare_variants(cycles.urban(), [SS, EL], weights=(0.90, 0.92))
     el = c.runs[c.runs.variant == "el"]
-    assert el.note.iloc[1].startswith("shooting failed") and np.isnan(el.fuel_g.iloc[1])
-    assert np.isnan(el.saving_vs_reference_g.iloc[1])
+    assert el.note.iloc[1].startswith("shooting did not reach") and np.isnan(el.fuel_g.iloc[1])
     row = c.table.set_index("variant").loc["el"]
     assert row.runs == 1 and row.pairs == 1
-    assert row.saving_mean_g == pytest.approx(el.saving_vs_reference_g.iloc[0])
-    with pytest.raises(PsychodriveError, match="variant el: no SOC-neutral run"):
-        compare.compare_variants(cycles.urban(), vs, weights=(0.92,))
+    assert row.saving_mean_g == pytest.approx(c.pairs.saving_g.iloc[0])
 
 
 def test_compare_needs_two_distinct_variants_and_valid_weights():
@@ -205,7 +311,9 @@ def test_cli_compare_writes_the_tables_and_the_figure(tmp_path, capsys):
     r = pd.read_csv(out / "comparison_runs.csv")
     assert list(r.columns) == list(compare.RUN_COLUMNS)
     assert list(r.anticipation) == [0.9, 0.92, 0.9, 0.92]
-    assert (r.saving_vs_reference_g[:2] == 0.0).all()
+    q = pd.read_csv(out / "comparison_pairs.csv")
+    assert list(q.columns) == list(compare.PAIR_COLUMNS)
+    assert q.saving_g.to_numpy() == pytest.approx(r.fuel_g[:2].to_numpy() - r.fuel_g[2:].to_numpy())
     j = json.loads((out / "comparison.json").read_text())
     assert j["weights"] == [0.9, 0.92] and j["reference"] == "ss" and "synthetic" in j["maps"]
     assert j["variants"][1]["saving_mean_g"] == pytest.approx(t.saving_mean_g[1])
@@ -214,10 +322,38 @@ def test_cli_compare_writes_the_tables_and_the_figure(tmp_path, capsys):
     assert "urban at equal charge" in shown and "synthetic" in shown
 
 
+def test_cli_compare_reports_a_failed_shooting_in_strict_json_and_on_stderr(
+    tmp_path, capsys, monkeypatch
+):
+    from driveoff_sim.cli import main
+
+    monkeypatch.setattr(
+        fuel, "soc_neutral", _Stub({("ss", 0.9): 100.0, ("ss", 0.92): None, ("el", 0.9): 99.0,
+                                    ("el", 0.92): 98.0})
+    )  # fmt: skip
+    out = tmp_path / "c"
+    main(["compare", "urban", "--variant", "ss:start_stop=yes", "--variant",
+          "el:start_stop=yes,electric_launch=yes", "--weights", "0.9", "0.92", "--out", str(out)])  # fmt: skip
+
+    def no_nan(tok):
+        raise AssertionError(f"non-standard JSON token {tok}")
+
+    j = json.loads((out / "comparison.json").read_text(), parse_constant=no_nan)
+    assert [(n["variant"], n["anticipation"]) for n in j["notes"]] == [("ss", 0.92), ("el", 0.92)]
+    err = " ".join(capsys.readouterr().err.split())
+    assert "warning: ss at w = 0.92 left out of the pairing: shooting did not reach" in err
+    assert "warning: el at w = 0.92 left out of the pairing: unpaired" in err
+    t = pd.read_csv(out / "comparison.csv")
+    assert list(t.pairs) == [1, 1] and t.saving_mean_g[1] == pytest.approx(1.0)
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [
         (["--variant", "a"], "at least two variants"),
+        (["--variant", "a", "--variant", "a:start_stop=yes"], "'a' is given twice"),
+        (["--variant", "a", "--variant", "b:start_stop=yes,"], "an empty item"),
+        (["--variant", "a", "--variant", "b:vehicle=BROKEN"], "--variant 2 b: vehicle="),
         (["--variant", "a", "--variant", "b:startstop=yes"], "--variant 2 b: unknown key"),
         (["--variant", "a", "--variant", "b:start_stop=yes", "--weights", "3"], "--weights 3"),
         (["--variant", "a", "--variant", "b:vehicle=/nonexistent/v.toml"], "v.toml"),
@@ -229,9 +365,46 @@ def test_cli_compare_bad_input_exits_2_and_changes_nothing(tmp_path, capsys, arg
     out = tmp_path / "c"
     out.mkdir()
     (out / "comparison.csv").write_text("kept\n")
+    broken = tmp_path / "broken.toml"
+    broken.write_text("[vehicle\nmass_kg = 1\n")
+    args = [a.replace("BROKEN", str(broken)) for a in args]
     with pytest.raises(SystemExit) as exc:
         main(["compare", "urban", *args, "--out", str(out)])
     assert exc.value.code == 2
     assert message in capsys.readouterr().err
     assert (out / "comparison.csv").read_text() == "kept\n"
     assert sorted(p.name for p in out.iterdir()) == ["comparison.csv"]
+
+
+def test_cli_compare_bad_cycle_or_out_exits_2(tmp_path, capsys):
+    from driveoff_sim.cli import main
+
+    bad = tmp_path / "bad.csv"
+    bad.write_text("time_s,speed_kmh\n0,0\n1,-5\n")
+    v = ["--variant", "a", "--variant", "b:start_stop=yes"]
+    with pytest.raises(SystemExit) as exc:
+        main(["compare", str(bad), *v, "--out", str(tmp_path / "o")])
+    assert exc.value.code == 2 and "bad.csv" in capsys.readouterr().err
+    f = tmp_path / "file"
+    f.write_text("x")
+    with pytest.raises(SystemExit) as exc:
+        main(["compare", "urban", *v, "--out", str(f)])
+    assert exc.value.code == 2 and f.read_text() == "x"
+    assert not (tmp_path / "o").exists()
+
+
+def test_other_commands_do_not_replace_compare_outputs(tmp_path, capsys):
+    """compare's files are registered: a one-file output of another command aimed at one
+    of them is refused (metrics --out comparison.json replaced it)."""
+    from psychodrive._io import present_commands
+
+    out = tmp_path / "c"
+    out.mkdir()
+    for n in ("comparison.csv", "comparison_runs.csv", "comparison.json"):
+        (out / n).write_text("x")
+    assert "driveoff-sim compare" in present_commands(out)
+    from psychodrive._io import check_out_file
+
+    for n in ("comparison.json", "comparison.csv"):
+        with pytest.raises(PsychodriveError, match="is an output of `driveoff-sim compare`"):
+            check_out_file(out / n, "--out")

@@ -949,7 +949,13 @@ def cycle_cmd(
     console.print(written_summary(out_dir, staged.written), highlight=False)
 
 
-COMPARE_OUTPUTS = ("comparison.csv", "comparison_runs.csv", "comparison.json", "comparison.png")
+COMPARE_OUTPUTS = (
+    "comparison.csv",
+    "comparison_runs.csv",
+    "comparison_pairs.csv",
+    "comparison.json",
+    "comparison.png",
+)
 
 
 @app.command(
@@ -985,7 +991,9 @@ def compare_cmd(
 ) -> None:
     """Run each variant SOC-neutral at each weight and pair the runs of equal weight:
     OUT/comparison.csv (savings against the first variant: mean, SD, range, verdict),
-    OUT/comparison_runs.csv, OUT/comparison.json and OUT/comparison.png."""
+    OUT/comparison_runs.csv, OUT/comparison_pairs.csv, OUT/comparison.json and
+    OUT/comparison.png."""
+    import math
     import time
     from pathlib import Path
 
@@ -995,18 +1003,18 @@ def compare_cmd(
     from driveoff_sim import compare
     from driveoff_sim.cycle_sim import CycleOptions
     from driveoff_sim.cycles import get_cycle
-    from driveoff_sim.params import load_vehicle
     from psychodrive._io import atomic_write_csv, atomic_write_json
 
     ws = _numbers(weights, list(ctx.args), "--weights", compare.DEFAULT_WEIGHTS)
     variants = [compare.parse_variant(v, f"--variant {k + 1}") for k, v in enumerate(variant)]
     cyc = get_cycle(cycle)
-    vehicles = {v.vehicle: load_vehicle(v.vehicle) for v in variants}
+    vehicles = compare.load_vehicles(variants)
     out_dir = Path(out)
     _check_out_dir(
         out_dir,
         COMPARE_OUTPUTS,
         inputs=(cycle, *(v.vehicle for v in variants)),
+        command="driveoff-sim compare",
         sure=COMPARE_OUTPUTS,
     )
     n_runs = sum(
@@ -1023,6 +1031,7 @@ def compare_cmd(
     with staged as stage:
         atomic_write_csv(stage / "comparison.csv", res.table)
         atomic_write_csv(stage / "comparison_runs.csv", res.runs)
+        atomic_write_csv(stage / "comparison_pairs.csv", res.pairs)
         compare.plot_comparison(res, stage)
         atomic_write_json(
             stage / "comparison.json",
@@ -1032,28 +1041,31 @@ def compare_cmd(
                 "weights": list(res.weights),
                 "calibrated_weight": CycleOptions().recuperation_anticipation,
                 "variants": res.table.to_dict(orient="records"),
-                "failed_runs": res.runs[res.runs.note != ""][
-                    ["variant", "anticipation", "note"]
-                ].to_dict(orient="records"),
+                "notes": res.runs[res.runs.note != ""][["variant", "anticipation", "note"]].to_dict(
+                    orient="records"
+                ),
                 "compute_time_s": time.perf_counter() - t0,
                 "maps": MAPS_LABEL,
             },
         )
     from rich.markup import escape
 
-    from driveoff_sim._terminal import terminal_table
+    from driveoff_sim._terminal import number_cell, terminal_table
+
+    def _signed(v: float) -> str:
+        return f"{v:+.2f}" if math.isfinite(v) else "–"
 
     t = res.table
     dash = ["—"]
     shown = pd.DataFrame(
         {
             "variant": t.variant,
-            "runs": t.runs.astype(str),
-            "fuel": [f"{v:.2f}" for v in t.fuel_mean_g],
-            "saving": dash + [f"{v:+.2f}" for v in t.saving_mean_g[1:]],
-            "saving_sd": dash + [f"{v:.2f}" for v in t.saving_sd_g[1:]],
-            "lo": dash + [f"{v:+.2f}" for v in t.saving_min_g[1:]],
-            "hi": dash + [f"{v:+.2f}" for v in t.saving_max_g[1:]],
+            "pairs": ["—"] + [str(v) for v in t.pairs[1:]],
+            "fuel": [number_cell(v, 2) for v in t.fuel_mean_g],
+            "saving": dash + [_signed(v) for v in t.saving_mean_g[1:]],
+            "saving_sd": dash + [number_cell(v, 2) for v in t.saving_sd_g[1:]],
+            "lo": dash + [_signed(v) for v in t.saving_min_g[1:]],
+            "hi": dash + [_signed(v) for v in t.saving_max_g[1:]],
             "verdict": t.verdict,
         }
     )
@@ -1062,7 +1074,7 @@ def compare_cmd(
             shown,
             [
                 ("variant", "variant"),
-                ("runs", "runs"),
+                ("pairs", "pairs"),
                 ("fuel", "fuel\n[g]"),
                 ("saving", "saving\n[g]"),
                 ("saving_sd", "SD\n[g]"),
@@ -1078,7 +1090,19 @@ def compare_cmd(
     )
     console.print(f"({MAPS_LABEL})", highlight=False)
     for r in res.runs[res.runs.note != ""].itertuples():
-        err_console.print(f"warning: {r.variant} at w = {r.anticipation:g} left out: {r.note}")
+        at = "" if math.isnan(r.anticipation) else f" at w = {r.anticipation:g}"
+        err_console.print(
+            f"warning: {r.variant}{at} left out of the pairing: {r.note}",
+            highlight=False,
+            soft_wrap=True,
+        )
+    for r in res.table[res.table.verdict == "no pair"].itertuples():
+        err_console.print(
+            f"warning: {r.variant}: no weight at which it and {variants[0].name} both ran "
+            "SOC-neutral (statistics empty)",
+            highlight=False,
+            soft_wrap=True,
+        )
     console.print(written_summary(out_dir, staged.written), highlight=False)
 
 

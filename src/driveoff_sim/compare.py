@@ -35,9 +35,11 @@ __all__ = [
     "DEFAULT_WEIGHTS",
     "RUN_COLUMNS",
     "VARIANT_KEYS",
+    "PAIR_COLUMNS",
     "Comparison",
     "Variant",
     "compare_variants",
+    "load_vehicles",
     "parse_variant",
     "plot_comparison",
 ]
@@ -72,9 +74,11 @@ RUN_COLUMNS = (
     "shooting_iterations",
     "shifts",
     "clutch_heat_J",
-    "saving_vs_reference_g",
     "note",
 )
+
+#: Columns of ``comparison_pairs.csv`` (one row per paired saving of a variant).
+PAIR_COLUMNS = ("variant", "anticipation", "reference_fuel_g", "fuel_g", "saving_g")
 
 #: Columns of ``comparison.csv`` (one row per variant; savings against the first variant).
 COMPARISON_COLUMNS = (
@@ -110,7 +114,7 @@ class Variant:
     settings : dict
         Key → value, keys of :data:`VARIANT_KEYS` (``vehicle`` a path string).
     spec : str
-        The specification as given (``NAME:key=value,...``).
+        The specification in canonical spelling (``NAME:key=value,...``).
     """
 
     name: str
@@ -155,6 +159,18 @@ def _value(key: str, raw: str, where: str):
     return v.lower()
 
 
+def _normalised(name: str, settings: dict) -> str:
+    """The specification in canonical spelling (``NAME:key=value,...``)."""
+
+    def text(v) -> str:
+        if isinstance(v, bool):
+            return "yes" if v else "no"
+        return repr(v) if isinstance(v, float) else str(v)
+
+    items = ",".join(f"{k}={text(v)}" for k, v in settings.items())
+    return f"{name}:{items}" if items else name
+
+
 def parse_variant(spec: str, where: str = "--variant") -> Variant:
     """Parse ``NAME:key=value,key=value`` (or ``NAME`` alone: the default options).
 
@@ -188,6 +204,8 @@ def parse_variant(spec: str, where: str = "--variant") -> Variant:
         for item in rest.split(","):
             key, eq, raw = item.partition("=")
             key = key.strip()
+            if not item.strip():
+                raise InputError(f"{where}: an empty item (a trailing or doubled comma?)")
             if not eq:
                 raise InputError(f"{where}: {item.strip()!r}: expected key=value")
             if key not in VARIANT_KEYS:
@@ -197,7 +215,7 @@ def parse_variant(spec: str, where: str = "--variant") -> Variant:
             if key in settings:
                 raise InputError(f"{where}: {key} given twice")
             settings[key] = _value(key, raw, where)
-    variant = Variant(name, settings, spec)
+    variant = Variant(name, settings, _normalised(name, settings))
     opt = variant.options()
     try:
         opt.validate(names={k: k for k in VARIANT_KEYS})
@@ -208,6 +226,30 @@ def parse_variant(spec: str, where: str = "--variant") -> Variant:
             if settings.get(key):
                 raise InputError(f"{where}: {key}=yes needs mode=hybrid")
     return variant
+
+
+def load_vehicles(variants: Sequence[Variant], have: dict | None = None) -> dict:
+    """Vehicle file → :class:`~driveoff_sim.params.Vehicle` for every variant (``None``:
+    the shipped vehicle), each file loaded once.
+
+    Raises
+    ------
+    PsychodriveError
+        A file that cannot be read, naming the ``--variant`` (number and name) first.
+    """
+    from driveoff_sim.params import load_vehicle
+
+    out = dict(have or {})
+    for k, var in enumerate(variants):
+        if var.vehicle in out:
+            continue
+        try:
+            out[var.vehicle] = load_vehicle(var.vehicle)
+        except PsychodriveError as exc:
+            raise InputError(
+                f"--variant {k + 1} {var.name}: vehicle={var.vehicle}: {exc}"
+            ) from None
+    return out
 
 
 def _aecms(opt: CycleOptions) -> bool:
@@ -223,7 +265,10 @@ class Comparison:
     table : pandas.DataFrame
         One row per variant, :data:`COMPARISON_COLUMNS`.
     runs : pandas.DataFrame
-        One row per SOC-neutral run, :data:`RUN_COLUMNS`.
+        One row per run, :data:`RUN_COLUMNS` (a failed shooting: NaN figures and its
+        reason in ``note``; a run that found no partner says so there too).
+    pairs : pandas.DataFrame
+        One row per paired saving of a variant, :data:`PAIR_COLUMNS`.
     weights : tuple of float
         The anticipation weights of the neighbourhood.
     cycle : str
@@ -232,17 +277,23 @@ class Comparison:
 
     table: pd.DataFrame
     runs: pd.DataFrame
+    pairs: pd.DataFrame
     weights: tuple[float, ...]
     cycle: str
 
 
 def _verdict(s: np.ndarray) -> str:
+    """The sign pattern of the paired savings ``s`` [g]."""
     if np.all(s == 0.0):
         return "no difference"
     if s.min() > 0.0:
         return "saves (every w)"
     if s.max() < 0.0:
         return "costs (every w)"
+    if s.min() >= 0.0:
+        return "saves or equal"
+    if s.max() <= 0.0:
+        return "costs or equal"
     return "within scatter"
 
 
@@ -276,19 +327,21 @@ def compare_variants(
     Returns
     -------
     Comparison
-        Fuel per run [g] and, per variant, the paired saving against the reference [g]:
-        mean, sample standard deviation (0 for one run), minimum and maximum, and the
-        verdict ``saves (every w)`` (saving > 0 at every paired weight), ``costs (every
-        w)`` (< 0 at every one), ``within scatter`` (the sign changes) or ``no difference``.
+        Per variant: its SOC-neutral fuel [g] (mean, sample SD, range over its own runs) and
+        the paired saving against the reference [g] (mean, sample SD, 0 for one pair, range;
+        ``saving_mean_pct`` against the paired reference runs' mean), with the verdict
+        ``saves (every w)`` / ``costs (every w)`` (every paired saving > 0 / < 0), ``saves
+        or equal`` / ``costs or equal`` (≥ 0 / ≤ 0, some 0), ``within scatter`` (the sign
+        changes), ``no difference`` (all 0) or ``no pair`` (no weight at which both ran
+        SOC-neutral: empty statistics).
 
     Raises
     ------
     PsychodriveError
-        Fewer than two variants, repeated names, a weight outside 0..2, or a variant
-        without one SOC-neutral run to pair (naming the variant).
+        Fewer than two variants, repeated names, a weight outside 0..2, or a reference
+        without any SOC-neutral run.
     """
     from driveoff_sim.fuel import soc_neutral
-    from driveoff_sim.params import load_vehicle
 
     if len(variants) < 2:
         raise InputError("--variant: expected at least two variants (the first is the reference)")
@@ -304,11 +357,9 @@ def compare_variants(
             raise InputError(f"--weights {w:g}: expected an anticipation weight in 0..2")
     if len(set(ws)) != len(ws):
         raise InputError("--weights: a weight is given twice")
-    vehicles = dict(vehicles or {})
+    vehicles = load_vehicles(variants, vehicles)
     rows = []
     for var in variants:
-        if var.vehicle not in vehicles:
-            vehicles[var.vehicle] = load_vehicle(var.vehicle)
         veh = vehicles[var.vehicle]
         base = var.options()
         run_ws = ws if _aecms(base) else (math.nan,)
@@ -322,80 +373,98 @@ def compare_variants(
                 # whose shooting fails is left out of the pairing, and said so
                 s = {k: math.nan for k in RUN_COLUMNS}
                 s["shooting_iterations"] = max_iter
-                note = f"shooting failed: {exc}"
+                note = str(exc)
             rows.append(
                 {
                     "variant": var.name,
                     "anticipation": w,
-                    **{k: s[k] for k in RUN_COLUMNS[2:-2]},
+                    **{k: s[k] for k in RUN_COLUMNS[2:-1]},
                     "note": note,
                 }
             )
             if progress is not None:
                 progress(var.name)
-    runs = pd.DataFrame(rows)
+    runs = pd.DataFrame(rows, columns=list(RUN_COLUMNS))
     ok = runs.fuel_g.notna()
-    for var in variants:
-        if not ok[runs.variant == var.name].any():
-            first = runs.note[runs.variant == var.name].iloc[0]
-            raise PsychodriveError(f"variant {var.name}: no SOC-neutral run to compare ({first})")
-    ref = runs[(runs.variant == variants[0].name) & ok]
-    ref_f = ref.fuel_g.to_numpy()
-    ref_w = ref.anticipation.to_numpy()
-
-    def paired(mine: pd.DataFrame) -> tuple[np.ndarray, list[float]]:
-        """Reference minus variant fuel at equal weight (a run without w pairs with every
-        weight; a failed run pairs with none): the savings, and each run's saving."""
-        f = mine.fuel_g.to_numpy()
-        w = mine.anticipation.to_numpy()
-        if len(ref_f) == 1 and math.isnan(ref_w[0]):
-            per = ref_f[0] - f
-            return per[~np.isnan(per)], per.tolist()
-        if len(f) == 1 and math.isnan(w[0]):
-            sv = ref_f - f[0]
-            return sv, [float(sv.mean())]
-        per = np.array(
-            [
-                ref_f[ref_w == wi][0] - fi if (ref_w == wi).any() else math.nan
-                for wi, fi in zip(w, f, strict=True)
-            ]
+    ref_name = variants[0].name
+    ref = runs[(runs.variant == ref_name) & ok]
+    if ref.empty:
+        raise PsychodriveError(
+            f"--variant 1 {ref_name} (the reference): no SOC-neutral run to compare with "
+            f"({runs.note[runs.variant == ref_name].iloc[0]})"
         )
-        return per[~np.isnan(per)], per.tolist()
-
-    saving_col: list[float] = []
+    pair_rows = []
     table_rows = []
     for var in variants:
-        mine = runs[runs.variant == var.name]
-        s, per_run = paired(mine)
-        saving_col.extend(per_run)
-        if not len(s):
-            raise PsychodriveError(
-                f"variant {var.name}: no weight at which it and the reference "
-                f"{variants[0].name} both ran SOC-neutral"
-            )
-        mine = mine[mine.fuel_g.notna()]
+        mine = runs[(runs.variant == var.name) & ok]
+        pr = _pairs(ref, mine) if var is not variants[0] else []
+        pair_rows.extend({"variant": var.name, **q} for q in pr)
+        sv = np.array([q["saving_g"] for q in pr])
+        rf = np.array([q["reference_fuel_g"] for q in pr])
+        if var is not variants[0]:
+            # a run of the variant that found no partner says so
+            paired_w = {q["anticipation"] for q in pr}
+            for i in mine.index:
+                w = runs.at[i, "anticipation"]
+                if not math.isnan(w) and w not in paired_w:
+                    runs.at[i, "note"] = (
+                        f"unpaired: the reference {ref_name} has no SOC-neutral run at w = {w:g}"
+                    )
         f = mine.fuel_g.to_numpy()
-        table_rows.append(
-            {
-                "variant": var.name,
-                "spec": var.spec or var.name,
-                "runs": len(mine),  # SOC-neutral runs (failed shootings left out)
-                "pairs": len(s),  # paired savings behind the mean, SD and range
-                "fuel_mean_g": float(f.mean()),
-                "fuel_sd_g": float(f.std(ddof=1)) if len(f) > 1 else 0.0,
-                "fuel_min_g": float(f.min()),
-                "fuel_max_g": float(f.max()),
-                "saving_mean_g": float(s.mean()),
-                "saving_sd_g": float(s.std(ddof=1)) if len(s) > 1 else 0.0,
-                "saving_min_g": float(s.min()),
-                "saving_max_g": float(s.max()),
-                "saving_mean_pct": float(100.0 * s.mean() / ref_f.mean()),
-                "verdict": "reference" if var is variants[0] else _verdict(s),
-            }
-        )
-    runs["saving_vs_reference_g"] = saving_col
+        row = {
+            "variant": var.name,
+            "spec": var.spec or var.name,
+            "runs": len(mine),  # SOC-neutral runs (failed shootings left out)
+            "pairs": len(sv),  # paired savings behind the saving statistics
+            "fuel_mean_g": float(f.mean()) if len(f) else math.nan,
+            "fuel_sd_g": float(f.std(ddof=1)) if len(f) > 1 else (0.0 if len(f) else math.nan),
+            "fuel_min_g": float(f.min()) if len(f) else math.nan,
+            "fuel_max_g": float(f.max()) if len(f) else math.nan,
+        }
+        if var is variants[0]:
+            row.update(
+                saving_mean_g=0.0, saving_sd_g=0.0, saving_min_g=0.0, saving_max_g=0.0,
+                saving_mean_pct=0.0, verdict="reference", pairs=len(mine),
+            )  # fmt: skip
+        elif len(sv):
+            row.update(
+                saving_mean_g=float(sv.mean()),
+                saving_sd_g=float(sv.std(ddof=1)) if len(sv) > 1 else 0.0,
+                saving_min_g=float(sv.min()),
+                saving_max_g=float(sv.max()),
+                saving_mean_pct=float(100.0 * sv.mean() / rf.mean()),
+                verdict=_verdict(sv),
+            )
+        else:
+            row.update(
+                saving_mean_g=math.nan, saving_sd_g=math.nan, saving_min_g=math.nan,
+                saving_max_g=math.nan, saving_mean_pct=math.nan, verdict="no pair",
+            )  # fmt: skip
+        table_rows.append(row)
     table = pd.DataFrame(table_rows, columns=list(COMPARISON_COLUMNS))
-    return Comparison(table, runs[list(RUN_COLUMNS)], ws, cycle.name)
+    pairs = pd.DataFrame(pair_rows, columns=list(PAIR_COLUMNS))
+    return Comparison(table, runs, pairs, ws, cycle.name)
+
+
+def _pairs(ref: pd.DataFrame, mine: pd.DataFrame) -> list[dict]:
+    """Pairs of a reference run and a variant run at equal weight. A run without a weight
+    (no A-ECMS) pairs with every run of the other; a failed run is not in either frame."""
+    out = []
+    rw, rf = ref.anticipation.to_numpy(), ref.fuel_g.to_numpy()
+    mw, mf = mine.anticipation.to_numpy(), mine.fuel_g.to_numpy()
+    for i in range(len(rw)):
+        for j in range(len(mw)):
+            if math.isnan(rw[i]) or math.isnan(mw[j]) or rw[i] == mw[j]:
+                w = mw[j] if math.isnan(rw[i]) else rw[i]
+                out.append(
+                    {
+                        "anticipation": float(w),
+                        "reference_fuel_g": float(rf[i]),
+                        "fuel_g": float(mf[j]),
+                        "saving_g": float(rf[i] - mf[j]),
+                    }
+                )
+    return out
 
 
 def plot_comparison(cmp: Comparison, out_dir: str | Path) -> list[Path]:
@@ -410,7 +479,7 @@ def plot_comparison(cmp: Comparison, out_dir: str | Path) -> list[Path]:
     from psychodrive._io import atomic_write_bytes
 
     sns.set_theme(style="whitegrid")
-    runs = cmp.runs.copy()
+    runs = cmp.runs[cmp.runs.fuel_g.notna()].copy()
     runs["w"] = runs.anticipation.map(
         lambda w: "one run (no A-ECMS)" if math.isnan(w) else f"{w:g}"
     )
@@ -418,23 +487,30 @@ def plot_comparison(cmp: Comparison, out_dir: str | Path) -> list[Path]:
     sns.stripplot(data=runs, x="variant", y="fuel_g", hue="w", ax=ax[0], size=7, jitter=0.15)
     ax[0].set_ylabel("fuel, SOC-neutral [g]")
     ax[0].set_xlabel("")
-    ax[0].set_title(f"{cmp.cycle}: fuel per anticipation weight w")
+    left_out = int(cmp.runs.fuel_g.isna().sum())
+    ax[0].set_title(
+        f"{cmp.cycle}: fuel per anticipation weight w"
+        + (f" ({left_out} failed shooting(s) left out)" if left_out else "")
+    )
     ax[0].legend(title="w", fontsize=8)
-    t = cmp.table.iloc[1:]
+    t = cmp.table.iloc[1:].reset_index(drop=True)
     x = np.arange(len(t))
-    ax[1].bar(x, t.saving_mean_g, color="tab:blue", alpha=0.6, label="mean saving")
+    mean = t.saving_mean_g.fillna(0.0)
+    ax[1].bar(x, mean, color="tab:blue", alpha=0.6, label="mean saving")
     ax[1].errorbar(
         x,
-        t.saving_mean_g,
-        yerr=[t.saving_mean_g - t.saving_min_g, t.saving_max_g - t.saving_mean_g],
+        mean,
+        yerr=[(mean - t.saving_min_g).fillna(0.0), (t.saving_max_g - mean).fillna(0.0)],
         fmt="none",
         ecolor="k",
         capsize=6,
         label="range over w",
     )
-    for k, name in enumerate(t.variant):
-        per = runs.saving_vs_reference_g[runs.variant == name].dropna()
+    for k, row in t.iterrows():
+        per = cmp.pairs.saving_g[cmp.pairs.variant == row.variant]
         ax[1].plot(np.full(len(per), float(k)), per, "o", color="k", ms=4, alpha=0.7)
+        label = "no pair" if math.isnan(row.saving_mean_g) else f"{row.saving_mean_g:+.2f} g"
+        ax[1].annotate(label, (k, mean[k]), textcoords="offset points", xytext=(8, 4), fontsize=8)
     ax[1].axhline(0.0, color="k", lw=0.8)
     ax[1].set_xticks(x, list(t.variant))
     ax[1].set_ylabel(f"saving against {cmp.table.variant.iloc[0]} [g]")

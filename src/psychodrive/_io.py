@@ -411,6 +411,7 @@ OUTPUT_SIGNATURES: dict[str, tuple[str, frozenset[str]]] = {
         frozenset({"driveoffs.csv", "summary.json", "index.html"}),
     ),
     "driveoff-sim driveoff": ("energy.csv", frozenset({"driveoffs.csv"})),
+    "driveoff-sim compare": ("comparison_runs.csv", frozenset()),
     "driveoff-sim score": ("scores.csv", frozenset({"index.html"})),
     "psychodrive analyze": ("results.json", frozenset({"index.html"})),
     "psychodrive pipeline": ("summary/edt.csv", frozenset({"index.html", "summary.json"})),
@@ -426,6 +427,7 @@ OUTPUT_CLAIMS: dict[str, frozenset[str]] = {
     "driveoff-sim driveoff": frozenset(
         {"driveoffs.csv", "energy.csv", "traces", "fig_5_*_driveoffs.*"}
     ),
+    "driveoff-sim compare": frozenset({"comparison*.csv", "comparison.json", "comparison.png"}),
     "driveoff-sim score": frozenset({"scores.csv", "index.html", "figures"}),
     "psychodrive analyze": frozenset({"results.json", "index.html", "tables", "figures"}),
     "psychodrive pipeline": frozenset({"summary.json", "index.html", "summary", "scoring"}),
