@@ -1775,8 +1775,23 @@ def test_no_engine_charging_while_the_driver_brakes_in_a_cycle():
     r1, coarse1, shift1 = _braking_engine_torques(True)
     assert coarse1.max() > 50.0 and shift1.max() > 20.0
     assert r1.summary["overrun_charging"] is True
+    # the engine's share of an overrun charge is ICE charging, not recuperation (all of it
+    # was booked as recuperation: 2100.5 kJ against 2074.0 kJ without overrun charging)
+    rec, rec1 = (x.energy["battery_charge_recuperation_J"] for x in (r, r1))
+    assert rec1 < rec + 1e3
+    assert r1.energy["battery_charge_ice_J"] > r.energy["battery_charge_ice_J"] - 60e3
     assert abs(r.summary["fuel_g"] - r1.summary["fuel_g"]) < 5.0
     assert abs(r.summary["energy_balance_residual_pct"]) < 1e-9
+
+
+def test_regen_share_closed_form():
+    """Share of a charge booked as recuperation: none under traction, all in overrun without
+    positive engine power, else braking power / (braking + engine power)."""
+    share = cycle_sim._regen_share
+    assert share(False, 30e3, 0.0) == 0.0
+    assert share(True, 30e3, 0.0) == 1.0 and share(True, 30e3, -5e3) == 1.0
+    assert share(True, 30e3, 10e3) == pytest.approx(0.75)
+    assert share(True, 0.0, 10e3) == 0.0 and share(True, -1.0, 10e3) == 0.0
 
 
 def test_cli_cycle_overrun_charging(tmp_path, capsys):
@@ -1787,14 +1802,20 @@ def test_cli_cycle_overrun_charging(tmp_path, capsys):
 
     from driveoff_sim.cli import main
 
-    for flag, want in (([], "no (fuel cut)"), (["--overrun-charging"], "yes")):
+    for flag, want in (
+        (["--no-compare"], "no (engine ≤ 0 N·m)"),
+        (["--overrun-charging"], "yes"),
+    ):
         out = tmp_path / want[:2]
-        main(["cycle", "urban", "--no-compare", *flag, "--out", str(out)])
+        main(["cycle", "urban", *flag, "--out", str(out)])
         s = json.loads((out / "summary.json").read_text())
-        assert s["overrun_charging"] is bool(flag)
+        assert s["overrun_charging"] is (flag == ["--overrun-charging"])
+        if "comparison" in s:  # the comparison runs carry it (the ECMS; a conventional car none)
+            assert s["comparison"]["ecms"]["overrun_charging"] is True
+            assert s["comparison"]["conventional"]["overrun_charging"] is False
         html = (out / "index.html").read_text(encoding="utf-8")
         m = re.search(
-            r"engine charging while braking \(--overrun-charging\)</td>\s*<td[^>]*>([^<]*)<", html
+            r"engine charging in overrun \(--overrun-charging\)</td>\s*<td[^>]*>([^<]*)<", html
         )
         assert m and m.group(1).strip() == want
     with pytest.raises(SystemExit) as exc:

@@ -197,12 +197,12 @@ def select_split(
         EM torque of the previous step [N·m]: C5 = ``|T_EM - T_EM(t-1)| w_EM``, the
         motor-torque change cost of our extension (weight ``[controller] p5_em_jerk``).
     overrun_charge : bool
-        ``False`` (default): with a braking request (``t_wh_req < 0``) the coupled engine
-        gives no positive torque. It is fuel-cut at drag, or fuelled between drag and zero
-        where its drag alone would brake harder than asked, and the motor recuperates.
-        ``True``: the plain cost may also run the engine above zero to charge the battery
-        through the generating motor while the driver brakes (load-point upshifting in
-        overrun).
+        ``False`` (default): with a negative wheel request (``t_wh_req < 0``: overrun,
+        i.e. coasting or braking) the coupled engine gives no positive torque. It is
+        fuel-cut at drag, or fuelled between drag and zero where its drag alone would brake
+        harder than asked, and the motor recuperates. ``True``: the plain cost may also run
+        the engine above zero to charge the battery through the generating motor in overrun
+        (load-point upshifting in overrun).
 
     Returns
     -------
@@ -272,7 +272,7 @@ def select_split(
                 # between two speed rows)
                 fuel = max(interp2_at(maps, moff[M_FUEL], i_f, w_f, t_ice), 0.0)
             if t_ice > 0.0 and t_wh_req < 0.0 and not overrun_charge:
-                continue  # no engine charging while the driver brakes (overrun)
+                continue  # no engine charging in overrun (coasting or braking)
             t_wh_ice = wheel_from_shaft(t_ice, i_gear, eta_tr)
         else:
             t_ice = 0.0

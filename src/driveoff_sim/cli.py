@@ -733,8 +733,8 @@ def cycle_cmd(
         typer.Option(
             "--overrun-charging",
             help="Hybrid: let the EMS run the engine above zero torque to charge the battery "
-            "while the driver brakes (default: the engine is fuel-cut or only lessens its "
-            "drag, the motor alone recuperates).",
+            "in overrun, i.e. with a negative wheel request (coasting or braking; default: the "
+            "engine is fuel-cut or only lessens its drag, the motor alone recuperates).",
         ),
     ] = False,
     lambda0: Annotated[

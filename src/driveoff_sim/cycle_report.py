@@ -214,8 +214,8 @@ def _settings_table(s: dict, soc_neutral: bool) -> Any:
         ("start-stop (--start-stop)", "yes" if s.get("start_stop") else "no"),
         ("electric launch (--electric-launch)", "yes" if s.get("electric_launch") else "no"),
         (
-            "engine charging while braking (--overrun-charging)",
-            "—" if conv else ("yes" if s.get("overrun_charging") else "no (fuel cut)"),
+            "engine charging in overrun (--overrun-charging)",
+            "—" if conv else ("yes" if s.get("overrun_charging") else "no (engine ≤ 0 N·m)"),
         ),
         ("coarse step (--dt-coarse)", f"{s.get('dt_coarse_s'):g} s"),
         ("slip-phase step (--dt-fine)", f"{s.get('dt_fine_s'):g} s"),

@@ -577,9 +577,13 @@ def _battery_step(
     p: np.ndarray,
     maps: np.ndarray,
     moff: np.ndarray,
-    regen: bool,
+    regen: float,
 ) -> None:
-    """Book a DC load on the battery (Eqs. 4.4–4.6): current, SOC, chemical energy and loss."""
+    """Book a DC load on the battery (Eqs. 4.4–4.6): current, SOC, chemical energy and loss.
+
+    ``regen`` is the share of a charge booked as recuperation (the rest as ICE charging),
+    :func:`_regen_share`.
+    """
     if p_dc == 0.0:
         return
     soc = S[S_SOC]
@@ -591,10 +595,8 @@ def _battery_step(
     A[A_L_BATT] += e_chem - p_dc * dt
     A[A_E_DC] += p_dc * dt
     if p_dc < 0.0:
-        if regen:
-            A[A_CHG_REGEN] += -p_dc * dt
-        else:
-            A[A_CHG_ICE] += -p_dc * dt
+        A[A_CHG_REGEN] += -p_dc * dt * regen
+        A[A_CHG_ICE] += -p_dc * dt * (1.0 - regen)
     S[S_SOC] = soc - i_b * dt / p[P_Q_BATT_AS]
     dev = abs(S[S_SOC] - p[P_SOC_TARGET])
     if dev > S[S_SOCDEV]:
@@ -627,6 +629,24 @@ def _em_step(
 
 
 @nb.njit(cache=True)
+def _regen_share(braking: bool, p_brake_W: float, p_engine_W: float) -> float:
+    """Share of a battery charge booked as recuperation [-].
+
+    Under traction (``braking`` false) a charge is the engine's (load-point upshifting): 0.
+    With a negative wheel request it is recuperation, 1, while the engine gives no positive
+    power; where it does (``--overrun-charging``) the charge is split in proportion to the
+    braking power at the wheels ``p_brake_W`` and the engine's positive power [W] (it was
+    all booked as recuperation: 26 kJ of WLTC 3b, review).
+    """
+    if not braking:
+        return 0.0
+    if p_engine_W <= 0.0:
+        return 1.0
+    pb = max(p_brake_W, 0.0)
+    return pb / (pb + p_engine_W)
+
+
+@nb.njit(cache=True)
 def _em_batt_book(
     t_em, w_em_mid, w_em_blk, p_dc_blk, i_b_blk, ocv_blk, h, S, A, p, em_on, regen
 ) -> None:
@@ -654,10 +674,8 @@ def _em_batt_book(
     A[A_L_BATT] += e_chem - p_dc * h
     A[A_E_DC] += p_dc * h
     if p_dc < 0.0:
-        if regen:
-            A[A_CHG_REGEN] += -p_dc * h
-        else:
-            A[A_CHG_ICE] += -p_dc * h
+        A[A_CHG_REGEN] += -p_dc * h * regen
+        A[A_CHG_ICE] += -p_dc * h * (1.0 - regen)
     S[S_SOC] -= i_step * h / p[P_Q_BATT_AS]
 
 
@@ -1229,7 +1247,8 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
                 t_em * w_em_mid * h - wheel_from_shaft(t_em, i_em, p[P_ETA_DCT]) * w_wh_mid * h
             )
         p_dc = _em_step(t_em, w_em_mid, h, A, maps, moff, em_on)
-        _battery_step(p_dc, h, S, A, p, maps, moff, t_req <= 0.0 and not charging)
+        regen = _regen_share(t_req <= 0.0 and not charging, -t_req * w_wh_mid, p_e)
+        _battery_step(p_dc, h, S, A, p, maps, moff, regen)
         # ---- bookkeeping
         v_des_end, _ = _cycle_at(ct, cv, cg, S[S_T] + h)
         A[A_DVABS] += 0.5 * (abs(v_des - v) + abs(v_des_end - v_new)) * h
@@ -1560,9 +1579,7 @@ def _launch(
         A[A_L_TR] += t_fric * w_co_mid * dt - wheel_from_shaft(t_fric, i1, eta) * v_mid / r * dt
         if em_on:
             A[A_L_TR] += t_em * w_em_mid * dt - wheel_from_shaft(t_em, i_em, eta) * v_mid / r * dt
-        _em_batt_book(
-            t_em, w_em_mid, w_em_blk, p_dc_blk, i_b_blk, ocv_blk, dt, S, A, p, em_on, False
-        )
+        _em_batt_book(t_em, w_em_mid, w_em_blk, p_dc_blk, i_b_blk, ocv_blk, dt, S, A, p, em_on, 0.0)
         v_des_end = v_des + a_des_blk * dt
         A[A_DVABS] += 0.5 * (abs(v_des - v) + abs(v_des_end - v_new)) * dt
         _integrate_soc_error(S, cp, p, soc_ref, dt)
@@ -1873,7 +1890,8 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
             A[A_L_TR] += t_em * w_em_mid * h - wheel_from_shaft(t_em, i_em, eta) * v_mid / r * h
         # charge while the driver brakes is recuperation (it was booked as engine charging:
         # 21.5 kJ of WLTC 3b, review), else the held load-point-upshifting torque's
-        _em_batt_book(t_em, w_em_mid, w_em_blk, p_dc, i_b, ocv, h, S, A, p, em_on, t_req < 0.0)
+        regen = _regen_share(t_req < 0.0, -t_req * v_mid / r, t_e * w_e_mid)
+        _em_batt_book(t_em, w_em_mid, w_em_blk, p_dc, i_b, ocv, h, S, A, p, em_on, regen)
         v_des_end = v_des_now + a_des_blk * h
         A[A_DVABS] += 0.5 * (abs(v_des_now - v) + abs(v_des_end - v_new)) * h
         _integrate_soc_error(S, cp, p, soc_ref, h)
@@ -2016,12 +2034,14 @@ class CycleOptions:
         gear could lock; ``False`` (default): restarted one step before every drive-off, so
         that the engine idles through the drive-off's electric part.
     overrun_charging : bool
-        Hybrid only. ``False`` (default): with a braking request the coupled engine gives
-        no positive torque. It is fuel-cut at drag, or fuelled only to lessen its drag, and
-        the motor alone recharges by recuperating. ``True``: the EMS of the coarse phase and of
-        the braking split within upshifts may also run the engine above zero torque while
-        the driver brakes, to charge the battery through the generating motor. This is the plain extended-ECMS cost of Eqs.
-        4.46–4.51 without that rule, as the runs before 2026-12-24 had it.
+        Hybrid only. ``False`` (default): with a negative wheel request (overrun: coasting
+        or braking) the coupled engine gives no positive torque. It is fuel-cut at drag, or
+        fuelled only to lessen its drag, and the motor alone recharges by recuperating.
+        ``True``: the EMS of the coarse phase and of the braking split within upshifts may
+        also run the engine above zero torque in overrun, to charge the battery through the
+        generating motor (the plain extended-ECMS cost of Eqs. 4.46–4.51, as every run had it
+        before this option); that charge is booked in proportion to the braking and the
+        engine power as recuperation and ICE charging (:func:`_regen_share`).
     """
 
     mode: str = "hybrid"
@@ -2143,6 +2163,7 @@ SUMMARY_KEYS = (
 COMPARISON_EXTRA_KEYS = (
     "soc_rms_deviation_pct",
     "clutch_heat_per_km_kJ",
+    "overrun_charging",
     "drive_offs",
     "drive_offs_from_standstill",
     "max_speed_error_mps",
