@@ -306,3 +306,26 @@ def test_the_plain_cost_charges_with_the_engine_in_overrun(veh):
     ti, te, br, _ = _split_overrun(veh, -60.0, 0.45, 5.0, 200.0, False)
     assert free[0] > 50.0 and free[1] < -14.0
     assert -10.0 < ti <= 0.0 and -5.0 < te < 0.0 and br == 0.0
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    t_req=st.floats(-900.0, 900.0),
+    soc=st.floats(0.31, 0.69),
+    lam=st.floats(0.5, 12.0),
+    v=st.floats(0.5, 30.0),
+)
+def test_a_decoupled_motor_never_brakes_harder_than_asked(veh, t_req, soc, lam, v):
+    """With the engine decoupled (clutch open, EM drive) a generating motor brakes the car:
+    it may recuperate up to the braking request, never more, and never against a traction
+    request (at λ = 3 λ0 = 6.6 the cost chose -1.9 N m with +50 N m asked, -19 N m at λ = 9).
+    A braking request is met exactly, the friction brake taking what the motor does not."""
+    p, maps, moff = veh
+    w_em = v / 0.3 * I_EM2
+    ti, te, br, _ = aecms.select_split(
+        t_req, v, I3, I_EM2, 0.0, w_em, soc, lam, 0.0, True, False, p, maps, moff, 41
+    )
+    assert ti == 0.0
+    assert _wheel(te, I_EM2) >= min(t_req, 0.0) - 1e-6
+    if t_req <= 0.0:
+        assert _wheel(te, I_EM2) + br == pytest.approx(t_req, abs=1e-6)

@@ -275,6 +275,11 @@ def select_split(
                 continue  # no engine charging in overrun (coasting or braking)
             t_wh_ice = wheel_from_shaft(t_ice, i_gear, eta_tr)
         else:
+            if t_wh_em < min(t_wh_req, 0.0) - 1e-9:
+                # decoupled, a generating motor would brake the car harder than asked (or
+                # against a traction request): at λ = 3 λ0 the cost chose -1.9 N m with
+                # +50 N m of traction asked, and -19 N m at λ = 9 (review)
+                continue
             t_ice = 0.0
             t_wh_ice = 0.0
             if rest < -1e-9:
