@@ -94,6 +94,19 @@ def test_bad_variant_names_key_and_expectation(spec, message):
     assert message in str(exc.value), str(exc.value)
 
 
+@pytest.mark.parametrize(
+    ("spec", "ignored"),
+    [
+        ("a:mode=conventional,lambda0=5,em_drive=yes", ("lambda0", "em_drive")),
+        ("a:strategy=ecms,recuperation_cap_pct=20", ("recuperation_cap_pct",)),
+        ("a:start_stop=yes,electric_launch=yes,driveoff_em=no", ("electric_launch",)),
+        ("a:start_stop=yes,electric_launch=yes,lambda0=2.5", ()),
+    ],
+)
+def test_settings_without_effect_are_named(spec, ignored):
+    assert compare.parse_variant(spec).ignored == ignored
+
+
 # ---------------------------------------------------------------- the paired comparison
 
 
@@ -320,6 +333,10 @@ def test_cli_compare_writes_the_tables_and_the_figure(tmp_path, capsys):
     assert (out / "comparison.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     shown = capsys.readouterr().out
     assert "urban at equal charge" in shown and "synthetic" in shown
+    main(["compare", "urban", "--variant", "ss:start_stop=yes", "--variant",
+          "c:mode=conventional,lambda0=5", "--weights", "0.9", "--out", str(tmp_path / "d")])  # fmt: skip
+    err = " ".join(capsys.readouterr().err.split())
+    assert "warning: --variant 2 c: lambda0 has no effect with its other settings" in err
 
 
 def test_cli_compare_reports_a_failed_shooting_in_strict_json_and_on_stderr(

@@ -1007,6 +1007,14 @@ def compare_cmd(
 
     ws = _numbers(weights, list(ctx.args), "--weights", compare.DEFAULT_WEIGHTS)
     variants = [compare.parse_variant(v, f"--variant {k + 1}") for k, v in enumerate(variant)]
+    for k, v in enumerate(variants):
+        if v.ignored:
+            err_console.print(
+                f"warning: --variant {k + 1} {v.name}: {', '.join(v.ignored)} has no effect "
+                "with its other settings",
+                highlight=False,
+                soft_wrap=True,
+            )
     cyc = get_cycle(cycle)
     vehicles = compare.load_vehicles(variants)
     out_dir = Path(out)

@@ -131,6 +131,23 @@ class Variant:
         """The variant's vehicle TOML file, ``None`` for the shipped vehicle."""
         return self.settings.get("vehicle")
 
+    @property
+    def ignored(self) -> tuple[str, ...]:
+        """Keys the variant sets that its other settings make ineffective (a conventional
+        car has no EMS and no motor; the plain ECMS has no recuperation cap; the electric
+        launch needs the drive-off EM)."""
+        opt = self.options()
+        if opt.mode == "conventional":
+            dead = ("strategy", "lambda0", "recuperation_cap_pct", "em_drive", "driveoff_em")
+        elif opt.strategy == "ecms":
+            dead = ("recuperation_cap_pct",)
+        else:
+            dead = ()
+        out = [k for k in dead if k in self.settings]
+        if opt.mode == "hybrid" and opt.electric_launch and not opt.driveoff_em:
+            out.append("electric_launch")
+        return tuple(out)
+
 
 def _value(key: str, raw: str, where: str):
     kind = VARIANT_KEYS[key]
