@@ -1781,11 +1781,11 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
             t_drag = interp1(maps, moff[M_DRAG], w_e)
             t_e_brake = 0.0
             if t_req < 0.0 and phase < 2:
-                # the driver brakes before the speed adjustment, the engine still on the
-                # off-going gear: the coarse phase's EMS splits the request between the
-                # engine (fuel-cut at drag or fuelled above it) and the motor in its gear
-                # (none while its shaft is re-synchronised); the friction brake takes the
-                # rest (it took all of it: 13 kJ in WLTC 3b's shifts, the engine fuelled
+                # overrun (coasting or braking) before the speed adjustment, the engine still
+                # on the off-going gear: the coarse phase's EMS splits the request between the
+                # engine (fuel-cut at drag or fuelled between drag and zero) and the motor in
+                # its gear (none while its shaft is re-synchronised); the friction brake takes
+                # the rest (it took all of it: 13 kJ in WLTC 3b's shifts, the engine fuelled
                 # at 0 N m, 0.84 g)
                 t_e_brake, t_em, _b, _c = select_split(
                     t_req, v_des, i_f, i_em, w_e, abs(w_em_blk), S[S_SOC], lam,
