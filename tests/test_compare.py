@@ -107,6 +107,30 @@ def test_settings_without_effect_are_named(spec, ignored):
     assert compare.parse_variant(spec).ignored == ignored
 
 
+def test_the_common_vehicle_fills_variants_without_their_own():
+    a = compare.parse_variant("a:start_stop=yes", vehicle="base.toml")
+    b = compare.parse_variant("b:vehicle=tuned.toml", vehicle="base.toml")
+    assert a.vehicle == "base.toml" and a.spec == "a:start_stop=yes,vehicle=base.toml"
+    assert b.vehicle == "tuned.toml"
+    assert compare.parse_variant("c").vehicle is None
+
+
+def test_cli_compare_vehicle_reaches_every_variant(tmp_path):
+    """--vehicle: a heavier car burns more in both variants (the shipped one is 1620 kg)."""
+    from driveoff_sim.cli import main
+
+    heavy = tmp_path / "heavy.toml"
+    heavy.write_text("[vehicle]\nmass_kg = 2200.0\n")
+    args = ["compare", "urban", "--variant", "a", "--variant", "b:start_stop=yes",
+            "--weights", "0.92"]  # fmt: skip
+    main([*args, "--out", str(tmp_path / "s")])
+    main([*args, "--vehicle", str(heavy), "--out", str(tmp_path / "h")])
+    s = pd.read_csv(tmp_path / "s" / "comparison.csv")
+    h = pd.read_csv(tmp_path / "h" / "comparison.csv")
+    assert (h.fuel_mean_g > s.fuel_mean_g + 3.0).all()
+    assert h.spec.str.endswith(f"vehicle={heavy}").all()
+
+
 # ---------------------------------------------------------------- the paired comparison
 
 

@@ -987,6 +987,10 @@ def compare_cmd(
             "0.94 (default 0.90 0.91 0.92 0.93 0.94).",
         ),
     ] = None,
+    vehicle: Annotated[
+        str | None,
+        typer.Option(help="Vehicle TOML file of every variant that sets no vehicle= of its own."),
+    ] = None,
     out: Annotated[str, typer.Option(help="Output folder.")] = "reports/compare",
 ) -> None:
     """Run each variant SOC-neutral at each weight and pair the runs of equal weight:
@@ -1006,7 +1010,9 @@ def compare_cmd(
     from psychodrive._io import atomic_write_csv, atomic_write_json
 
     ws = _numbers(weights, list(ctx.args), "--weights", compare.DEFAULT_WEIGHTS)
-    variants = [compare.parse_variant(v, f"--variant {k + 1}") for k, v in enumerate(variant)]
+    variants = [
+        compare.parse_variant(v, f"--variant {k + 1}", vehicle) for k, v in enumerate(variant)
+    ]
     for k, v in enumerate(variants):
         if v.ignored:
             err_console.print(

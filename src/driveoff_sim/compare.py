@@ -188,7 +188,7 @@ def _normalised(name: str, settings: dict) -> str:
     return f"{name}:{items}" if items else name
 
 
-def parse_variant(spec: str, where: str = "--variant") -> Variant:
+def parse_variant(spec: str, where: str = "--variant", vehicle: str | None = None) -> Variant:
     """Parse ``NAME:key=value,key=value`` (or ``NAME`` alone: the default options).
 
     Parameters
@@ -198,6 +198,9 @@ def parse_variant(spec: str, where: str = "--variant") -> Variant:
         (true/false, on/off, 1/0); a key may appear once.
     where : str
         How an error names the specification (e.g. ``"--variant 2"``).
+    vehicle : str, optional
+        Vehicle TOML file of a variant that names none (the command's ``--vehicle``);
+        ``None``: the shipped vehicle.
 
     Returns
     -------
@@ -232,6 +235,8 @@ def parse_variant(spec: str, where: str = "--variant") -> Variant:
             if key in settings:
                 raise InputError(f"{where}: {key} given twice")
             settings[key] = _value(key, raw, where)
+    if vehicle is not None and "vehicle" not in settings:
+        settings["vehicle"] = vehicle
     variant = Variant(name, settings, _normalised(name, settings))
     opt = variant.options()
     try:
