@@ -35,6 +35,25 @@ def test_shooting_failure_is_reported():
         )
 
 
+def test_a_shooting_failure_at_a_jump_says_where():
+    """The urban slice at anticipation 0.94: the end SOC jumps across the ±0.05 pp band at
+    a discrete decision; the message names the jump and the parameter step it lies in."""
+    import re
+
+    opt = cycle_sim.CycleOptions(recuperation_anticipation=0.94)
+    with pytest.raises(PsychodriveError) as exc:
+        fuel.soc_neutral(cycles.urban(), options=opt, max_iter=40)
+    m = re.search(
+        r"the end SOC jumps from ([-+.\d]+) to ([-+.\d]+) pp at soc_target_pct = [\d.]+ "
+        r"\(within a step of ([\d.e+-]+):",
+        str(exc.value),
+    )
+    assert m, str(exc.value)
+    lo, hi, step = (float(g) for g in m.groups())
+    assert lo < -fuel.SOC_TOL_PP and hi > fuel.SOC_TOL_PP and 0.0 < step < 1e-3
+    assert fuel._jump_hint("x", [1.0, 2.0], [0.3, 0.4]) == ""  # no sign change: no hint
+
+
 def test_joint_charge_regression_recovers_known_lines():
     import pandas as pd
 

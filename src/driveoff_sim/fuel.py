@@ -223,7 +223,25 @@ def soc_neutral(
     raise PsychodriveError(
         f"shooting did not reach SOC neutrality within {max_iter} runs on cycle {cycle.name!r}: "
         f"best {name} = {xs[best]:.4g} leaves SOC {fs[best]:+.3f} percentage points off "
-        f"(tolerance ±{tol_pp} pp)"
+        f"(tolerance ±{tol_pp} pp){_jump_hint(name, xs, fs)}"
+    )
+
+
+def _jump_hint(name: str, xs: list[float], fs: list[float]) -> str:
+    """Where the end SOC error changes sign across the tolerance band between two runs
+    closest in the shooting parameter: the jump of a discrete decision, said in the message."""
+    order = np.argsort(xs)
+    x = np.asarray(xs, dtype=float)[order]
+    f = np.asarray(fs, dtype=float)[order]
+    k = np.flatnonzero(np.sign(f[:-1]) * np.sign(f[1:]) < 0)
+    if not len(k):
+        return ""
+    j = int(k[np.argmin(x[k + 1] - x[k])])
+    return (
+        f"; the end SOC jumps from {f[j]:+.3f} to {f[j + 1]:+.3f} pp at {name} = {x[j]:.6g} "
+        f"(within a step of {x[j + 1] - x[j]:.2g}: a discrete gear or mode decision); for the A-ECMS a "
+        "neighbouring anticipation weight usually converges, and `driveoff-sim compare` "
+        "leaves such a weight out of its pairing"
     )
 
 
