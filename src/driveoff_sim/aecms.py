@@ -29,7 +29,6 @@ from driveoff_sim.battery import battery_current
 from driveoff_sim.maps import (
     M_DRAG,
     M_EM_LOSS,
-    M_EM_TMAX,
     M_FUEL,
     M_FULL_LOAD,
     M_OCV,
@@ -39,7 +38,7 @@ from driveoff_sim.maps import (
 )
 from driveoff_sim.maps import interp1 as map_interp1
 from driveoff_sim.maps import interp2 as map_interp2
-from driveoff_sim.motor import em_dc_power
+from driveoff_sim.motor import em_dc_power, em_torque_limit
 from driveoff_sim.params import (
     P_BATT_TEMP_K,
     P_ECMS_AP,
@@ -218,7 +217,7 @@ def select_split(
     tgt = p[P_SOC_TARGET] if soc_target < 0.0 else soc_target
     p_soc = penalty(soc, tgt, p[P_SOC_MIN], p[P_SOC_MAX], p[P_ECMS_AP])
     em_ok = em_enabled and abs(w_em) <= p[P_W_EM_MAX]
-    t_em_hi = map_interp1(maps, moff[M_EM_TMAX], abs(w_em)) if em_ok else 0.0
+    t_em_hi = em_torque_limit(maps, moff, w_em) if em_ok else 0.0
     if ice_connected:
         t_ice_hi = map_interp1(maps, moff[M_FULL_LOAD], w_ice)
         t_ice_lo = map_interp1(maps, moff[M_DRAG], w_ice)

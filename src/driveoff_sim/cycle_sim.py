@@ -102,7 +102,6 @@ from driveoff_sim.maps import (
     M_COF,
     M_DRAG,
     M_EM_LOSS,
-    M_EM_TMAX,
     M_EMRATE,
     M_FUEL,
     M_FULL_LOAD,
@@ -117,7 +116,7 @@ from driveoff_sim.maps import (
     interp2_at,
     locate_x,
 )
-from driveoff_sim.motor import current_limited_em_torque, em_dc_power
+from driveoff_sim.motor import current_limited_em_torque, em_dc_power, em_torque_limit
 from driveoff_sim.params import (
     P_AREA,
     P_BATT_TEMP_K,
@@ -984,7 +983,7 @@ def _standstill_charge_torque(
     and the engine's full-load torque at idle are kept.
     """
     w_em = p[P_W_IDLE] * p[P_I_EM]
-    t_em = interp1(maps, moff[M_EM_TMAX], w_em)
+    t_em = em_torque_limit(maps, moff, w_em)
     t_ice_max = 0.9 * interp1(maps, moff[M_FULL_LOAD], p[P_W_IDLE])
     ocv = interp1(maps, moff[M_OCV], soc)
     r_b = interp2(maps, moff[M_RBATT], soc, p[P_BATT_TEMP_K])
@@ -1428,7 +1427,7 @@ def _launch(
                 plateau = interp1(maps, moff[M_PLATEAU], app)
                 ramp = interp1(maps, moff[M_RAMP], app)
             if use_em:
-                t_hi = interp1(maps, moff[M_EM_TMAX], abs(w_em))
+                t_hi = em_torque_limit(maps, moff, w_em)
                 ocv = interp1(maps, moff[M_OCV], S[S_SOC])
                 r_b = interp2(maps, moff[M_RBATT], S[S_SOC], p[P_BATT_TEMP_K])
                 best = 1e300
@@ -1771,7 +1770,7 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
             i_em = i_em_from if phase == 0 else i_em_to
             unloaded = phase == 0 and resync
             w_em_blk = v * i_em / r
-            t_em_max = interp1(maps, moff[M_EM_TMAX], abs(w_em_blk))
+            t_em_max = em_torque_limit(maps, moff, w_em_blk)
             if abs(w_em_blk) > p[P_W_EM_MAX]:
                 t_em_max = 0.0
             t_em = 0.0 if unloaded else min(max(t_em_hold, -t_em_max), t_em_max)
@@ -1888,8 +1887,9 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
         w_em_mid = v_mid * i_em / r
         if em_on:
             A[A_L_TR] += t_em * w_em_mid * h - wheel_from_shaft(t_em, i_em, eta) * v_mid / r * h
-        # charge while the driver brakes is recuperation (it was booked as engine charging:
-        # 21.5 kJ of WLTC 3b, review), else the held load-point-upshifting torque's
+        # a charge in overrun is recuperation (it was booked as engine charging: 21.5 kJ of
+        # WLTC 3b, review), pro rata with positive engine power; else the held
+        # load-point-upshifting torque's
         regen = _regen_share(t_req < 0.0, -t_req * v_mid / r, t_e * w_e_mid)
         _em_batt_book(t_em, w_em_mid, w_em_blk, p_dc, i_b, ocv, h, S, A, p, em_on, regen)
         v_des_end = v_des_now + a_des_blk * h
