@@ -1031,10 +1031,7 @@ def compare_cmd(
         command="driveoff-sim compare",
         sure=COMPARE_OUTPUTS,
     )
-    n_runs = sum(
-        len(ws) if (o := v.options()).mode == "hybrid" and o.strategy == "a-ecms" else 1
-        for v in variants
-    )
+    n_runs = sum(len(compare.run_weights(v, ws)) for v in variants)
     t0 = time.perf_counter()
     with Progress(console=console, transient=True) as prog:
         task = prog.add_task("SOC-neutral runs", total=n_runs)

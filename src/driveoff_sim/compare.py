@@ -41,6 +41,7 @@ __all__ = [
     "compare_variants",
     "load_vehicles",
     "parse_variant",
+    "run_weights",
     "plot_comparison",
 ]
 
@@ -97,6 +98,10 @@ COMPARISON_COLUMNS = (
     "saving_mean_pct",
     "verdict",
 )
+
+#: the (mean, SD, min, max) columns of the fuel and of the saving in :data:`COMPARISON_COLUMNS`
+_FUEL_STATS = COMPARISON_COLUMNS[4:8]
+_SAVING_STATS = COMPARISON_COLUMNS[8:12]
 
 _TRUE = ("yes", "true", "on", "1")
 _FALSE = ("no", "false", "off", "0")
@@ -274,8 +279,21 @@ def load_vehicles(variants: Sequence[Variant], have: dict | None = None) -> dict
     return out
 
 
-def _aecms(opt: CycleOptions) -> bool:
-    return opt.mode == "hybrid" and opt.strategy == "a-ecms"
+def run_weights(variant: Variant, weights: Sequence[float]) -> tuple[float, ...]:
+    """The anticipation weights a variant runs at: all of ``weights`` under the A-ECMS, one
+    run without a weight (NaN) otherwise (a conventional car or the plain ECMS does not
+    depend on it)."""
+    from driveoff_sim.cycle_sim import _aecms
+
+    return tuple(float(w) for w in weights) if _aecms(variant.options()) else (math.nan,)
+
+
+def _stats(x: np.ndarray) -> tuple[float, float, float, float]:
+    """Mean, sample SD (0 for one value), minimum and maximum of ``x``; NaN when empty."""
+    if not len(x):
+        return (math.nan,) * 4
+    sd = float(x.std(ddof=1)) if len(x) > 1 else 0.0
+    return float(x.mean()), sd, float(x.min()), float(x.max())
 
 
 @dataclass
@@ -384,8 +402,7 @@ def compare_variants(
     for var in variants:
         veh = vehicles[var.vehicle]
         base = var.options()
-        run_ws = ws if _aecms(base) else (math.nan,)
-        for w in run_ws:
+        for w in run_weights(var, ws):
             opt = base if math.isnan(w) else replace(base, recuperation_anticipation=w)
             try:
                 s = soc_neutral(cycle, veh, opt, max_iter=max_iter).summary
@@ -432,37 +449,25 @@ def compare_variants(
                     runs.at[i, "note"] = (
                         f"unpaired: the reference {ref_name} has no SOC-neutral run at w = {w:g}"
                     )
-        f = mine.fuel_g.to_numpy()
-        row = {
-            "variant": var.name,
-            "spec": var.spec or var.name,
-            "runs": len(mine),  # SOC-neutral runs (failed shootings left out)
-            "pairs": len(sv),  # paired savings behind the saving statistics
-            "fuel_mean_g": float(f.mean()) if len(f) else math.nan,
-            "fuel_sd_g": float(f.std(ddof=1)) if len(f) > 1 else (0.0 if len(f) else math.nan),
-            "fuel_min_g": float(f.min()) if len(f) else math.nan,
-            "fuel_max_g": float(f.max()) if len(f) else math.nan,
-        }
+        fuel_stats = _stats(mine.fuel_g.to_numpy())
         if var is variants[0]:
-            row.update(
-                saving_mean_g=0.0, saving_sd_g=0.0, saving_min_g=0.0, saving_max_g=0.0,
-                saving_mean_pct=0.0, verdict="reference", pairs=len(mine),
-            )  # fmt: skip
-        elif len(sv):
-            row.update(
-                saving_mean_g=float(sv.mean()),
-                saving_sd_g=float(sv.std(ddof=1)) if len(sv) > 1 else 0.0,
-                saving_min_g=float(sv.min()),
-                saving_max_g=float(sv.max()),
-                saving_mean_pct=float(100.0 * sv.mean() / rf.mean()),
-                verdict=_verdict(sv),
-            )
+            saving, pct, verdict, n_pairs = (0.0,) * 4, 0.0, "reference", len(mine)
         else:
-            row.update(
-                saving_mean_g=math.nan, saving_sd_g=math.nan, saving_min_g=math.nan,
-                saving_max_g=math.nan, saving_mean_pct=math.nan, verdict="no pair",
-            )  # fmt: skip
-        table_rows.append(row)
+            saving, n_pairs = _stats(sv), len(sv)
+            pct = float(100.0 * sv.mean() / rf.mean()) if len(sv) else math.nan
+            verdict = _verdict(sv) if len(sv) else "no pair"
+        table_rows.append(
+            {
+                "variant": var.name,
+                "spec": var.spec or var.name,
+                "runs": len(mine),  # SOC-neutral runs (failed shootings left out)
+                "pairs": n_pairs,  # paired savings behind the saving statistics
+                **dict(zip(_FUEL_STATS, fuel_stats, strict=True)),
+                **dict(zip(_SAVING_STATS, saving, strict=True)),
+                "saving_mean_pct": pct,
+                "verdict": verdict,
+            }
+        )
     table = pd.DataFrame(table_rows, columns=list(COMPARISON_COLUMNS))
     pairs = pd.DataFrame(pair_rows, columns=list(PAIR_COLUMNS))
     return Comparison(table, runs, pairs, ws, cycle.name)
