@@ -115,6 +115,36 @@ def test_the_common_vehicle_fills_variants_without_their_own():
     assert compare.parse_variant("c").vehicle is None
 
 
+def test_a_vehicle_path_may_contain_commas():
+    """A piece without '=' after vehicle= belongs to the path."""
+    v = compare.parse_variant("a:vehicle=runs/a,b.toml,mode=hybrid,start_stop=yes")
+    assert v.vehicle == "runs/a,b.toml"
+    assert v.settings == {"vehicle": "runs/a,b.toml", "mode": "hybrid", "start_stop": True}
+    assert compare.parse_variant(v.spec).settings == v.settings
+    w = compare.parse_variant("b:start_stop=yes,vehicle=x,y,z.toml")
+    assert w.vehicle == "x,y,z.toml" and w.settings["start_stop"] is True
+    for spec in ("c:mdoe=hybrid,vehicle=x.toml", "c:vehicle=x.toml,mdoe=hybrid"):
+        with pytest.raises(InputError, match="unknown key 'mdoe'"):
+            compare.parse_variant(spec)
+    with pytest.raises(InputError, match="an empty item"):
+        compare.parse_variant("d:mode=hybrid,,vehicle=x.toml")
+    with pytest.raises(InputError, match="an empty item"):
+        compare.parse_variant("d:vehicle=x.toml,")
+
+
+def test_cli_compare_cycle_after_a_multi_value_option_is_named(tmp_path, capsys):
+    """compare --weights 0.9 0.92 urban: click took 0.92 for CYCLE; the error says so."""
+    from driveoff_sim.cli import main
+
+    v = ["--variant", "a", "--variant", "b:start_stop=yes"]
+    with pytest.raises(SystemExit) as exc:
+        main(["compare", *v, "--weights", "0.9", "0.92", "urban", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2
+    assert "CYCLE 'urban' stands after a multi-value option" in err and "'0.92'" in err
+    assert not (tmp_path / "o").exists()
+
+
 def test_cli_compare_vehicle_reaches_every_variant(tmp_path):
     """--vehicle: a heavier car burns more in both variants (the shipped one is 1620 kg)."""
     from driveoff_sim.cli import main

@@ -103,6 +103,29 @@ def _numbers(
     return vals
 
 
+def _cycle_first(cycle: str, extra: list[str]) -> None:
+    """A CYCLE given after a multi-value option is an error saying so.
+
+    In ``compare --weights 0.9 0.92 urban`` click takes 0.9 for ``--weights``, 0.92 for
+    CYCLE and passes ``urban`` on as an extra value, which read "--weights: expected
+    numbers, got 'urban'". When CYCLE is a number and an extra value names a cycle (a
+    shipped name or a CSV file), the error says where CYCLE goes.
+    """
+    try:
+        float(cycle)
+    except ValueError:
+        return
+    names = ("wltc3b", "wltc", "wltc_class3b", "urban")
+    for tok in extra:
+        t = str(tok)
+        if t.strip().lower() in names or t.lower().endswith(".csv"):
+            raise PsychodriveError(
+                f"CYCLE {t!r} stands after a multi-value option, which took {cycle!r} as the "
+                f"cycle; give CYCLE right after the command (e.g. compare {t} --variant ... "
+                "--weights ...)"
+            )
+
+
 def _extras_follow(option: str, extra: list[str]) -> None:
     """Every extra value must be a value of ``option`` on the command line.
 
@@ -1009,6 +1032,7 @@ def compare_cmd(
     from driveoff_sim.cycles import get_cycle
     from psychodrive._io import atomic_write_csv, atomic_write_json
 
+    _cycle_first(cycle, list(ctx.args))
     ws = _numbers(weights, list(ctx.args), "--weights", compare.DEFAULT_WEIGHTS)
     variants = [
         compare.parse_variant(v, f"--variant {k + 1}", vehicle) for k, v in enumerate(variant)

@@ -193,6 +193,28 @@ def _normalised(name: str, settings: dict) -> str:
     return f"{name}:{items}" if items else name
 
 
+def _items(rest: str) -> list[str]:
+    """The ``key=value`` items of a specification, split at commas.
+
+    A vehicle path may contain commas (``vehicle=runs/a,b.toml,mode=hybrid``): a piece
+    without ``=`` after a ``vehicle=`` item belongs to the path (a piece with ``=`` is an
+    item, so a misspelt key after the path is still named as one; an empty piece is an
+    empty item).
+    """
+    items: list[str] = []
+    for piece in rest.split(","):
+        if (
+            items
+            and items[-1].partition("=")[0].strip() == "vehicle"
+            and piece.strip()
+            and "=" not in piece
+        ):
+            items[-1] += "," + piece
+        else:
+            items.append(piece)
+    return items
+
+
 def parse_variant(spec: str, where: str = "--variant", vehicle: str | None = None) -> Variant:
     """Parse ``NAME:key=value,key=value`` (or ``NAME`` alone: the default options).
 
@@ -226,7 +248,7 @@ def parse_variant(spec: str, where: str = "--variant", vehicle: str | None = Non
     where = f"{where} {name}"
     settings: dict = {}
     if sep and rest.strip():
-        for item in rest.split(","):
+        for item in _items(rest):
             key, eq, raw = item.partition("=")
             key = key.strip()
             if not item.strip():
