@@ -1889,8 +1889,9 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
             A[A_L_TR] += t_em * w_em_mid * h - wheel_from_shaft(t_em, i_em, eta) * v_mid / r * h
         # a charge in overrun is recuperation (it was booked as engine charging: 21.5 kJ of
         # WLTC 3b, review), pro rata with positive engine power; else the held
-        # load-point-upshifting torque's
-        regen = _regen_share(t_req < 0.0, -t_req * v_mid / r, t_e * w_e_mid)
+        # load-point-upshifting torque's; a zero request counts as overrun, as in the coarse
+        # step (a charge with no engine power then comes from the car's kinetic energy)
+        regen = _regen_share(t_req <= 0.0, -t_req * v_mid / r, t_e * w_e_mid)
         _em_batt_book(t_em, w_em_mid, w_em_blk, p_dc, i_b, ocv, h, S, A, p, em_on, regen)
         v_des_end = v_des_now + a_des_blk * h
         A[A_DVABS] += 0.5 * (abs(v_des_now - v) + abs(v_des_end - v_new)) * h
