@@ -245,29 +245,6 @@ def _jump_hint(name: str, xs: list[float], fs: list[float]) -> str:
     )
 
 
-def charge_corrected_fuel(res: CycleResult, window_pp: float = 1.5) -> tuple[float, float]:
-    """Fuel at exact SOC neutrality from the shooting runs (charge-balance regression).
-
-    The final SOC and the fuel of the runs near neutrality (|ΔSOC| ≤ ``window_pp``) are
-    fitted by a straight line ``fuel = a + b ΔSOC`` (the SOC-correction method of
-    SAE J1711); ``a`` averages out the small jumps that discrete gear and mode decisions
-    put on any single run. With fewer than three such runs the converged run's fuel is used.
-
-    Returns
-    -------
-    tuple of float
-        ``(fuel_g at ΔSOC = 0, slope_g_per_pp)``; the slope is NaN without a fit.
-    """
-    runs = res.extra.get("shooting_runs")
-    if runs is None:
-        return float(res.summary["fuel_g"]), float("nan")
-    near = runs[runs.soc_error_pp.abs() <= window_pp]
-    if len(near) < 3 or near.soc_error_pp.std() < 1e-3:
-        return float(res.summary["fuel_g"]), float("nan")
-    b, a = np.polyfit(near.soc_error_pp.to_numpy(), near.fuel_g.to_numpy(), 1)
-    return float(a), float(b)
-
-
 def _scan_runs(
     res: CycleResult, cycle, vehicle, opt, start, ref_pct, half_width: float, n: int
 ) -> pd.DataFrame:
