@@ -51,7 +51,11 @@ def test_a_shooting_failure_at_a_jump_says_where():
     assert m, str(exc.value)
     lo, hi, step = (float(g) for g in m.groups())
     assert lo < -fuel.SOC_TOL_PP and hi > fuel.SOC_TOL_PP and 0.0 < step < 1e-3
+    assert "neighbouring anticipation weight" in str(exc.value)
     assert fuel._jump_hint("x", [1.0, 2.0], [0.3, 0.4]) == ""  # no sign change: no hint
+    # a plain-ECMS (lambda0) jump gets no A-ECMS advice
+    hint = fuel._jump_hint("lambda0", [3.0, 4.0], [-0.2, 0.3])
+    assert "lambda0 = 3" in hint and "anticipation" not in hint and "plain ECMS" in hint
 
 
 def test_joint_charge_regression_recovers_known_lines():

@@ -237,11 +237,19 @@ def _jump_hint(name: str, xs: list[float], fs: list[float]) -> str:
     if not len(k):
         return ""
     j = int(k[np.argmin(x[k + 1] - x[k])])
+    if name == "soc_target_pct":  # the A-ECMS
+        advice = (
+            "; a neighbouring anticipation weight usually converges, and `driveoff-sim "
+            "compare` leaves such a weight out of its pairing"
+        )
+    else:  # the plain ECMS's lambda0: no calibration neighbourhood to step to
+        advice = (
+            "; the plain ECMS has no other shooting parameter: compare at equal charge "
+            "with the A-ECMS (the default strategy)"
+        )
     return (
         f"; the end SOC jumps from {f[j]:+.3f} to {f[j + 1]:+.3f} pp at {name} = {x[j]:.6g} "
-        f"(within a step of {x[j + 1] - x[j]:.2g}: a discrete gear or mode decision); for the A-ECMS a "
-        "neighbouring anticipation weight usually converges, and `driveoff-sim compare` "
-        "leaves such a weight out of its pairing"
+        f"(within a step of {x[j + 1] - x[j]:.2g}: a discrete gear or mode decision){advice}"
     )
 
 
