@@ -730,3 +730,17 @@ def test_too_few_subjects_for_clustered_ses_is_warned():
     assert msgs, res.warnings
     big = fit_models(df, PREDICTORS, criteria=CRITERIA)
     assert not [w for w in big.warnings if "coefficients: the subject-clustered" in w]
+
+
+@pytest.mark.parametrize("kind", ["binary", "ordinal"])
+def test_one_subject_is_a_clear_error_not_a_traceback(kind):
+    """Study CLI review: a one-subject study ended in ZeroDivisionError (CRV1's G/(G-1))."""
+    df = simulate(23, seed=3, sd_subject=1.0)
+    one = df[df["subject"] == sorted(df["subject"].unique())[0]]
+    for se, cv in (("cluster", True), ("ordinary", False)):
+        with pytest.raises(InputError, match=r"one\.csv: only 1 subject\(s\) rated.*least 2"):
+            fit_models(
+                one, PREDICTORS, criteria=CRITERIA, kind=kind, where="one.csv", se_type=se, cv=cv
+            )
+    two = df[df["subject"].isin(sorted(df["subject"].unique())[:2])]
+    assert len(fit_models(two, PREDICTORS, criteria=CRITERIA, kind=kind).model.criteria) == 3

@@ -819,6 +819,14 @@ def fit_models(
     data = objectivation_data(responses, predictors, high, where=where)
     if data.empty:
         raise InputError(f"{where}: no ratings to fit")
+    n_subj = int(data["subject"].nunique())
+    if n_subj < 2:
+        # every fit also computes the subject-clustered covariance (CRV1 scales by G/(G-1)):
+        # a one-subject study ended in a ZeroDivisionError traceback (review)
+        raise InputError(
+            f"{where}: only {n_subj} subject(s) rated; a fit needs at least 2 (its standard "
+            "errors are clustered by subject, its cross-validation leaves one subject out)"
+        )
     crits = list(criteria) if criteria is not None else list(pd.unique(data["criterion"]))
     units = units or {}
     models: list[CriterionModel] = []
