@@ -229,6 +229,33 @@ def test_reingesting_a_subject_with_different_ratings_needs_replace(study_dir, t
     ]
 
 
+def test_replace_with_a_file_ingested_before_restores_its_ratings(study_dir, tmp_path):
+    """Review: after b.csv replaced a rating of a.csv, ingesting a.csv again (same sha256)
+    said "nothing to do", also with --replace, and kept b's rating."""
+    df = _random_table(np.random.default_rng(2), 2, 0.0)
+    a = tmp_path / "a.csv"
+    df.to_csv(a, index=False)
+    ingest_files(study_dir, [a])
+    original = _canonical(study_dir)
+    changed = df.copy()
+    changed.loc[0, "rating"] = 1 if df.loc[0, "rating"] != 1 else 2
+    b = tmp_path / "b.csv"
+    changed.to_csv(b, index=False)
+    ingest_files(study_dir, [b], replace=True)
+    before = _snapshot(study_dir)
+    rep = ingest_files(study_dir, [a])  # without --replace: said, nothing changed
+    assert _snapshot(study_dir) == before and rep.skipped == ["a.csv"]
+    assert any(
+        "1 stored rating now differ" in m and "--replace restores" in m for m in rep.messages
+    )
+    rep = ingest_files(study_dir, [a], replace=True)
+    pd.testing.assert_frame_equal(_canonical(study_dir), original)
+    assert any("a.csv: replaced 1 stored rating" in m for m in rep.messages)
+    # once restored, the same file again has nothing to do
+    rep = ingest_files(study_dir, [a], replace=True)
+    assert rep.skipped == ["a.csv"] and "nothing to do" in rep.messages[-1]
+
+
 def test_cli_ingest_prints_subject_ids_verbatim(study_dir, tmp_path, capsys):
     """The CLI printed ingest messages as rich markup: a subject id "[s1]" vanished from
     "replaced ... subject '[s1]'" (and from the incomplete-subject warning)."""

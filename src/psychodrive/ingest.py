@@ -699,6 +699,20 @@ def _count(n: int, noun: str) -> str:
     return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
 
 
+def _stored_differs(existing: pd.DataFrame, pf: ParsedFile) -> int:
+    """Number of the file's cells whose stored rating differs (or is not stored)."""
+    store = {
+        (s, int(p), c): r
+        for s, p, c, r in existing[list(RESPONSE_COLUMNS)].itertuples(index=False, name=None)
+    }
+    n = 0
+    for s, p, c, r in pf.data[list(RESPONSE_COLUMNS)].itertuples(index=False, name=None):
+        key = (s, int(p), c)
+        if key not in store or not _same(store[key], r):
+            n += 1
+    return n
+
+
 def _isna(v: object) -> bool:
     return v is None or v is pd.NA or (isinstance(v, float) and v != v)
 
@@ -730,11 +744,24 @@ def _ingest_parsed(
     manifest = read_manifest(study)
     known = {entry.get("sha256") for entry in manifest["files"]}
     fresh: list[ParsedFile] = []
+    existing = study.load_responses()
     for pf in parsed:
         twin = next((f for f in fresh if f.sha256 == pf.sha256), None)
-        if pf.sha256 in known:
+        differ = _stored_differs(existing, pf) if pf.sha256 in known else 0
+        if pf.sha256 in known and differ and replace and twin is None:
+            # a later --replace overwrote some of this file's ratings: --replace with the
+            # file again restores them (it said "nothing to do" and kept them, review)
+            fresh.append(pf)
+        elif pf.sha256 in known:
             report.skipped.append(pf.name)
-            report.messages.append(f"{pf.name}: already ingested (same sha256); nothing to do")
+            if differ:
+                report.messages.append(
+                    f"{pf.name}: already ingested (same sha256), but "
+                    f"{_count(differ, 'stored rating')} now differ from it (replaced by a "
+                    "later ingest); nothing changed; --replace restores the file's ratings"
+                )
+            else:
+                report.messages.append(f"{pf.name}: already ingested (same sha256); nothing to do")
         elif twin is not None:
             # said "already ingested" before the line that ingested its first copy
             report.skipped.append(pf.name)
@@ -746,7 +773,6 @@ def _ingest_parsed(
             fresh.append(pf)
     if not fresh:
         return report
-    existing = study.load_responses()
     replaced: dict[str, list[str]] = {}
     merged, errors = _merge(study, existing, fresh, replace, replaced)
     errors.raise_if_any()
