@@ -172,6 +172,18 @@ def test_an_ambiguous_decimal_mark_is_refused_not_misread(tmp_path, content, pat
         read_csv_table(f)
 
 
+def test_a_tab_export_of_p_values_with_three_decimals_is_read_as_decimals(tmp_path):
+    """Review: SPSS writes 0,045 / 0,001 / 1,000 into tab exports; a number with a leading
+    0 is never a thousands grouping, so the file is not in doubt (it was refused)."""
+    f = tmp_path / "pw.csv"
+    f.write_text("c\tp_bonf\nx\t0,045\ny\t0,001\nz\t1,000\n")
+    assert read_csv_table(f)["p_bonf"].tolist() == [0.045, 0.001, 1.0]
+    g = tmp_path / "pw1.csv"
+    g.write_text("c\tp_bonf\nz\t1,000\n")  # alone, 1,000 is still 1 or 1000
+    with pytest.raises(InputError, match=r"'1,000': a decimal comma or a thousands"):
+        read_csv_table(g)
+
+
 def test_spreadsheet_quirks_read_like_the_comma_file(tmp_path):
     """Review: ';;;' rows above the header made the columns 'Unnamed: 0', and a bare CR
     inside a quoted field of a ;-file split its record."""

@@ -66,8 +66,9 @@ _DEC_COMMA = re.compile(r"^\s*[<>]?\s*[+-]?\d+,\d+([eE][+-]?\d+)?\s*$")
 #: a number written with a decimal point (``0.25``, ``1.393``)
 _DEC_POINT = re.compile(r"^\s*[+-]?\d+\.\d+([eE][+-]?\d+)?\s*$")
 #: digits grouped in threes by commas (``1,270``, ``12,500,000``): a thousands separator
-#: as much as a decimal comma
-_GROUPED = re.compile(r"^\s*[+-]?\d{1,3}(,\d{3})+\s*$")
+#: as much as a decimal comma (never with a leading 0: ``0,045`` is a decimal, as SPSS
+#: writes p-values into tab-separated exports)
+_GROUPED = re.compile(r"^\s*[+-]?[1-9]\d{0,2}(,\d{3})+\s*$")
 #: digits grouped in threes by dots (``12.000``, ``1.270.500``): in a ``;``-separated
 #: export a thousands separator as much as a decimal point (never with a leading 0)
 _GROUPED_DOT = re.compile(r"^\s*[+-]?[1-9]\d{0,2}(\.\d{3})+\s*$")
@@ -154,7 +155,7 @@ def _as_comma_csv(text: str, label: str) -> str | None:
     if commas and delim == "\t" and all(_GROUPED.match(f) for _, _, f in commas):
         raise InputError(
             f"{label}: {at(*commas[0])}: a decimal comma or a thousands separator? write the "
-            "number without thousands separators (1270 or 1,27)"
+            "number without thousands separators (e.g. 1,270 as 1270 or as 1,27)"
         )
     if point is not None and not commas and delim == ";" and points_grouped:
         raise InputError(
