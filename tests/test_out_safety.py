@@ -721,3 +721,31 @@ def test_reports_are_not_written_into_study_folders(study, tmp_path, capsys):
     assert run_cli(["pipeline", "--studies", str(root), "--out", str(root), "--quiet"]) == 2
     assert "is (or lies in) the studies folder" in " ".join(capsys.readouterr().err.split())
     assert sorted(p.name for p in root.iterdir()) == ["s1"]
+
+
+def test_a_model_file_is_replaced_only_by_a_fit(study, tmp_path, capsys):
+    """Review: score --out and validate --out silently turned a fitted model file into a
+    CSV; fit --out replaced any file (a questionnaire export). A fit replaces only a model."""
+    s1, val = study
+    model = tmp_path / "m.json"
+    assert run_cli(["fit", str(s1), "--out", str(model)]) == 0
+    before = model.read_bytes()
+    m = tmp_path / "d.csv"
+    m.write_text("max_acceleration_mps2,mean_jerk_mps3\n3,7\n")
+    capsys.readouterr()
+    assert run_cli(["score", str(m), "--out", str(model)]) == 2
+    assert "is an objectivation model file" in capsys.readouterr().err
+    assert run_cli(["validate", "published", str(val), "--out", str(model)]) == 2
+    assert "is an objectivation model file" in capsys.readouterr().err
+    trace = tmp_path / "t.csv"
+    trace.write_text("time_s,acceleration_mps2\n0,0\n0.1,1\n0.2,2\n0.3,1\n0.4,0\n")
+    assert _sim(["metrics", str(trace), "--out", str(model)]) == 2
+    assert model.read_bytes() == before
+    # a re-fit replaces its model; a fit refuses a file that is no model
+    assert run_cli(["fit", str(s1), "--out", str(model)]) == 0
+    export = tmp_path / "export1.csv"
+    export.write_text("subject,profile\nS1,1\n")
+    capsys.readouterr()
+    assert run_cli(["fit", str(s1), "--out", str(export)]) == 2
+    assert "is not a model file" in capsys.readouterr().err
+    assert export.read_text() == "subject,profile\nS1,1\n"

@@ -121,14 +121,40 @@ def check_not_input(
         )
 
 
+def _is_model_file(p: Path) -> bool:
+    """Whether the existing file ``p`` is an objectivation model file: a JSON object whose
+    ``format`` is the model format (as :func:`psychodrive.models.save_model` writes it;
+    files above 20 MB are not read and count as none)."""
+    import json
+
+    from psychodrive.models import MODEL_FORMAT
+
+    try:
+        if p.stat().st_size > 20_000_000:
+            return False
+        with open(p, "rb") as fh:
+            if fh.read(64).lstrip()[:1] != b"{":
+                return False
+            fh.seek(0)
+            doc = json.loads(fh.read().decode("utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError):
+        return False
+    return isinstance(doc, dict) and doc.get("format") == MODEL_FORMAT
+
+
 def check_out_file(
     path: str | os.PathLike[str],
     option: str = "--out",
     inputs: tuple[str | os.PathLike[str], ...] = (),
+    model: bool = False,
 ) -> None:
     """Fail before any work if ``path`` cannot be written as a file (a folder is there, or
     a file stands where one of its folders should be), or is an input of the command or a
     study's stored file (:func:`check_not_input`).
+
+    ``model``: the command writes a model file (``fit``). It replaces only a model file
+    (or an empty one); other commands never replace a model file (``score --out
+    reports/s/models/objectivation.json`` turned the fitted model into a CSV, review).
 
     Raises
     ------
@@ -155,6 +181,18 @@ def check_out_file(
         check_replaceable([p])
     except InputError as exc:
         raise InputError(f"{option}: {exc}") from None
+    if p.is_file():
+        is_model = _is_model_file(p)
+        if is_model and not model:
+            raise InputError(
+                f"{option} {p}: is an objectivation model file (of `psychodrive fit`); "
+                "writing it would replace the model (choose another file name)"
+            )
+        if model and not is_model and p.stat().st_size > 0:
+            raise InputError(
+                f"{option} {p}: exists and is not a model file; a fit replaces only a "
+                "model file (choose another file name)"
+            )
 
 
 def read_only_file(path: str | os.PathLike[str]) -> Path | None:
