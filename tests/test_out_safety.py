@@ -721,6 +721,12 @@ def test_reports_are_not_written_into_study_folders(study, tmp_path, capsys):
     assert run_cli(["pipeline", "--studies", str(root), "--out", str(root), "--quiet"]) == 2
     assert "is (or lies in) the studies folder" in " ".join(capsys.readouterr().err.split())
     assert sorted(p.name for p in root.iterdir()) == ["s1"]
+    # review: analyze --out STUDIES and plan --out STUDY ran
+    assert run_cli(["analyze", str(root / "s1"), "--out", str(root)]) == 2
+    assert "holds the study folder" in " ".join(capsys.readouterr().err.split())
+    assert run_cli(["plan", str(s1), "--sims", "2", "--out", str(s1)]) == 2
+    assert "lies in the study folder" in " ".join(capsys.readouterr().err.split())
+    assert sorted(p.name for p in root.iterdir()) == ["s1"] and _digest(s1) == before
 
 
 def test_a_model_file_is_replaced_only_by_a_fit(study, tmp_path, capsys):

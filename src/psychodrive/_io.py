@@ -142,6 +142,42 @@ def _is_model_file(p: Path) -> bool:
     return isinstance(doc, dict) and doc.get("format") == MODEL_FORMAT
 
 
+def check_not_in_a_study(out: str | os.PathLike[str], option: str) -> None:
+    """Refuse an output folder that is, or lies in, a study folder (one with a study.toml),
+    or that holds study folders (a studies folder): reports mixed into the data (study CLI
+    review: `analyze --out <study folder>`, then `analyze --out studies` and `plan --out
+    <study folder>`, ran).
+
+    Raises
+    ------
+    InputError
+        Naming ``option``, the folder and the study folder it would write into.
+    """
+    from psychodrive.errors import InputError
+
+    try:
+        target = Path(out).resolve()
+    except OSError:
+        return
+    for q in (target, *target.parents):
+        if (q / "study.toml").is_file():
+            raise InputError(
+                f"{option} {out}: lies in the study folder {q} (it holds a study.toml); "
+                "write reports outside the study folders"
+            )
+    try:
+        inner = next(
+            (c for c in sorted(target.iterdir()) if (c / "study.toml").is_file()), None
+        )
+    except OSError:  # missing, or not a folder: the folder checks name it
+        return
+    if inner is not None:
+        raise InputError(
+            f"{option} {out}: holds the study folder {inner} (a studies folder); write "
+            "reports outside the study folders"
+        )
+
+
 def check_out_file(
     path: str | os.PathLike[str],
     option: str = "--out",

@@ -138,21 +138,6 @@ class AnalysisResult:
         return out
 
 
-def _check_not_in_a_study(out: Path, option: str) -> None:
-    """Refuse an output folder that is, or lies in, a study folder (one with a study.toml):
-    reports mixed into the data (study CLI review: `analyze --out <study folder>` ran)."""
-    try:
-        target = out.resolve()
-    except OSError:
-        return
-    for q in (target, *target.parents):
-        if (q / "study.toml").is_file():
-            raise InputError(
-                f"{option} {out}: lies in the study folder {q} (it holds a study.toml); "
-                "write reports outside the study folders"
-            )
-
-
 def with_reported_test(anova: pd.DataFrame, sphericity: pd.DataFrame, alpha: float) -> pd.DataFrame:
     """Append the reported test to an RM ANOVA table (:data:`ANOVA_REPORTED_COLUMNS`).
 
@@ -417,6 +402,7 @@ def run_analyze(
     from psychodrive._io import (
         StagedOutputs,
         check_foreign_outputs,
+        check_not_in_a_study,
         check_out_folder,
         check_replaceable,
         check_writable_folders,
@@ -426,7 +412,7 @@ def run_analyze(
     study = load_study(study_dir)
     out = Path(out_dir) if out_dir is not None else default_out_dir(study)
     check_out_folder(out, option or "output folder")
-    _check_not_in_a_study(out, option or "output folder")
+    check_not_in_a_study(out, option or "output folder")
     check_foreign_outputs(out, "psychodrive analyze")
     # a figures/ that is a file (or read-only) failed after tables/ and results.json had
     # been replaced: every folder is checked before any work

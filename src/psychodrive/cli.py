@@ -438,7 +438,7 @@ def plan(
     """Monte-Carlo power of the study's analysis vs. number of subjects (power.csv + figure)."""
     from rich.progress import MofNCompleteColumn, Progress, TimeRemainingColumn
 
-    from psychodrive._io import check_not_input, check_out_folder
+    from psychodrive._io import check_not_in_a_study, check_not_input, check_out_folder
     from psychodrive.planner import (
         adapt_spec,
         candidate_study,
@@ -459,6 +459,7 @@ def plan(
     study = load_study(study_dir)
     plan_dir = out if out is not None else Path("reports") / study.name / "plan"
     check_out_folder(plan_dir, "--out" if out is not None else "output folder")
+    check_not_in_a_study(plan_dir, "--out" if out is not None else "output folder")
     if effects not in (None, "fitted"):
         # --effects out/effects.toml was rewritten by the run (comments, or the user's
         # spec replaced by its --levels interpolation)
