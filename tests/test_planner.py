@@ -321,6 +321,21 @@ def test_cli_plan_writes_outputs(tmp_path, capsys):
     assert (out2 / "power.csv").exists()
 
 
+def test_cli_plan_rerun_without_edt_rows_removes_the_old_edt_figure(tmp_path):
+    """Review: with --levels (no EDT rows) a re-run into the same folder left the earlier
+    run's edt.png beside the new plan; plan.json now lists what the run wrote."""
+    out = tmp_path / "plan"
+    base = ["plan", str(STUDIES / "study1_acc_jerk"), "--sims", "20", "--subjects", "10"]
+    assert _run([*base, "--out", str(out)]) == 0
+    assert (out / "edt.png").is_file()
+    assert "edt.png" in json.loads((out / "plan.json").read_text())["outputs"]
+    assert _run([*base, "--levels", "max_acceleration=2.5,3", "--out", str(out)]) == 0
+    meta = json.loads((out / "plan.json").read_text())
+    assert meta["outputs"] == ["power.csv", "power.png", "effects.toml", "plan.json"]
+    assert sorted(p.name for p in out.iterdir()) == sorted(meta["outputs"])
+    assert "edt" not in set(pd.read_csv(out / "power.csv")["kind"])
+
+
 @pytest.mark.parametrize(
     ("args", "msg"),
     [

@@ -922,51 +922,56 @@ def write_plan(
         Name -> written path.
     """
     from psychodrive._io import (
+        StagedOutputs,
         atomic_write_csv,
         atomic_write_json,
         atomic_write_text,
-        check_replaceable,
     )
     from psychodrive.synth import spec_to_toml
 
     out = Path(out_dir)
-    paths = {"power.csv": out / "power.csv", "power.png": out / "power.png"}
-    paths["effects.toml"] = out / "effects.toml"
-    paths["plan.json"] = out / "plan.json"
-    # a read-only plan.json failed after power.csv and the figures had been replaced
-    check_replaceable([*paths.values(), out / "edt.png"])
-    atomic_write_csv(paths["power.csv"], result.power)
-    power_figure(
-        result.power,
-        paths["power.png"],
-        alpha=result.meta.get("alpha", 0.05),
-        title=f"{result.meta.get('study', '')}: power of the Bonferroni pairwise comparisons "
-        f"({result.meta.get('sims')} simulated studies per point)",
-    )
+    names = ["power.csv", "power.png", "effects.toml", "plan.json"]
     if (result.power["kind"] == "edt").any():
-        paths["edt.png"] = out / "edt.png"
+        names.insert(2, "edt.png")
+    # staged: a read-only plan.json failed after power.csv and the figures had been
+    # replaced, and an edt.png of an earlier run stayed beside a plan without EDT rows
+    # (review); every name the planner writes is owned, so a stale one is removed
+    owned = ("power.csv", "power.png", "edt.png", "effects.toml", "plan.json")
+    with StagedOutputs(out, owned, last=("plan.json",)) as stage:
+        atomic_write_csv(stage / "power.csv", result.power)
         power_figure(
             result.power,
-            paths["edt.png"],
-            title=f"{result.meta.get('study', '')}: probability that the EDT bounds come out as "
-            "in the reference study",
-            kind="edt",
+            stage / "power.png",
+            alpha=result.meta.get("alpha", 0.05),
+            title=f"{result.meta.get('study', '')}: power of the Bonferroni pairwise "
+            f"comparisons ({result.meta.get('sims')} simulated studies per point)",
         )
-    spec = replace(result.spec, subjects=max(result.meta.get("subjects", [result.spec.subjects])))
-    atomic_write_text(
-        paths["effects.toml"],
-        spec_to_toml(
-            spec,
-            header=f"Effects simulated by 'psychodrive plan' ({effects_source or 'spec'}).\n"
-            "Usable as --effects FILE (subjects/seed are ignored by the planner).",
-        ),
-    )
-    meta = dict(result.meta)
-    meta["effects"] = effects_source
-    if result.reference_edt is not None:
-        meta["reference_edt"] = result.reference_edt
-    atomic_write_json(paths["plan.json"], meta)
-    return paths
+        if "edt.png" in names:
+            power_figure(
+                result.power,
+                stage / "edt.png",
+                title=f"{result.meta.get('study', '')}: probability that the EDT bounds come "
+                "out as in the reference study",
+                kind="edt",
+            )
+        spec = replace(
+            result.spec, subjects=max(result.meta.get("subjects", [result.spec.subjects]))
+        )
+        atomic_write_text(
+            stage / "effects.toml",
+            spec_to_toml(
+                spec,
+                header=f"Effects simulated by 'psychodrive plan' ({effects_source or 'spec'}).\n"
+                "Usable as --effects FILE (subjects/seed are ignored by the planner).",
+            ),
+        )
+        meta = dict(result.meta)
+        meta["effects"] = effects_source
+        if result.reference_edt is not None:
+            meta["reference_edt"] = result.reference_edt
+        meta["outputs"] = names
+        atomic_write_json(stage / "plan.json", meta)
+    return {n: out / n for n in names}
 
 
 def summary_lines(power: pd.DataFrame, target: float = 0.8) -> list[str]:
