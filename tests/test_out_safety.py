@@ -755,3 +755,20 @@ def test_a_model_file_is_replaced_only_by_a_fit(study, tmp_path, capsys):
     assert run_cli(["fit", str(s1), "--out", str(export)]) == 2
     assert "is not a model file" in capsys.readouterr().err
     assert export.read_text() == "subject,profile\nS1,1\n"
+
+
+def test_out_of_memory_is_an_error_message_not_a_traceback(study, tmp_path, capsys, monkeypatch):
+    """Review: plan --subjects 10000 --sims 100000 under a memory limit ended in numpy's
+    _ArrayMemoryError traceback; the planner's outputs are staged, so none is written."""
+    import psychodrive.planner as planner
+
+    def boom(*a, **k):
+        raise MemoryError("Unable to allocate 515. MiB")
+
+    monkeypatch.setattr(planner, "plan_study", boom)
+    s1, _ = study
+    out = tmp_path / "p"
+    assert run_cli(["plan", str(s1), "--sims", "2", "--out", str(out)]) == 1
+    err = " ".join(capsys.readouterr().err.split())
+    assert "error: out of memory (Unable to allocate 515. MiB): ask for less" in err
+    assert "Traceback" not in err and not out.exists()

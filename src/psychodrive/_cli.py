@@ -156,6 +156,17 @@ def _run(app: typer.Typer, argv: list[str] | None) -> None:
         msg = f"{where}{exc.strerror or exc}"
         _err_console.print(f"[bold red]error:[/] {escape(msg)}", highlight=False, soft_wrap=True)
         sys.exit(2)
+    except MemoryError as exc:
+        # plan --subjects 10000 --sims 100000 under a memory limit ended in a numpy
+        # traceback (review)
+        detail = f" ({exc})" if str(exc) else ""
+        _err_console.print(
+            f"[bold red]error:[/] out of memory{escape(detail)}: ask for less at once (fewer "
+            "subjects, simulations, APPs or a shorter cycle)",
+            highlight=False,
+            soft_wrap=True,
+        )
+        sys.exit(1)
     except (typer.Abort, KeyboardInterrupt):
         _err_console.print("aborted")
         sys.exit(1)
