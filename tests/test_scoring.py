@@ -114,12 +114,26 @@ def test_bad_metric_tables_give_clear_errors():
         )
     with pytest.raises(InputError, match="row 1.*finite"):
         score_table(pd.DataFrame({"max_acceleration_mps2": [np.inf], "mean_jerk_mps3": [5.0]}))
-    with pytest.raises(InputError, match="disagree in row 1"):
+    # the first data row is row 2 with the header as row 1, as in the other messages
+    # (it said "row 1"; review: a disagreement on file line 4 was "row 3")
+    with pytest.raises(InputError, match=r"disagree in row 2 \(header = row 1\)"):
         score_table(
             pd.DataFrame(
                 {"max_acceleration_mps2": [3.0], "max_acceleration": [2.0], "mean_jerk": [5.0]}
             )
         )
+
+
+def test_a_predictor_disagreement_names_the_file_line(tmp_path):
+    from psychodrive.scoring import score_file
+
+    f = tmp_path / "m.csv"
+    f.write_text(
+        "name,max_acceleration_mps2,mean_jerk_mps3,max_acceleration\n"
+        "a,3.0,7.0,3.0\n\nb,3.0,7.0,3.0\nc,3.0,7.0,9.0\n"
+    )
+    with pytest.raises(InputError, match=r"disagree in row 5 \(header = row 1\)"):
+        score_file(f)
 
 
 def test_score_file_and_cli(tmp_path, capsys):

@@ -77,7 +77,7 @@ def predictor_values(
             i = int(np.flatnonzero(~np.isclose(vals[0], vals[1], rtol=1e-9, atol=1e-12))[0])
             raise InputError(
                 f"{where}: columns {cands[0]!r} and {cands[1]!r} both give predictor {p.name!r} "
-                f"but disagree in row {i + 1}; keep one of them"
+                f"but disagree in row {file_row(df, i)} (header = row 1); keep one of them"
             )
         out[p.name] = vals[0]
     return pd.DataFrame(out, index=df.index)
