@@ -139,6 +139,9 @@ def test_pedal_step_detected_from_the_pedal_column():
         ),
         (lambda d: d.assign(time_s=d["time_s"].where(d.index != 10, 0.0)), "time must increase"),
         (lambda d: d.head(3), "at least 5 samples"),
+        # times in ms or µs (review: duration 1590 s, efficiency 1.3e7 %)
+        (lambda d: d.assign(time_s=d["time_s"] * 1000.0), "are the times in seconds?"),
+        (lambda d: d.assign(time_s=d["time_s"] * 1e-6), "are the times in seconds?"),
         (lambda d: d.assign(acceleration_mps2=-1.0), "never becomes positive"),
         (lambda d: d.assign(app_pct=0.0), "no pedal step"),
     ],
@@ -191,3 +194,13 @@ def test_arbitrary_input_either_works_or_is_an_input_error(rows):
         assert "trace" in str(exc)
     else:
         assert set(m) == set(METRIC_NAMES)
+
+
+def test_a_repeated_time_names_the_file_line(tmp_path):
+    """Review: with a blank line above it, a repeated time on line 6 was reported as row 5."""
+    from driveoff_sim.metrics import read_trace_csv
+
+    f = tmp_path / "t.csv"
+    f.write_text("time_s,acceleration_mps2\n0,0\n\n0.01,1\n0.02,2\n0.02,1\n0.04,0\n0.05,0\n")
+    with pytest.raises(InputError, match=r"column 'time_s', row 6: time must increase"):
+        driveoff_metrics(read_trace_csv(str(f)), source=str(f))

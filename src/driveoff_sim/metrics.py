@@ -196,6 +196,8 @@ def _validate(df: pd.DataFrame, source: str) -> dict[str, np.ndarray]:
                 f"{source}: missing column '{col}'; a drive-off trace needs at least "
                 f"{', '.join(REQUIRED_COLUMNS)}{hint}"
             )
+    from psychodrive._read import file_row
+
     cols: dict[str, np.ndarray] = {}
     for col in (*REQUIRED_COLUMNS, *OPTIONAL_COLUMNS):
         if col not in df.columns:
@@ -221,9 +223,23 @@ def _validate(df: pd.DataFrame, source: str) -> dict[str, np.ndarray]:
         raise InputError(f"{source}: a drive-off trace needs at least 5 samples, got {t.size}")
     dt = np.diff(t)
     if np.any(dt <= 0):
-        row = int(np.nonzero(dt <= 0)[0][0]) + 3
+        # the file line (blank lines and multi-line fields counted), as for a bad cell
+        row = file_row(df, int(np.nonzero(dt <= 0)[0][0]) + 1)
         raise InputError(f"{source}: column 'time_s', row {row}: time must increase strictly")
+    step = float(np.median(dt))
+    if not MIN_MEDIAN_STEP_S <= step <= MAX_MEDIAN_STEP_S:
+        # times in ms (or µs) gave a 1590 s drive-off or a 1.3e7 % efficiency (review)
+        raise InputError(
+            f"{source}: column 'time_s': the median sample step is {step:.3g} s, expected "
+            f"{MIN_MEDIAN_STEP_S:g} to {MAX_MEDIAN_STEP_S:g} s; are the times in seconds?"
+        )
     return cols
+
+
+#: Bounds of the median sample step of a trace [s]: a drive-off's jerk needs samples at
+#: most 0.5 s apart, and below 10 µs the times are rather in another unit.
+MIN_MEDIAN_STEP_S = 1e-5
+MAX_MEDIAN_STEP_S = 0.5
 
 
 def driveoff_metrics(
