@@ -227,12 +227,17 @@ def test_cli_cycle_names_an_ems_option_no_run_uses(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "--recuperation-cap 5: no A-ECMS run in this command uses it" in err
     main(["cycle", "urban", "--no-compare", "--mode", "conventional", "--lambda0", "3",
-          "--out", str(tmp_path / "b")])  # fmt: skip
-    assert "--lambda0 3: no hybrid run in this command uses it" in capsys.readouterr().err
-    # --soc-neutral without a hybrid run was ignored silently too (walkthrough review)
+          "--strategy", "ecms", "--out", str(tmp_path / "b")])  # fmt: skip
+    err = capsys.readouterr().err
+    assert "--lambda0 3: no hybrid run in this command uses it" in err
+    assert "--strategy ecms: no hybrid run in this command uses it" in err  # review
+    # --soc-neutral without a hybrid run was ignored silently too (walkthrough review), and
+    # the terminal line then named "1 shooting runs" (review)
     main(["cycle", "urban", "--no-compare", "--mode", "conventional", "--soc-neutral",
           "--out", str(tmp_path / "b2")])  # fmt: skip
-    assert "--soc-neutral: no hybrid run in this command uses it" in capsys.readouterr().err
+    cap = capsys.readouterr()
+    assert "--soc-neutral: no hybrid run in this command uses it" in cap.err
+    assert "shooting runs" not in cap.out and "--strategy" not in cap.err
     main(["cycle", "urban", "--strategy", "ecms", "--recuperation-cap", "5",
           "--out", str(tmp_path / "c")])  # fmt: skip
     assert "no A-ECMS run" not in capsys.readouterr().err

@@ -103,6 +103,22 @@ def _numbers(
     return vals
 
 
+def _given_on_command_line(param: str) -> bool:
+    """Whether the option ``param`` of the running command was given on the command line
+    (not its default)."""
+    try:  # typer >= 0.23 vendors click as typer._click
+        from typer._click.core import ParameterSource
+        from typer._click.globals import get_current_context
+    except ImportError:  # pragma: no cover - older typer on top of click
+        from click import get_current_context
+        from click.core import ParameterSource
+
+    ctx = get_current_context(silent=True)
+    if ctx is None:
+        return False
+    return ctx.get_parameter_source(param) == ParameterSource.COMMANDLINE
+
+
 def _cycle_first(cycle: str, extra: list[str]) -> None:
     """A CYCLE given after a multi-value option is an error saying so.
 
@@ -851,6 +867,8 @@ def cycle_cmd(
     def run(o):
         return shoot(cyc, veh, o) if soc_neutral else cycle_sim.simulate(cyc, veh, o)
 
+    strategy_given = _given_on_command_line("strategy")
+
     notes: list[str] = []
 
     def run_comparison(label: str, o):
@@ -889,6 +907,8 @@ def cycle_cmd(
         if given is not None and not used:
             what = "A-ECMS" if opt_name != "--lambda0" else "hybrid"
             notes.append(f"{opt_name} {given:g}: no {what} run in this command uses it")
+    if strategy_given and not hybrid_runs:
+        notes.append(f"--strategy {strategy}: no hybrid run in this command uses it")
     if soc_neutral and not hybrid_runs:
         notes.append(
             "--soc-neutral: no hybrid run in this command uses it (the conventional car does "
@@ -958,7 +978,12 @@ def cycle_cmd(
         f"fuel {s['fuel_g']:.1f} g = {per_km}, SOC {s['soc_start_pct']:.2f} → "
         f"{s['soc_end_pct']:.2f} % (max dev. {s['soc_max_deviation_pct']:.2f} pp), "
         f"{s['shifts']} shifts, clutch heat {s['clutch_heat_J'] / 1e3:.1f} kJ, "
-        f"{s['shooting_iterations']} shooting runs, {s['compute_time_s'] * 1e3:.0f} ms",
+        + (
+            f"{s['shooting_iterations']} shooting runs, "
+            if soc_neutral and mode == "hybrid"
+            else ""
+        )
+        + f"{s['compute_time_s'] * 1e3:.0f} ms",
         highlight=False,
         soft_wrap=True,
     )
