@@ -166,9 +166,7 @@ def check_not_in_a_study(out: str | os.PathLike[str], option: str) -> None:
                 "write reports outside the study folders"
             )
     try:
-        inner = next(
-            (c for c in sorted(target.iterdir()) if (c / "study.toml").is_file()), None
-        )
+        inner = next((c for c in sorted(target.iterdir()) if (c / "study.toml").is_file()), None)
     except OSError:  # missing, or not a folder: the folder checks name it
         return
     if inner is not None:
