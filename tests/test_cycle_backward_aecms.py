@@ -329,3 +329,36 @@ def test_a_decoupled_motor_never_brakes_harder_than_asked(veh, t_req, soc, lam, 
     assert _wheel(te, I_EM2) >= min(t_req, 0.0) - 1e-6
     if t_req <= 0.0:
         assert _wheel(te, I_EM2) + br == pytest.approx(t_req, abs=1e-6)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    soc=st.floats(0.295, 0.305) | st.floats(0.695, 0.705),
+    t_req=st.floats(-900.0, 600.0),
+    h=st.floats(0.01, 1.0),
+)
+def test_split_keeps_the_soc_window_over_the_step(veh, soc, t_req, h):
+    """With the step length (h_step) no candidate whose battery current would take the SOC
+    across the window's edge within the step is chosen (review: a 10 Wh battery fell from
+    40.7 % to 17.5 % in one 0.5 s coarse step; the window was checked at the step's start)."""
+    from driveoff_sim.maps import M_EM_LOSS, M_OCV, M_RBATT, interp1, interp2
+    from driveoff_sim.params import P_BATT_TEMP_K, P_ETA_BATT, P_Q_BATT_AS, P_SOC_MAX, P_SOC_MIN
+    from driveoff_sim.battery import battery_current
+
+    p, maps, moff = veh
+    w_em = 600.0
+    t_ice, t_em, brake, _ = aecms.select_split(
+        t_req, 10.0, I3, I_EM2, 200.0, w_em, soc, 2.5, 0.0, True, True, p, maps, moff, 41,
+        -1.0, 0.0, False, h,
+    )  # fmt: skip
+    assert _wheel(t_ice, I3) + _wheel(t_em, I_EM2) + brake <= t_req + 1e-6  # no more than asked
+    if t_em == 0.0:
+        return  # the idle motor always survives
+    p_dc = t_em * w_em + interp2(maps, moff[M_EM_LOSS], w_em, abs(t_em))
+    ocv = interp1(maps, moff[M_OCV], soc)
+    r_b = interp2(maps, moff[M_RBATT], soc, p[P_BATT_TEMP_K])
+    soc_end = soc - battery_current(p_dc, ocv, r_b, p[P_ETA_BATT]) * h / p[P_Q_BATT_AS]
+    if p_dc > 0.0:
+        assert soc_end >= p[P_SOC_MIN] - 1e-12
+    else:
+        assert soc_end <= p[P_SOC_MAX] + 1e-12

@@ -364,6 +364,35 @@ def test_long_descent_keeps_lambda_positive_and_the_soc_window():
     assert abs(r.summary["energy_balance_residual_pct"]) < 1e-3
 
 
+def test_a_tiny_battery_keeps_near_its_window_and_the_cli_says_when_it_leaves(
+    tmp_path, capsys
+):
+    """Review: a 10 Wh battery (allowed, 0.01 kWh) ran the urban slice at 14.6-83.1 % SOC
+    without a word: the EMS checked the window only at each 0.5 s step's start. With the
+    step-ahead check the motor stops at the edges; what is left (the spinning motor's
+    no-load loss) is in the summary and on stderr."""
+    import json
+
+    import pandas as pd
+
+    from driveoff_sim.cli import main
+
+    veh = tmp_path / "tiny.toml"
+    veh.write_text("[battery]\ncapacity_kWh = 0.01\n")
+    out = tmp_path / "o"
+    main(["cycle", "urban", "--vehicle", str(veh), "--no-compare", "--out", str(out)])
+    s = json.loads((out / "summary.json").read_text())
+    tr = pd.read_csv(out / "trace.csv")
+    assert s["soc_min_pct"] == pytest.approx(tr.soc_pct.min())
+    assert 25.0 < s["soc_min_pct"] < 30.0 and 70.0 < s["soc_max_pct"] < 71.0
+    assert 0.0 < s["soc_outside_window_s"] < 30.0
+    assert "warning: the SOC left its window 30–70 %" in " ".join(capsys.readouterr().err.split())
+    # the shipped battery stays inside and says nothing
+    main(["cycle", "urban", "--no-compare", "--out", str(tmp_path / "d")])
+    s = json.loads((tmp_path / "d" / "summary.json").read_text())
+    assert s["soc_outside_window_s"] == 0.0 and "SOC left" not in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("grade", [5.0, 8.0])
 def test_uphill_wltc_is_followed(grade):
     """The shift map is built on the flat; it is entered at the grade-equivalent acceleration,

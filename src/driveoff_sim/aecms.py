@@ -50,6 +50,7 @@ from driveoff_sim.params import (
     P_P2,
     P_P4,
     P_P5,
+    P_Q_BATT_AS,
     P_R_DYN,
     P_SOC_MAX,
     P_SOC_MIN,
@@ -161,6 +162,7 @@ def select_split(
     soc_target: float = -1.0,
     t_em_prev: float = 0.0,
     overrun_charge: bool = False,
+    h_step: float = 0.0,
 ) -> tuple[float, float, float, float]:
     """Choose the ICE/EM torque pair of least extended-ECMS cost (Eqs. 4.46–4.51).
 
@@ -202,6 +204,11 @@ def select_split(
         harder than asked, and the motor recuperates. ``True``: the plain cost may also run
         the engine above zero to charge the battery through the generating motor in overrun
         (load-point upshifting in overrun).
+    h_step : float
+        Length of the step the split is held for [s]; > 0: a candidate whose battery
+        current would take the SOC across the window's edge within the step is skipped
+        (a 10 Wh battery left its 30–70 % window for 17.5 % in one 0.5 s step, review);
+        0: only the SOC at the step's start is checked.
 
     Returns
     -------
@@ -295,6 +302,12 @@ def select_split(
                 continue  # C3: hard constraint (Eq. 4.50)
             if (soc <= p[P_SOC_MIN] and p_dc > 0.0) or (soc >= p[P_SOC_MAX] and p_dc < 0.0):
                 continue  # C3: SOC window (min/max SOC), as in the drive-off controller
+            if h_step > 0.0:
+                soc_end = soc - i_b * h_step / p[P_Q_BATT_AS]
+                if (p_dc > 0.0 and soc_end < p[P_SOC_MIN]) or (
+                    p_dc < 0.0 and soc_end > p[P_SOC_MAX]
+                ):
+                    continue  # C3 over the step: it would leave the window before the next
             if t_em > 0.0 and brake < 0.0:
                 continue  # motoring against the friction brake is dominated
         e_el = p_dc / eta_b if p_dc >= 0.0 else p_dc * eta_b

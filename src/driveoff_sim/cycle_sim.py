@@ -1124,7 +1124,7 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
         if mode == MODE_OPEN:
             t_ice, t_em, brake, _c = select_split(
                 t_req, v_des, i_g, i_em, w_idle, w_em, S[S_SOC], lam, S[S_TICE], em_on, False,
-                p, maps, moff, n_cand, soc_ref, S[S_TEM], cp[C_OVERRUN_CHARGE] > 0.5,
+                p, maps, moff, n_cand, soc_ref, S[S_TEM], cp[C_OVERRUN_CHARGE] > 0.5, h,
             )  # fmt: skip
             if em_on and v <= 1e-6 and t_req <= 0.0:
                 lo = p[P_SOC_MIN]
@@ -1164,14 +1164,14 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
             w_g = w_wh * i_g
             ti1, te1, br1, c_cpl = select_split(
                 t_req, v_des, i_g, i_em, w_g, w_em, S[S_SOC], lam, S[S_TICE], em_on, True,
-                p, maps, moff, n_cand, soc_ref, S[S_TEM], cp[C_OVERRUN_CHARGE] > 0.5,
+                p, maps, moff, n_cand, soc_ref, S[S_TEM], cp[C_OVERRUN_CHARGE] > 0.5, h,
             )  # fmt: skip
             c_dec = 1e300
             ti2, te2, br2 = 0.0, 0.0, 0.0
             if em_on and cp[C_EMDRIVE] > 0.5:
                 ti2, te2, br2, c_dec = select_split(
                     t_req, v_des, i_g, i_em, w_g, w_em, S[S_SOC], lam, S[S_TICE], em_on, False,
-                    p, maps, moff, n_cand, soc_ref, S[S_TEM], cp[C_OVERRUN_CHARGE] > 0.5,
+                    p, maps, moff, n_cand, soc_ref, S[S_TEM], cp[C_OVERRUN_CHARGE] > 0.5, h,
                 )  # fmt: skip
                 c_dec += fuel_idle * p[P_LHV]
             margin = 0.05 * abs(c_cpl) + 200.0
@@ -1774,6 +1774,10 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
             if abs(w_em_blk) > p[P_W_EM_MAX]:
                 t_em_max = 0.0
             t_em = 0.0 if unloaded else min(max(t_em_hold, -t_em_max), t_em_max)
+            if (S[S_SOC] <= p[P_SOC_MIN] and t_em > 0.0) or (
+                S[S_SOC] >= p[P_SOC_MAX] and t_em < 0.0
+            ):
+                t_em = 0.0  # SOC window (C3) each block, not only at the shift's start
             ocv = interp1(maps, moff[M_OCV], S[S_SOC])
             r_b = interp2(maps, moff[M_RBATT], S[S_SOC], p[P_BATT_TEMP_K])
             t_full = interp1(maps, moff[M_FULL_LOAD], max(w_e, p[P_W_IDLE]))
@@ -1790,7 +1794,7 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
                     t_req, v_des, i_f, i_em, w_e, abs(w_em_blk), S[S_SOC], lam,
                     S[S_TICE], em_on and not unloaded and t_em_max > 0.0, True,
                     p, maps, moff, int(cp[C_N_CAND]), _soc_ref(S, cp, p), t_em_hold,
-                    cp[C_OVERRUN_CHARGE] > 0.5,
+                    cp[C_OVERRUN_CHARGE] > 0.5, blk,
                 )  # fmt: skip
             elif t_req < 0.0 and not unloaded:
                 # braking in the speed adjustment (the engine follows the on-coming shaft):
@@ -2196,6 +2200,9 @@ def co2_per_fuel_g_per_g(vehicle: Vehicle) -> float:
 
 #: Half-width of the speed band of the WLTP speed-trace tolerance, ±2 km/h [m/s].
 SPEED_BAND_MPS = 2.0 / 3.6
+#: Margin beyond the SOC window before ``soc_outside_window_s`` counts a sample [pp]
+#: (the last step before a cut may cross the edge by a little).
+SOC_WINDOW_TOL_PP = 0.1
 #: Operating modes of :func:`time_in_mode` (name, description).
 MODES = (
     ("coupled", "engine coupled in a gear (driving, overrun or braking)"),
@@ -2761,6 +2768,16 @@ def _collect(
         "clutch2_max_temperature_C": float(t2.max()) if len(trace) else float(p[P_T_OIL_C]),
         "engine_overspeed_s": float(dts[col["engine_speed_rpm"] > w_max_rpm].sum()),
         "engine_max_speed_rpm": w_max_rpm,
+        # the SOC window (the EMS keeps it; a very small battery leaves it through the
+        # spinning motor's no-load loss and the last step before a cut)
+        "soc_min_pct": float(col["soc_pct"].min()) if len(trace) else 100.0 * soc0,
+        "soc_max_pct": float(col["soc_pct"].max()) if len(trace) else 100.0 * soc0,
+        "soc_outside_window_s": float(
+            dts[
+                (col["soc_pct"] < veh.battery.min_soc_pct - SOC_WINDOW_TOL_PP)
+                | (col["soc_pct"] > veh.battery.max_soc_pct + SOC_WINDOW_TOL_PP)
+            ].sum()
+        ),
         "time_in_mode_s": time_in_mode(trace),
         "dt_coarse_s": opt.dt_coarse_s,
         "dt_fine_s": opt.dt_fine_s,
