@@ -341,9 +341,9 @@ def test_split_keeps_the_soc_window_over_the_step(veh, soc, t_req, h):
     """With the step length (h_step) no candidate whose battery current would take the SOC
     across the window's edge within the step is chosen (review: a 10 Wh battery fell from
     40.7 % to 17.5 % in one 0.5 s coarse step; the window was checked at the step's start)."""
+    from driveoff_sim.battery import battery_current
     from driveoff_sim.maps import M_EM_LOSS, M_OCV, M_RBATT, interp1, interp2
     from driveoff_sim.params import P_BATT_TEMP_K, P_ETA_BATT, P_Q_BATT_AS, P_SOC_MAX, P_SOC_MIN
-    from driveoff_sim.battery import battery_current
 
     p, maps, moff = veh
     w_em = 600.0

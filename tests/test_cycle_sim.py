@@ -364,9 +364,7 @@ def test_long_descent_keeps_lambda_positive_and_the_soc_window():
     assert abs(r.summary["energy_balance_residual_pct"]) < 1e-3
 
 
-def test_a_tiny_battery_keeps_near_its_window_and_the_cli_says_when_it_leaves(
-    tmp_path, capsys
-):
+def test_a_tiny_battery_keeps_near_its_window_and_the_cli_says_when_it_leaves(tmp_path, capsys):
     """Review: a 10 Wh battery (allowed, 0.01 kWh) ran the urban slice at 14.6-83.1 % SOC
     without a word: the EMS checked the window only at each 0.5 s step's start. With the
     step-ahead check the motor stops at the edges; what is left (the spinning motor's
