@@ -235,3 +235,32 @@ def test_csv_near_miss_columns_headers_and_limits(tmp_path, text, pattern):
 def test_csv_that_is_not_ambiguous_still_reads(tmp_path, text, speeds_kmh):
     c = cycles.load_cycle_csv(_write(tmp_path, text))
     assert np.allclose(c.speed_mps * 3.6, speeds_kmh)
+
+
+def test_float_noise_in_a_cycle_file_changes_nothing(tmp_path):
+    """Review: the same cycle with times from a cumulative sum of 0.001 s (written with 17
+    digits: 1.9999999999999996 for 2) started its drive-off one coarse step early, while
+    the car stood, and changed the fuel; times are read to 1 ns, speeds below 1 nm/s are 0."""
+    import pandas as pd
+
+    from driveoff_sim import cycle_sim
+
+    n = 12001
+    t_exact = np.arange(n) * 0.001
+    t_noisy = np.cumsum(np.r_[0.0, np.full(n - 1, 0.001)])
+    assert np.abs(t_noisy - t_exact).max() > 0.0
+    v = np.clip((t_exact - 2.0) * 3.0, 0.0, 15.0) * 3.6
+    v[t_exact > 8.0] = np.clip(15.0 * 3.6 - (t_exact[t_exact > 8.0] - 8.0) * 10.8, 0.0, None)
+    runs = []
+    for name, t, vv in (("a", t_exact, v), ("b", t_noisy, np.where(v == 0, 1e-13, v))):
+        f = tmp_path / f"{name}.csv"
+        pd.DataFrame({"time_s": [repr(float(x)) for x in t], "speed_kmh": vv}).to_csv(
+            f, index=False
+        )
+        c = cycles.load_cycle_csv(f)
+        runs.append((c, cycle_sim.simulate(c, options=cycle_sim.CycleOptions(mode="conventional"))))
+    (ca, ra), (cb, rb) = runs
+    np.testing.assert_array_equal(ca.time_s, cb.time_s)
+    np.testing.assert_array_equal(ca.speed_mps, cb.speed_mps)
+    assert ra.summary["fuel_g"] == rb.summary["fuel_g"]
+    assert ra.driveoffs.time_s.tolist() == rb.driveoffs.time_s.tolist()

@@ -289,6 +289,12 @@ def _check_cycle_columns(path: Path, cols: list[str]) -> None:
             )
 
 
+#: Decimals a cycle CSV's time stamps are read to (1 ns; the smallest step is 1 ms).
+TIME_DECIMALS = 9
+#: Speeds of a cycle CSV below this are read as standstill [m/s] (float noise).
+STANDSTILL_NOISE_MPS = 1e-9
+
+
 def load_cycle_csv(path: str | Path) -> Cycle:
     """Read a user cycle CSV: ``time_s`` and ``speed_kmh`` or ``speed_mps``, optional ``grade_pct``.
 
@@ -340,9 +346,15 @@ def load_cycle_csv(path: str | Path) -> Cycle:
             )
         values[col] = num.to_numpy(float)
     speed = values[speed_col] / (3.6 if has_kmh else 1.0)
+    # floating-point noise of a generated file (times from a cumulative sum of 0.001 s
+    # written with 17 digits: 1.9999999999999996 for 2) moved a drive-off one coarse step
+    # earlier (the interpolated speed at 2.0 s was 4e-13 m/s) and the fuel by 2.5 %
+    # (review): times are read to the nanosecond and speeds below 1 nm/s are standstill
+    time_s = np.round(values["time_s"], TIME_DECIMALS)
+    speed = np.where(np.abs(speed) < STANDSTILL_NOISE_MPS, 0.0, speed)
     return cycle_from_arrays(
         path.stem,
-        values["time_s"],
+        time_s,
         speed,
         values.get("grade_pct"),
         source=str(path),
