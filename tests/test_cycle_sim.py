@@ -1930,3 +1930,19 @@ def test_coarse_phase_em_change_cost_is_anchored_on_the_last_torque():
     both = np.where(co[1:] & co[:-1])[0] + 1
     assert (np.abs(em[both] - em[both - 1]) > 0.5).mean() < 0.05
     assert np.abs(em[co]).mean() > 2.0
+
+
+def test_cli_cycle_warns_of_a_clutch_beyond_its_material_limit(tmp_path, capsys):
+    """Review: a 100 t car (inside the mass range) ran the urban slice to 3391 °C clutch
+    plates with only a cycle-following warning."""
+    import json
+
+    from driveoff_sim.cli import CLUTCH_TEMPERATURE_WARN_C, main
+
+    veh = tmp_path / "heavy.toml"
+    veh.write_text("[vehicle]\nmass_kg = 100000\n")
+    main(["cycle", "urban", "--vehicle", str(veh), "--no-compare", "--out", str(tmp_path / "o")])
+    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert s["clutch1_max_temperature_C"] > CLUTCH_TEMPERATURE_WARN_C
+    err = " ".join(capsys.readouterr().err.split())
+    assert f"warning: a clutch plate reached {s['clutch1_max_temperature_C']:.0f} °C" in err

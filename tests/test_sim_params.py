@@ -148,6 +148,10 @@ def test_user_file_is_merged_over_defaults(tmp_path):
         ("[ice]\nlight_load_scale_Nm = 1.0\n", "[ice] light_load_scale_Nm"),  # below the LUT step
         ("[ice]\nlight_load_scale_Nm = 1000.0\n", "[ice] light_load_scale_Nm"),
         ("[battery]\ncapacity_kWh = 1e-9\n", "[battery] capacity_kWh: value 1e-09"),
+        # review: each ran to exit 0 (a 1 GW idle loss gave 204 kJ of electric energy)
+        ("[em]\nstandby_loss_W = 1e9\n", "[em] standby_loss_W: value 1e+09 is not physical"),
+        ("[controller]\necms_sample_time_s = 1000\n", "[controller] ecms_sample_time_s: value"),
+        ("[vehicle]\nwheel_inertia_kgm2 = 1e9\n", "[vehicle] wheel_inertia_kgm2: value 1e+09"),
         ("[battery]\nvoltage_V = 1e-6\n", "[battery] voltage_V: value 1e-06"),
         ("[battery]\nvoltage_V = 24.0\n", "voltage_V = 24 V: the nominal voltage must lie"),
         ("[ice]\nfuel_lhv_J_per_g = 1e-9\n", "[ice] fuel_lhv_J_per_g"),

@@ -103,6 +103,11 @@ def _numbers(
     return vals
 
 
+#: Plate temperature above which ``cycle`` warns [°C] (a wet clutch's friction lining
+#: stands roughly 300-350 °C; the lumped thermal model has no limit of its own).
+CLUTCH_TEMPERATURE_WARN_C = 350.0
+
+
 def _given_on_command_line(param: str) -> bool:
     """Whether the option ``param`` of the running command was given on the command line
     (not its default)."""
@@ -967,6 +972,17 @@ def cycle_cmd(
             f"{s['soc_min_pct']:.2f}–{s['soc_max_pct']:.2f} %): the EMS stops the motor at "
             "the window's edges, but the spinning motor's no-load loss drains the battery on; "
             "a small \\[battery] capacity_kWh or a narrow window shows it",
+            highlight=False,
+            soft_wrap=True,
+        )
+    t_clutch = max(s["clutch1_max_temperature_C"], s["clutch2_max_temperature_C"])
+    if t_clutch > CLUTCH_TEMPERATURE_WARN_C:
+        # a 100 t car reached 3391 degC without a word (review); the lumped model has no
+        # material limit, the friction lining of a wet clutch stands roughly 300-350 degC
+        err_console.print(
+            f"warning: a clutch plate reached {t_clutch:.0f} °C, beyond the "
+            f"{CLUTCH_TEMPERATURE_WARN_C:.0f} °C a wet clutch's friction lining stands (the "
+            "model has no material limit; see clutch_temperature.png and the vehicle file)",
             highlight=False,
             soft_wrap=True,
         )

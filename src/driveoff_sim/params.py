@@ -122,7 +122,6 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "copper_loss_W_per_Nm2": (0.0, math.inf, True),
     "iron_loss_W_per_radps": (0.0, math.inf, True),
     "windage_loss_W_per_radps2": (0.0, math.inf, True),
-    "standby_loss_W": (0.0, math.inf, True),
     "viscous_coefficient_N_s": (0.0, math.inf, True),
     "rolling_a": (0.0, 0.1, True),
     "rolling_c_s_per_m": (0.0, 0.01, True),
@@ -179,6 +178,26 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "steel_heat_capacity_J_per_kgK": (100.0, 1.0e4, True),
     "oil_heat_capacity_J_per_kgK": (100.0, 1.0e4, True),
     "penalty_exponent": (1.0, 15.0, True),
+    # upper bounds of a road vehicle's parts (review: a 1 GW motor standby loss, a 1000 s
+    # EMS sample time and a 1e9 kg m2 wheel ran to exit 0); the lower bounds stay "> 0"
+    "standby_loss_W": (0.0, 2000.0, True),
+    "ecms_sample_time_s": (0.0, 1.0, False),
+    "sample_time_s": (0.0, 0.1, False),
+    "wheel_inertia_kgm2": (0.0, 100.0, False),
+    "crankshaft_inertia_kgm2": (0.0, 10.0, False),
+    "rotor_inertia_kgm2": (0.0, 10.0, False),
+    "odd_shaft_inertia_kgm2": (0.0, 10.0, False),
+    "even_shaft_inertia_kgm2": (0.0, 10.0, False),
+    "differential_inertia_kgm2": (0.0, 10.0, False),
+    "max_torque_Nm": (0.0, 3000.0, False),  # [ice] and [em]
+    "max_speed_rpm": (0.0, 30000.0, False),  # [ice] and [em]
+    "max_power_kW": (0.0, 1000.0, False),
+    "idle_speed_rpm": (0.0, 3000.0, False),
+    "max_transfer_torque_Nm": (0.0, 1.0e4, False),
+    "oil_flow_l_per_min": (0.0, 1000.0, False),
+    "odd_mean_radius_mm": (0.0, 500.0, False),
+    "even_mean_radius_mm": (0.0, 500.0, False),
+    "equivalence_factor": (0.0, 100.0, False),
 }
 #: Integer keys with an upper bound (the EM candidate grid is searched every EMS step).
 _INTEGER_MAX = {"em_candidates": 1001, "odd_friction_surfaces": 40, "even_friction_surfaces": 40}
