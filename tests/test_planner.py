@@ -62,7 +62,20 @@ def test_parse_subjects_forms():
 @pytest.mark.parametrize(
     "bad",
     # the last two ran for hours or ran out of memory (bad-input audit)
-    ["", "a:b", "10:5:1", "10:60:0", "2", "10:20:5:1", "x", "10:1000000:1", "20000"],
+    # ... and "10,,20" / "10,20," dropped the empty item silently (review)
+    [
+        "",
+        "a:b",
+        "10:5:1",
+        "10:60:0",
+        "2",
+        "10:20:5:1",
+        "x",
+        "10:1000000:1",
+        "20000",
+        "10,,20",
+        "10,20,",
+    ],
 )
 def test_parse_subjects_rejects(bad):
     with pytest.raises(PsychodriveError, match="--subjects"):

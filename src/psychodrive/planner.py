@@ -137,7 +137,13 @@ def parse_subjects(text: str) -> list[int]:
                 )
             values = list(range(parts[0], parts[1] + 1, parts[2]))
         else:
-            values = [int(p) for p in text.split(",") if p.strip()]
+            items = text.split(",")
+            if len(items) > 1 and any(not p.strip() for p in items):
+                # "10,,20" dropped the empty item silently (review)
+                raise PsychodriveError(
+                    f"--subjects {text!r}: an empty item (a doubled or trailing comma?)"
+                )
+            values = [int(p) for p in items if p.strip()]
     except ValueError as exc:
         raise PsychodriveError(msg) from exc
     if not values:
