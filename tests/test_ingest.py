@@ -143,6 +143,16 @@ def test_every_layout_ingests_to_the_same_canonical_table(
     n_missing = int(df["rating"].isna().sum())
     if n_missing:
         assert any(f"{n_missing} missing answers" in m for m in report.messages)
+    # missing answers are not counted as ratings (review: "36 ratings ..., 2 missing")
+    n_rated = len(df) - n_missing
+    assert any(f"layout, {n_rated} ratings from" in m for m in report.messages)
+    assert any(
+        f"{n_rated} ratings from" in m
+        and m.endswith(
+            "stored" if not n_missing else f"({n_missing} missing answer{'s' * (n_missing > 1)})"
+        )
+        for m in report.messages
+    )
     # idempotent: the same file again changes nothing
     before = _snapshot(dut_dir)
     again = ingest_files(dut_dir, [f])

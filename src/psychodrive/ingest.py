@@ -800,7 +800,9 @@ def _ingest_parsed(
             }
         )
         msg = (
-            f"{pf.name}: {pf.layout} layout, {len(pf.data)} ratings from "
+            # missing answers are cells, not ratings ("36 ratings ..., 2 missing answers"
+            # counted the 2 among the 36, review)
+            f"{pf.name}: {pf.layout} layout, {len(pf.data) - pf.n_missing} ratings from "
             f"{_count(len(subjects), 'subject')}"
         )
         if pf.n_missing:
@@ -868,8 +870,11 @@ def _ingest_parsed(
     atomic_write_bytes(study.manifest_path, json_text(manifest).encode("utf-8"))
     report.changed = True
     n_subj = merged["subject"].nunique()
+    n_na = int(merged["rating"].isna().sum())
     report.messages.append(
-        f"{study.responses_path}: {len(merged)} ratings from {_count(n_subj, 'subject')} stored"
+        f"{study.responses_path}: {len(merged) - n_na} ratings from "
+        f"{_count(n_subj, 'subject')} stored"
+        + (f" ({_count(n_na, 'missing answer')})" if n_na else "")
     )
     return report
 
