@@ -266,6 +266,26 @@ def test_replace_with_a_file_ingested_before_restores_its_ratings(study_dir, tmp
     assert rep.skipped == ["a.csv"] and "nothing to do" in rep.messages[-1]
 
 
+def test_an_excel_sep_line_is_skipped_and_rows_keep_their_file_lines(study_dir, tmp_path):
+    """Review: an Excel export starting 'sep=;' gave "row 2: has 4 fields, the header has 2"."""
+    df = _random_table(np.random.default_rng(5), 1, 0.0)
+    body = _write_layout(df, "long", ";", True, "utf-8", False).decode("utf-8")
+    f = tmp_path / "x.csv"
+    f.write_text("sep=;\n" + body)
+    ingest_files(study_dir, [f])
+    ref = tmp_path / "ref"
+    ref.mkdir()
+    shutil.copy(study_dir / "study.toml", ref / "study.toml")
+    ingest_dataframe(ref, df, "ref.csv")
+    assert (study_dir / "responses.csv").read_bytes() == (ref / "responses.csv").read_bytes()
+    bad = tmp_path / "bad.csv"
+    lines = body.splitlines()
+    lines[3] = lines[3].rsplit(";", 3)[0] + ";9;2,5;5,0"  # rating 9 on file line 5
+    bad.write_text("sep=;\n" + "\n".join(lines) + "\n")
+    with pytest.raises(InputError, match=r"bad\.csv, row 5"):
+        ingest_files(study_dir, [bad])
+
+
 def test_cli_ingest_prints_subject_ids_verbatim(study_dir, tmp_path, capsys):
     """The CLI printed ingest messages as rich markup: a subject id "[s1]" vanished from
     "replaced ... subject '[s1]'" (and from the incomplete-subject warning)."""

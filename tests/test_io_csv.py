@@ -289,3 +289,18 @@ def test_a_header_cell_in_brackets_is_not_json(tmp_path):
     g = tmp_path / "o.csv"
     g.write_text("{a},b\n1,2\n")
     assert list(read_csv_table(g).columns) == ["{a}", "b"]
+
+
+def test_an_excel_sep_line_sets_the_delimiter_and_keeps_line_numbers(tmp_path):
+    """Review: Excel's 'sep=;' first line was taken for the header ("row 2 has 4 fields,
+    the header has 2"); it names the delimiter and is skipped, lines still counted."""
+    f = tmp_path / "s.csv"
+    f.write_text("sep=;\r\nmax_acceleration_mps2;mean_jerk_mps3\r\n2,5;3\r\n3;x\r\n")
+    with pytest.raises(InputError, match=r"row 4"):
+        from psychodrive.scoring import score_file
+
+        score_file(f)
+    f.write_text("sep=;\nt;a\n0,5;1\n")
+    df = read_csv_table(f)
+    assert list(df.columns) == ["t", "a"] and df["t"].tolist() == [0.5]
+    assert df.attrs["lines"] == [3]

@@ -185,6 +185,21 @@ def is_number(text: str) -> bool:
     return True
 
 
+_EXCEL_SEP = re.compile(r'\s*"?sep=(.)"?\s*')
+
+
+def strip_excel_sep(text: str) -> tuple[str, str | None]:
+    """Drop an Excel ``sep=;`` first line (the delimiter hint Excel reads and writes),
+    keeping the line numbers (the line is left blank); returns the text and the delimiter
+    it names (``None`` without such a line). It was read as the header: "row 2 has 4
+    fields, the header has 2" (review)."""
+    first, nl, rest = text.partition("\n")
+    m = _EXCEL_SEP.fullmatch(first.rstrip("\r"))
+    if m is None:
+        return text, None
+    return ("\r" if first.endswith("\r") else "") + nl + rest, m.group(1)
+
+
 def file_row(table: pd.DataFrame, i: int) -> int:
     """File row (header = row 1) of data row ``i`` of a table.
 
@@ -251,6 +266,7 @@ def read_csv_table(
             f"{p}: looks like JSON (starts with {head!r}); expected a {what} "
             "(a header row of column names, then one row per record)"
         )
+    text, _sep = strip_excel_sep(text)
     converted = _as_comma_csv(text, f"{p}")
     if converted is not None:
         text = converted

@@ -241,8 +241,11 @@ def parse_questionnaire(raw: bytes, name: str, study: Study) -> ParsedFile:
     InputError
         Listing every problem with file, row (1 = header) and column.
     """
+    from psychodrive._read import strip_excel_sep
+
     text, encoding = _decode(raw, name)
-    delim = _sniff_delimiter(text, name)
+    text, sep = strip_excel_sep(text)
+    delim = sep if sep in ("\t", ";", ",") else _sniff_delimiter(text, name)
     # (line number where the record starts, record); blank lines are skipped but
     # keep their numbers, so that "row N" is line N of the file
     records: list[tuple[int, list[str]]] = []
