@@ -772,3 +772,17 @@ def test_out_of_memory_is_an_error_message_not_a_traceback(study, tmp_path, caps
     err = " ".join(capsys.readouterr().err.split())
     assert "error: out of memory (Unable to allocate 515. MiB): ask for less" in err
     assert "Traceback" not in err and not out.exists()
+
+
+def test_analyze_refuses_a_folder_holding_another_study_s_report(study, tmp_path, capsys):
+    """Review: analyze of study B into A's report folder replaced A's report and left A's
+    models/, plan/ and scores beside it (results.json saying B)."""
+    s1, val = study
+    rep = tmp_path / "R"
+    assert run_cli(["analyze", str(s1), "--out", str(rep)]) == 0
+    before = _digest(rep)
+    assert run_cli(["analyze", str(val), "--out", str(rep)]) == 2
+    err = " ".join(capsys.readouterr().err.split())
+    assert "holds the report of study 'study1_acc_jerk'" in err and "would mix" in err
+    assert _digest(rep) == before
+    assert run_cli(["analyze", str(s1), "--out", str(rep)]) == 0  # its own report re-runs

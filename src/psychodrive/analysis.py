@@ -138,6 +138,27 @@ class AnalysisResult:
         return out
 
 
+def _check_same_study(out: Path, name: str, option: str) -> None:
+    """Refuse an output folder holding another study's report (its ``results.json`` names
+    another study): the new report replaced it and left the other study's models, plan
+    and scores beside it, a mix of two studies (review)."""
+    import json
+
+    prev = out / "results.json"
+    if not prev.is_file():
+        return
+    try:
+        other = json.loads(prev.read_text(encoding="utf-8"))["metadata"]["study"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return  # not an analyze report: the foreign-output check has spoken
+    if isinstance(other, str) and other != name:
+        raise InputError(
+            f"{option} {out}: holds the report of study {other!r} ({prev}); analyzing "
+            f"{name!r} there would mix the two studies' files: choose another folder "
+            f"(default reports/{name})"
+        )
+
+
 def with_reported_test(anova: pd.DataFrame, sphericity: pd.DataFrame, alpha: float) -> pd.DataFrame:
     """Append the reported test to an RM ANOVA table (:data:`ANOVA_REPORTED_COLUMNS`).
 
@@ -414,6 +435,7 @@ def run_analyze(
     check_out_folder(out, option or "output folder")
     check_not_in_a_study(out, option or "output folder")
     check_foreign_outputs(out, "psychodrive analyze")
+    _check_same_study(out, study.name, option or "output folder")
     # a figures/ that is a file (or read-only) failed after tables/ and results.json had
     # been replaced: every folder is checked before any work
     check_writable_folders(out, ("tables", "figures"))
