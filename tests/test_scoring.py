@@ -124,6 +124,21 @@ def test_bad_metric_tables_give_clear_errors():
         )
 
 
+def test_a_predictor_beyond_any_drive_off_is_refused_not_overflowed(tmp_path, capsys):
+    """Review: 1e308 printed numpy's 'overflow encountered in matmul' RuntimeWarning (and
+    slopes of both signs give inf - inf = NaN)."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no RuntimeWarning on the way to the error
+        with pytest.raises(InputError, match=r"row 3 \(header = row 1\), column "
+                           r"'max_acceleration_mps2': 1e\+308 \[m/s\^2\] is beyond"):  # fmt: skip
+            score_table(pd.DataFrame({"max_acceleration_mps2": [3.0, 1e308],
+                                      "mean_jerk_mps3": [5.0, 5.0]}))  # fmt: skip
+    ok = score_table(pd.DataFrame({"max_acceleration_mps2": [1e5], "mean_jerk_mps3": [5.0]}))
+    assert ok["extrapolated"].iloc[0] and 0.0 <= ok["p_sportiness"].iloc[0] <= 1.0
+
+
 def test_a_predictor_disagreement_names_the_file_line(tmp_path):
     from psychodrive.scoring import score_file
 

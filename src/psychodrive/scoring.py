@@ -27,6 +27,9 @@ from psychodrive.regions import classify
 __all__ = ["SCORE_COLUMNS", "predictor_values", "score_table", "score_file"]
 
 SCORE_COLUMNS = ("region", "extrapolated")
+#: Largest predictor magnitude a table may give (a drive-off's acceleration in m/s^2 or
+#: jerk in m/s^3 is far below; larger values overflow the linear predictor).
+MAX_PREDICTOR_ABS = 1.0e6
 
 
 def predictor_values(
@@ -71,6 +74,16 @@ def predictor_values(
                 raise InputError(
                     f"{where}: row {file_row(df, i)} (header = row 1), column {c!r}: expected a "
                     f"finite number [{p.unit}], got {shown}"
+                )
+            huge = np.abs(v) > MAX_PREDICTOR_ABS
+            if huge.any():
+                # 1e308 overflowed the linear predictor (numpy's RuntimeWarning, and an
+                # inf - inf NaN for slopes of both signs; review)
+                i = int(np.flatnonzero(huge)[0])
+                raise InputError(
+                    f"{where}: row {file_row(df, i)} (header = row 1), column {c!r}: "
+                    f"{v[i]:g} [{p.unit}] is beyond any drive-off (|value| at most "
+                    f"{MAX_PREDICTOR_ABS:g})"
                 )
             vals.append(v)
         if len(vals) == 2 and not np.allclose(vals[0], vals[1], rtol=1e-9, atol=1e-12):
