@@ -223,6 +223,15 @@ def test_spec_toml_round_trip(intercepts, sds, eff, rho, seed):
             "criteria.comfort.thresholds",
         ),
         (lambda r: r["criteria"]["comfort"].update(residual_sd=-1), "criteria.comfort.residual_sd"),
+        # 1e300 overflowed the simulation with numpy RuntimeWarnings (review)
+        (
+            lambda r: r["criteria"]["comfort"].update(residual_sd=1e300),
+            "criteria.comfort.residual_sd",
+        ),
+        (
+            lambda r: r["criteria"]["comfort"].update(subject_sd=101.0),
+            "criteria.comfort.subject_sd",
+        ),
         (lambda r: r["criteria"]["comfort"].update(colour=1), "criteria.comfort.colour"),
         (
             lambda r: r["criteria"]["sportiness"]["effects"].update(max_acceleration=["a"]),

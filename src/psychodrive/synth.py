@@ -253,6 +253,11 @@ def _corr(raw: Any, k: int, source: str, key: str) -> np.ndarray:
     return m
 
 
+#: Largest subject or residual SD of a generator spec, on the latent rating scale (a 1-5
+#: scale's thresholds lie 1 apart: 100 is pure noise already).
+MAX_LATENT_SD = 100.0
+
+
 def parse_spec(raw: Mapping[str, Any], source: str = "spec") -> SynthSpec:
     """Validate a spec mapping (parsed TOML) and build a :class:`SynthSpec`.
 
@@ -353,8 +358,11 @@ def parse_spec(raw: Mapping[str, Any], source: str = "spec") -> SynthSpec:
         sds = {}
         for key in ("subject_sd", "residual_sd"):
             v = c.get(key, 0.5 if key == "subject_sd" else 0.8)
-            if not _num(v) or v < 0:
-                raise _err(source, f"{k}.{key}", "a number >= 0", v)
+            if not _num(v) or not 0 <= v <= MAX_LATENT_SD:
+                # 1e300 overflowed the simulation with numpy RuntimeWarnings (review)
+                raise _err(
+                    source, f"{k}.{key}", f"a number in 0..{MAX_LATENT_SD:g} (latent scale)", v
+                )
             sds[key] = float(v)
         effects = {}
         for f, vals in _table(c, "effects", source, k).items():
