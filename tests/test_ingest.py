@@ -256,11 +256,16 @@ def test_replace_with_a_file_ingested_before_restores_its_ratings(study_dir, tmp
     rep = ingest_files(study_dir, [a])  # without --replace: said, nothing changed
     assert _snapshot(study_dir) == before and rep.skipped == ["a.csv"]
     assert any(
-        "1 stored rating now differ" in m and "--replace restores" in m for m in rep.messages
+        "1 stored rating differs from it now" in m and "--replace restores" in m
+        for m in rep.messages
     )
-    rep = ingest_files(study_dir, [a], replace=True)
+    a2 = tmp_path / "a2.csv"  # the same content twice in one command (review)
+    a2.write_bytes(a.read_bytes())
+    rep = ingest_files(study_dir, [a, a2], replace=True)
     pd.testing.assert_frame_equal(_canonical(study_dir), original)
     assert any("a.csv: replaced 1 stored rating" in m for m in rep.messages)
+    assert any("a2.csv: same content as a.csv given earlier" in m for m in rep.messages)
+    assert not any("differs from it now" in m for m in rep.messages)
     # once restored, the same file again has nothing to do
     rep = ingest_files(study_dir, [a], replace=True)
     assert rep.skipped == ["a.csv"] and "nothing to do" in rep.messages[-1]

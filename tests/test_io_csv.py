@@ -304,3 +304,13 @@ def test_an_excel_sep_line_sets_the_delimiter_and_keeps_line_numbers(tmp_path):
     df = read_csv_table(f)
     assert list(df.columns) == ["t", "a"] and df["t"].tolist() == [0.5]
     assert df.attrs["lines"] == [3]
+    # the named delimiter is used, not guessed from the header (review: a header cell
+    # with a comma, and a one-column file, were misread)
+    f.write_text("sep=;\ntime_s;acc;note, x\n0,5;1,2;a\n")
+    df = read_csv_table(f)
+    assert list(df.columns) == ["time_s", "acc", "note, x"] and df["acc"].tolist() == [1.2]
+    f.write_text("sep=;\nspeed\n0,5\n1,5\n")
+    assert read_csv_table(f)["speed"].tolist() == [0.5, 1.5]
+    for first in ("SEP=;", '"sep=;";;', "sep=;;"):  # Excel's spellings of the line
+        f.write_text(f"{first}\nt;a\n0,5;1\n")
+        assert read_csv_table(f)["t"].tolist() == [0.5], first

@@ -204,3 +204,12 @@ def test_a_repeated_time_names_the_file_line(tmp_path):
     f.write_text("time_s,acceleration_mps2\n0,0\n\n0.01,1\n0.02,2\n0.02,1\n0.04,0\n0.05,0\n")
     with pytest.raises(InputError, match=r"column 'time_s', row 6: time must increase"):
         driveoff_metrics(read_trace_csv(str(f)), source=str(f))
+
+
+def test_a_trace_at_the_median_step_bounds_is_accepted():
+    """Review: a 100 kHz trace starting at 5 s has a float median step of 9.9999999996e-06
+    and was refused as 'expected 1e-05 to 0.5 s'."""
+    for t in (5.0 + np.arange(20000) / 1e5, np.arange(40) * 0.5):
+        a = np.clip(np.sin(np.pi * (t - t[0]) / (t[-1] - t[0])), 0.0, None) * 3.0
+        m = driveoff_metrics(pd.DataFrame({"time_s": t, "acceleration_mps2": a}))
+        assert np.isfinite(m["max_acceleration_mps2"])

@@ -727,6 +727,16 @@ def test_reports_are_not_written_into_study_folders(study, tmp_path, capsys):
     assert run_cli(["plan", str(s1), "--sims", "2", "--out", str(s1)]) == 2
     assert "lies in the study folder" in " ".join(capsys.readouterr().err.split())
     assert sorted(p.name for p in root.iterdir()) == ["s1"] and _digest(s1) == before
+    # review: pipeline --out into another studies folder or one of its study folders ran
+    other = tmp_path / "other"
+    other.mkdir()
+    shutil.copytree(s1, other / "s2")
+    snap = _digest(other)
+    for target in (other, other / "s2"):
+        argv = ["pipeline", "--studies", str(root), "--out", str(target), "--quiet"]
+        assert run_cli([*argv, "--skip-scoring"]) == 2
+        assert "study folder" in " ".join(capsys.readouterr().err.split())
+    assert _digest(other) == snap
 
 
 def test_a_model_file_is_replaced_only_by_a_fit(study, tmp_path, capsys):

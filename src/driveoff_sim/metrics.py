@@ -227,7 +227,8 @@ def _validate(df: pd.DataFrame, source: str) -> dict[str, np.ndarray]:
         row = file_row(df, int(np.nonzero(dt <= 0)[0][0]) + 1)
         raise InputError(f"{source}: column 'time_s', row {row}: time must increase strictly")
     step = float(np.median(dt))
-    if not MIN_MEDIAN_STEP_S <= step <= MAX_MEDIAN_STEP_S:
+    # a relative tolerance: a 100 kHz trace at t = 5 s has a median step of 9.9999999996e-06
+    if not MIN_MEDIAN_STEP_S * (1.0 - 1e-6) <= step <= MAX_MEDIAN_STEP_S * (1.0 + 1e-6):
         # times in ms (or µs) gave a 1590 s drive-off or a 1.3e7 % efficiency (review)
         raise InputError(
             f"{source}: column 'time_s': the median sample step is {step:.3g} s, expected "

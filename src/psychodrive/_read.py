@@ -92,7 +92,7 @@ def _number_columns(rows: list[list[str]]) -> set[int]:
     return set(range(width)) - text
 
 
-def _as_comma_csv(text: str, label: str) -> str | None:
+def _as_comma_csv(text: str, label: str, delimiter: str | None = None) -> str | None:
     """``text`` re-written as a comma-separated CSV if it is ``;``- or tab-separated (its
     header is one field for commas and several for one of them), with decimal commas made
     decimal points; ``None`` if it is not.
@@ -105,17 +105,25 @@ def _as_comma_csv(text: str, label: str) -> str | None:
     tab-separated file whose only comma numbers are grouped in threes (``1,270``: 1.27 or
     1270?), or a ``;``-separated one whose only decimal-point numbers are grouped in
     threes (``12.000``: 12 or 12000?), naming the row and the column.
+
+    ``delimiter``: the delimiter an Excel ``sep=`` line named (``;`` or tab: used instead
+    of the guess from the header; another one: ``None``, read as a comma CSV).
     """
     import csv
     import io
 
     from psychodrive.errors import InputError
 
-    first = next((ln for ln in text.splitlines() if ln.strip()), "")
-    counts = {d: len(next(csv.reader([first], delimiter=d), [])) for d in (",", ";", "\t")}
-    delim = max((";", "\t"), key=lambda d: counts[d])
-    if counts[","] != 1 or counts[delim] <= 1:  # a comma CSV (even one with ';' in a name)
-        return None
+    if delimiter is not None:  # named by an Excel "sep=" line
+        if delimiter not in (";", "\t"):
+            return None
+        delim = delimiter
+    else:
+        first = next((ln for ln in text.splitlines() if ln.strip()), "")
+        counts = {d: len(next(csv.reader([first], delimiter=d), [])) for d in (",", ";", "\t")}
+        delim = max((";", "\t"), key=lambda d: counts[d])
+        if counts[","] != 1 or counts[delim] <= 1:  # a comma CSV (even with ';' in a name)
+            return None
     reader = csv.reader(io.StringIO(text, newline=""), delimiter=delim)
     rows: list[tuple[int, list[str]]] = []
     start = 1
@@ -185,7 +193,7 @@ def is_number(text: str) -> bool:
     return True
 
 
-_EXCEL_SEP = re.compile(r'\s*"?sep=(.)"?\s*')
+_EXCEL_SEP = re.compile(r'\s*"?sep=(.)"?(?:\1)*\s*', re.IGNORECASE)
 
 
 def strip_excel_sep(text: str) -> tuple[str, str | None]:
@@ -266,8 +274,8 @@ def read_csv_table(
             f"{p}: looks like JSON (starts with {head!r}); expected a {what} "
             "(a header row of column names, then one row per record)"
         )
-    text, _sep = strip_excel_sep(text)
-    converted = _as_comma_csv(text, f"{p}")
+    text, sep = strip_excel_sep(text)
+    converted = _as_comma_csv(text, f"{p}", sep)
     if converted is not None:
         text = converted
     csv.field_size_limit(max(csv.field_size_limit(), 1 << 24))

@@ -527,7 +527,7 @@ def pipeline(
 ) -> None:
     """Analyse every study, fit and validate the objectivation models, score drive-offs and
     write OUT/index.html linking every study report (exit 1 if any step failed)."""
-    from psychodrive._io import check_foreign_outputs, check_out_folder
+    from psychodrive._io import check_foreign_outputs, check_not_in_a_study, check_out_folder
     from psychodrive.pipeline import run_pipeline
 
     check_out_folder(out)
@@ -539,6 +539,9 @@ def pipeline(
             f"--out {out}: is (or lies in) the studies folder {studies}; write the reports "
             "elsewhere (default: reports)"
         )
+    # ... nor into another study folder or studies folder (review: --out B/study2 wrote
+    # index.html and study1's model into study2's folder)
+    check_not_in_a_study(out, "--out")
 
     res = run_pipeline(
         studies, out, progress=not quiet, console=err_console, jobs=jobs, scoring=not skip_scoring

@@ -702,12 +702,16 @@ def _count(n: int, noun: str) -> str:
     return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
 
 
-def _stored_differs(existing: pd.DataFrame, pf: ParsedFile) -> int:
-    """Number of the file's cells whose stored rating differs (or is not stored)."""
-    store = {
+def _store_of(existing: pd.DataFrame) -> dict[tuple[str, int, str], object]:
+    """The stored ratings by (subject, profile, criterion)."""
+    return {
         (s, int(p), c): r
         for s, p, c, r in existing[list(RESPONSE_COLUMNS)].itertuples(index=False, name=None)
     }
+
+
+def _stored_differs(store: dict, pf: ParsedFile) -> int:
+    """Number of the file's cells whose stored rating differs (or is not stored)."""
     n = 0
     for s, p, c, r in pf.data[list(RESPONSE_COLUMNS)].itertuples(index=False, name=None):
         key = (s, int(p), c)
@@ -748,19 +752,25 @@ def _ingest_parsed(
     known = {entry.get("sha256") for entry in manifest["files"]}
     fresh: list[ParsedFile] = []
     existing = study.load_responses()
+    store = None
     for pf in parsed:
         twin = next((f for f in fresh if f.sha256 == pf.sha256), None)
-        differ = _stored_differs(existing, pf) if pf.sha256 in known else 0
-        if pf.sha256 in known and differ and replace and twin is None:
+        differ = 0
+        if pf.sha256 in known and twin is None:
+            if store is None:
+                store = _store_of(existing)
+            differ = _stored_differs(store, pf)
+        if twin is None and pf.sha256 in known and differ and replace:
             # a later --replace overwrote some of this file's ratings: --replace with the
             # file again restores them (it said "nothing to do" and kept them, review)
             fresh.append(pf)
-        elif pf.sha256 in known:
+        elif twin is None and pf.sha256 in known:
             report.skipped.append(pf.name)
             if differ:
+                n = _count(differ, "stored rating")
                 report.messages.append(
-                    f"{pf.name}: already ingested (same sha256), but "
-                    f"{_count(differ, 'stored rating')} now differ from it (replaced by a "
+                    f"{pf.name}: already ingested (same sha256), but {n} "
+                    f"{'differs' if differ == 1 else 'differ'} from it now (replaced by a "
                     "later ingest); nothing changed; --replace restores the file's ratings"
                 )
             else:
