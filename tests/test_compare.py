@@ -130,6 +130,8 @@ def test_a_vehicle_path_may_contain_commas():
         compare.parse_variant("d:mode=hybrid,,vehicle=x.toml")
     with pytest.raises(InputError, match="an empty item"):
         compare.parse_variant("d:vehicle=x.toml,")
+    with pytest.raises(InputError, match="'start_stop': expected key=value"):  # review
+        compare.parse_variant("e:vehicle=x.toml,start_stop")
 
 
 def test_cli_compare_cycle_after_a_multi_value_option_is_named(tmp_path, capsys):

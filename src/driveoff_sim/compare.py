@@ -198,8 +198,8 @@ def _items(rest: str) -> list[str]:
 
     A vehicle path may contain commas (``vehicle=runs/a,b.toml,mode=hybrid``): a piece
     without ``=`` after a ``vehicle=`` item belongs to the path (a piece with ``=`` is an
-    item, so a misspelt key after the path is still named as one; an empty piece is an
-    empty item).
+    item, so a misspelt key after the path is still named as one; an empty piece, or a
+    known key without ``=value``, is an item too).
     """
     items: list[str] = []
     for piece in rest.split(","):
@@ -208,6 +208,7 @@ def _items(rest: str) -> list[str]:
             and items[-1].partition("=")[0].strip() == "vehicle"
             and piece.strip()
             and "=" not in piece
+            and piece.strip() not in VARIANT_KEYS  # a key without its value is an item
         ):
             items[-1] += "," + piece
         else:
