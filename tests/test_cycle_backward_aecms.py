@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from driveoff_sim import aecms, backward
@@ -332,6 +332,8 @@ def test_a_decoupled_motor_never_brakes_harder_than_asked(veh, t_req, soc, lam, 
 
 
 @settings(max_examples=60, deadline=None)
+@example(soc=0.3005, t_req=300.0, h=0.5)  # motored 11.25 N m to 29.80 % without h_step
+@example(soc=0.3005, t_req=150.0, h=0.5)
 @given(
     soc=st.floats(0.295, 0.305) | st.floats(0.695, 0.705),
     t_req=st.floats(-900.0, 600.0),

@@ -757,8 +757,17 @@ def test_a_model_file_is_replaced_only_by_a_fit(study, tmp_path, capsys):
     trace.write_text("time_s,acceleration_mps2\n0,0\n0.1,1\n0.2,2\n0.3,1\n0.4,0\n")
     assert _sim(["metrics", str(trace), "--out", str(model)]) == 2
     assert model.read_bytes() == before
-    # a re-fit replaces its model; a fit refuses a file that is no model
+    # a re-fit replaces its model; a fit of another study or of a file that is no model
+    # is refused (review: fit s2 --out reports/s1/models/objectivation.json ran)
     assert run_cli(["fit", str(s1), "--out", str(model)]) == 0
+    other = tmp_path / "s2"
+    shutil.copytree(s1, other)
+    toml = other / "study.toml"
+    toml.write_text(toml.read_text().replace('name = "study1_acc_jerk"', 'name = "s2"', 1))
+    capsys.readouterr()
+    assert run_cli(["fit", str(other), "--out", str(model)]) == 2
+    assert "is the model of study 'study1_acc_jerk'" in capsys.readouterr().err
+    assert model.read_bytes() != b"" and run_cli(["fit", str(s1), "--out", str(model)]) == 0
     export = tmp_path / "export1.csv"
     export.write_text("subject,profile\nS1,1\n")
     capsys.readouterr()

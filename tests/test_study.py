@@ -247,6 +247,12 @@ def test_hand_edited_responses_are_refused(tmp_path, old, new, message):
     with pytest.raises(InputError, match=message) as err:
         load_study(d).load_responses()
     assert f"row {k + 1}," in str(err.value) and "responses.csv" in str(err.value)
+    # a blank line above it: the message still names the file line (review: it said k)
+    lines.insert(1, "")
+    (d / "responses.csv").write_text("\n".join(lines) + "\n")
+    with pytest.raises(InputError, match=message) as err:
+        load_study(d).load_responses()
+    assert f"row {k + 2}," in str(err.value)
 
 
 def test_cli_reports_os_errors_with_exit_2(tmp_path, capsys):

@@ -121,25 +121,25 @@ def check_not_input(
         )
 
 
-def _is_model_file(p: Path) -> bool:
-    """Whether the existing file ``p`` is an objectivation model file: a JSON object whose
-    ``format`` is the model format (as :func:`psychodrive.models.save_model` writes it;
-    files above 20 MB are not read and count as none)."""
+def _model_doc(p: Path) -> dict | None:
+    """The JSON of the existing file ``p`` if it is an objectivation model file (a JSON
+    object whose ``format`` is the model format, as :func:`psychodrive.models.save_model`
+    writes it; files above 20 MB are not read and count as none), else ``None``."""
     import json
 
     from psychodrive.models import MODEL_FORMAT
 
     try:
         if p.stat().st_size > 20_000_000:
-            return False
+            return None
         with open(p, "rb") as fh:
             if fh.read(64).lstrip()[:1] != b"{":
-                return False
+                return None
             fh.seek(0)
             doc = json.loads(fh.read().decode("utf-8"))
     except (OSError, UnicodeDecodeError, ValueError):
-        return False
-    return isinstance(doc, dict) and doc.get("format") == MODEL_FORMAT
+        return None
+    return doc if isinstance(doc, dict) and doc.get("format") == MODEL_FORMAT else None
 
 
 def check_not_in_a_study(out: str | os.PathLike[str], option: str) -> None:
@@ -181,6 +181,7 @@ def check_out_file(
     option: str = "--out",
     inputs: tuple[str | os.PathLike[str], ...] = (),
     model: bool = False,
+    model_study: str | None = None,
 ) -> None:
     """Fail before any work if ``path`` cannot be written as a file (a folder is there, or
     a file stands where one of its folders should be), or is an input of the command or a
@@ -189,6 +190,8 @@ def check_out_file(
     ``model``: the command writes a model file (``fit``). It replaces only a model file
     (or an empty one); other commands never replace a model file (``score --out
     reports/s/models/objectivation.json`` turned the fitted model into a CSV, review).
+    ``model_study``: the study a fit is of; a model file of another study is not replaced
+    (``fit s2 --out reports/s1/models/objectivation.json`` replaced s1's model).
 
     Raises
     ------
@@ -216,7 +219,8 @@ def check_out_file(
     except InputError as exc:
         raise InputError(f"{option}: {exc}") from None
     if p.is_file():
-        is_model = _is_model_file(p)
+        doc = _model_doc(p)
+        is_model = doc is not None
         if is_model and not model:
             raise InputError(
                 f"{option} {p}: is an objectivation model file (of `psychodrive fit`); "
@@ -226,6 +230,12 @@ def check_out_file(
             raise InputError(
                 f"{option} {p}: exists and is not a model file; a fit replaces only a "
                 "model file (choose another file name)"
+            )
+        other = doc.get("study") if doc is not None else None
+        if model and model_study is not None and isinstance(other, str) and other != model_study:
+            raise InputError(
+                f"{option} {p}: is the model of study {other!r}; a fit of {model_study!r} "
+                "would replace it (choose another file name)"
             )
 
 

@@ -255,7 +255,9 @@ def fit(
 
     study = load_study(study_dir)
     target = out or default_model_path(study.name, kind)
-    check_out_file(target, "--out" if out is not None else "model file", model=True)
+    check_out_file(
+        target, "--out" if out is not None else "model file", model=True, model_study=study.name
+    )
     res = _with_cv_progress(lambda: fit_study(study, kind=kind))
     path = save_model(res.model, target)
     coefs = res.coefficients[COEFFICIENT_COLUMNS[:10]]  # criterion ... odds_ratio

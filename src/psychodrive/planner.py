@@ -968,7 +968,7 @@ def write_plan(
             spec_to_toml(
                 spec,
                 header=f"Effects simulated by 'psychodrive plan' ({effects_source or 'spec'}).\n"
-                "Usable as --effects FILE (subjects/seed are ignored by the planner).",
+                "Usable as --effects FILE (its subjects/seed are checked, not used by the planner).",
             ),
         )
         meta = dict(result.meta)

@@ -220,6 +220,15 @@ class Study:
             raise InputError(
                 f"{self.responses_path}: missing column(s) {missing}; expected {list(RESPONSE_COLUMNS)}"
             )
+        # the file line of each row for the messages (pandas skips blank lines: a hand edit
+        # with one named line 5 "row 4", review); the canonical file has no multi-line field
+        try:
+            text = self.responses_path.read_text(encoding="utf-8-sig")
+        except (OSError, UnicodeDecodeError):
+            text = ""
+        filled = [n for n, ln in enumerate(text.splitlines(), 1) if ln.strip()][1:]
+        if len(filled) == len(raw):
+            raw.attrs["lines"] = filled
         _check_stored(raw, self)
         return _finish_canonical(raw[list(RESPONSE_COLUMNS)], self)
 
@@ -304,6 +313,11 @@ def natural_key(text: str) -> tuple:
 
 def _check_stored(raw: pd.DataFrame, study: Study) -> None:
     """Refuse a hand-edited ``responses.csv`` that breaks the study (row = file line)."""
+    from psychodrive._read import file_row
+
+    def row(i: int) -> int:
+        return file_row(raw, int(i))
+
     problems: list[str] = []
     file = study.responses_path
     rating = pd.to_numeric(raw["rating"], errors="coerce")
@@ -314,16 +328,18 @@ def _check_stored(raw: pd.DataFrame, study: Study) -> None:
     )
     for i in np.flatnonzero(bad.to_numpy())[:10]:
         problems.append(
-            f"row {i + 2}, column 'rating': '{raw['rating'].iat[i]}' is not an integer in "
+            f"row {row(i)}, column 'rating': '{raw['rating'].iat[i]}' is not an integer in "
             f"{study.scale.min}..{study.scale.max}"
         )
     profile = pd.to_numeric(raw["profile"], errors="coerce")
     for i in np.flatnonzero(~profile.isin(study.profile_ids).to_numpy())[:10]:
-        problems.append(f"row {i + 2}, column 'profile': unknown profile '{raw['profile'].iat[i]}'")
+        problems.append(
+            f"row {row(i)}, column 'profile': unknown profile '{raw['profile'].iat[i]}'"
+        )
     crit_ok = raw["criterion"].isin(study.criterion_names).to_numpy()
     for i in np.flatnonzero(~crit_ok)[:10]:
         problems.append(
-            f"row {i + 2}, column 'criterion': unknown criterion '{raw['criterion'].iat[i]}'"
+            f"row {row(i)}, column 'criterion': unknown criterion '{raw['criterion'].iat[i]}'"
         )
     # one rating per (subject, profile, criterion): a repeated cell was dropped silently by
     # ingest and fit (analyze refused it)
@@ -333,7 +349,7 @@ def _check_stored(raw: pd.DataFrame, study: Study) -> None:
         first = key[dup].iloc[0]
         same = np.flatnonzero((key == first).all(axis=1).to_numpy())
         problems.append(
-            f"rows {', '.join(str(i + 2) for i in same)}: subject {first['subject']!r}, profile "
+            f"rows {', '.join(str(row(i)) for i in same)}: subject {first['subject']!r}, profile "
             f"{first['profile']}, criterion {first['criterion']!r} is stored more than once"
         )
     if problems:
