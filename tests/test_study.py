@@ -391,3 +391,40 @@ def test_default_missing_codes_inside_a_bipolar_scale_are_ratings(tmp_path):
     assert "missing_codes" not in text
     st = load_study(_write(tmp_path, text))
     assert st.ingest.missing_codes == ("", "-9")
+
+
+def test_a_stale_factor_column_is_named_and_the_analysis_follows_study_toml(tmp_path):
+    """Review: a hand-edited max_acceleration of 9.9 on profile 1 in responses.csv was
+    accepted silently (the analysis uses study.toml's levels)."""
+    import shutil
+
+    import pandas as pd
+
+    from psychodrive.analysis import analyze_study
+
+    d = tmp_path / "s"
+    shutil.copytree(STUDIES / "study1_acc_jerk", d)
+    shutil.copytree(STUDIES / "study1_validation", tmp_path / "study1_validation")
+    clean = analyze_study(load_study(d))
+    assert not any("holds" in w for w in clean.metadata["warnings"])
+    lines = (d / "responses.csv").read_text().splitlines()
+    head = lines[0].split(",")
+    k = head.index("max_acceleration")
+    edited = 0
+    for i, ln in enumerate(lines[1:], 1):
+        cells = ln.split(",")
+        if cells[1] == "1":
+            cells[k] = "9.9"
+            lines[i] = ",".join(cells)
+            edited += 1
+    (d / "responses.csv").write_text("\n".join(lines) + "\n")
+    res = analyze_study(load_study(d))
+    msg = [w for w in res.metadata["warnings"] if "column 'max_acceleration' holds 9.9" in w]
+    assert len(msg) == 1 and "profile 1 where" in msg[0] and f"({edited} row(s))" in msg[0]
+    pd.testing.assert_frame_equal(res.anova, clean.anova)  # study.toml's levels are used
+    # ... and the report page shows the analysis's warnings (they were on stderr only)
+    from psychodrive.analysis import run_analyze
+
+    run_analyze(d, tmp_path / "r")
+    page = (tmp_path / "r" / "index.html").read_text()
+    assert "Warnings of the analysis" in page and "holds 9.9 for profile 1" in page

@@ -251,6 +251,7 @@ def analyze_study(study: Any) -> AnalysisResult:
         No responses, or too few complete subjects for the RM statistics.
     """
     responses = study.load_responses()
+    stale = list(responses.attrs.get("stale_levels", []))
     if len(responses) == 0:
         raise InputError(f"{study.responses_path}: no responses (run `psychodrive ingest` first)")
     criteria = tuple(study.criterion_names)
@@ -343,7 +344,7 @@ def analyze_study(study: Any) -> AnalysisResult:
         "exclusion_reasons": reasons,
         # profiles designs use every rating: subjects lacking some are kept, named here
         "incomplete_subjects": incomplete,
-        "warnings": warn_msgs,
+        "warnings": [*stale, *warn_msgs],
         "psychodrive_version": __version__,
         "responses_sha256": sha256_file(study.responses_path),
     }

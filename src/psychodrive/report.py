@@ -1648,6 +1648,18 @@ def build_study_report(
                 ),
             }
         )
+    # the analysis's own warnings (Mauchly undefined, an undefined RM ANOVA, a stale level
+    # column of responses.csv, ...) went to stderr and results.json only, not the page
+    # (review); the objectivation warnings have their section
+    shown = set(ex.get("objectivation_warnings") or [])
+    warns = [w for w in (_metadata(result).get("warnings") or []) if w not in shown]
+    if warns:
+        notices.append(
+            {
+                "title": "Warnings of the analysis",
+                "body": Markup("<br>").join(escape(str(w)) for w in warns),
+            }
+        )
     n = _get(result, "n")
     meta = f"Study folder {study.path.name} · n = {n} · α = {study.alpha:g} · psychodrive {__version__}"
     return Report(

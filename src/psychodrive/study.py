@@ -230,7 +230,9 @@ class Study:
         if len(filled) == len(raw):
             raw.attrs["lines"] = filled
         _check_stored(raw, self)
-        return _finish_canonical(raw[list(RESPONSE_COLUMNS)], self)
+        out = _finish_canonical(raw[list(RESPONSE_COLUMNS)], self)
+        out.attrs["stale_levels"] = _stale_levels(raw, self)
+        return out
 
     def wide_array(
         self, responses: pd.DataFrame | None = None
@@ -309,6 +311,37 @@ def natural_key(text: str) -> tuple:
         s = "".join(run)
         parts.append((0, int(s), s) if is_digit else (1, 0, s))
     return tuple(parts)
+
+
+def _stale_levels(raw: pd.DataFrame, study: Study) -> list[str]:
+    """Factor and covariate columns of ``responses.csv`` that disagree with study.toml.
+
+    The analysis takes the levels from study.toml (ingest wrote them into the file as a
+    copy); a hand-edited column, or study.toml edited after the ingest, disagreed silently
+    (review). One message per column, naming the first profile and both values.
+    """
+    out = []
+    ptab = study.profile_table().set_index("profile")
+    prof = pd.to_numeric(raw["profile"], errors="coerce")
+    for col in ptab.columns:
+        if col not in raw.columns:
+            continue
+        stored = pd.to_numeric(raw[col], errors="coerce").to_numpy(dtype=float)
+        want = prof.map(ptab[col]).to_numpy(dtype=float)
+        both = np.isfinite(stored) & np.isfinite(want)
+        bad = np.flatnonzero(
+            (both & ~np.isclose(stored, want, rtol=1e-9, atol=1e-12))
+            | (np.isfinite(stored) != np.isfinite(want))
+        )
+        if bad.size:
+            i = int(bad[0])
+            out.append(
+                f"{study.responses_path}: column {col!r} holds {stored[i]:g} for profile "
+                f"{int(prof.iloc[i])} where {study.path / 'study.toml'} gives {want[i]:g} "
+                f"({bad.size} row(s)); the analysis uses study.toml's levels (re-ingest the "
+                "questionnaires to refresh the file)"
+            )
+    return out
 
 
 def _check_stored(raw: pd.DataFrame, study: Study) -> None:
