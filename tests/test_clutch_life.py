@@ -85,6 +85,9 @@ def test_lifetime_share_reproduces_published_figures():
 def test_lifetime_share_errors():
     with pytest.raises(InputError, match="exceeds the total heat per km"):
         cl.lifetime_share(drive_offs_per_km=3.0)
+    # all the heat from drive-offs: a ZeroDivisionError traceback before (review)
+    with pytest.raises(InputError, match="equals the total heat per km"):
+        cl.lifetime_share(drive_offs_per_km=1.0, heat_per_driveoff_J=15350.0)
     with pytest.raises(InputError, match="not both"):
         cl.lifetime_share(drive_offs_per_day=2, drive_offs_per_km=0.1)
     with pytest.raises(InputError, match="km_per_year"):

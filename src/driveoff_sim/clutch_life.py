@@ -281,10 +281,14 @@ def lifetime_share(
     else:
         n_km = DRIVEOFF_SHARE_PCT / 100.0 * HEAT_PER_KM_J / HEAT_PER_DRIVEOFF_J
     q_do_km = n_km * heat_per_driveoff_J
-    if q_do_km > heat_per_km_J:
+    if q_do_km >= heat_per_km_J:
+        # equal: the shifts would heat the clutch not at all, and a full EM reduction made
+        # the lifetime infinite (a ZeroDivisionError traceback, review)
+        what = "exceeds" if q_do_km > heat_per_km_J else "equals"
         raise InputError(
-            f"drive-off heat per km ({q_do_km / 1e3:.3g} kJ/km) exceeds the total heat per km "
-            f"({heat_per_km_J / 1e3:.3g} kJ/km): check the drive-off frequency and heats"
+            f"drive-off heat per km ({q_do_km / 1e3:.4g} kJ/km) {what} the total heat per km "
+            f"({heat_per_km_J / 1e3:.4g} kJ/km): the gear shifts heat the clutch too, so the "
+            "drive-offs' share must stay below 100 %; check the drive-off frequency and heats"
         )
     share = q_do_km / heat_per_km_J
     saved = share * em_heat_reduction_pct / 100.0
