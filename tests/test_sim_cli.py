@@ -180,6 +180,20 @@ def test_cooling_command(tmp_path):
     s = pd.read_csv(out / "cooling.csv")
     assert sorted(set(s["oil_flow_l_per_min"])) == [1.0, 5.0]
     assert (out / "fig_5_5_cooling.png").exists()
+    assert s["duration_s"].between(0.5, 2.0).all()
+
+
+def test_cooling_cut_short_before_lock_up_is_said(tmp_path, capsys):
+    """Review: --t-end 0.5 reported half the drive-off's heat and no cooling, exit 0 and no
+    word (driveoff and score warn about the same case)."""
+    out = tmp_path / "c"
+    capsys.readouterr()
+    assert run(["cooling", "--flow", "1", "--t-end", "0.5", "--out", str(out)]) == 0
+    s = pd.read_csv(out / "cooling.csv")
+    assert s["duration_s"].isna().all()
+    err = " ".join(capsys.readouterr().err.split())
+    for em in ("without EM", "with EM"):
+        assert f"warning: oil flow 1 l/min {em}: no lock-up within the 0.5 s simulated" in err
 
 
 def test_bad_step_size_exit_2(tmp_path, capsys):

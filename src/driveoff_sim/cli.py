@@ -498,6 +498,14 @@ def cooling_cmd(
     cols = [c for c in cols if c[0] in summary.columns]
     title = f"Oil-flow cooling at {app_pct:g} % APP (cooling.csv)"
     console.print(_terminal_table(summary, cols, title, group="oil_flow_l_per_min"))
+    for row in summary[summary["duration_s"].isna()].itertuples():
+        err_console.print(
+            f"warning: oil flow {row.oil_flow_l_per_min:g} l/min {str(row.em).replace('_em', ' EM')}"
+            f": no lock-up within the {t_end:g} s simulated (--t-end): heat and temperatures "
+            "are those of the run so far, not of a finished drive-off and its cooling",
+            highlight=False,
+            soft_wrap=True,
+        )
     console.print(written_summary(root, staged.written), highlight=False)
 
 

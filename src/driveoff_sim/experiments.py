@@ -404,7 +404,8 @@ def cooling_study(
     -------
     (summary, curves) : tuple of DataFrame
         ``summary``: ``oil_flow_l_per_min, em, heat_J, max_clutch_temperature_C,
-        time_of_max_s, end_temperature_C, cooling_drop_C``; ``curves``: ``oil_flow_l_per_min,
+        time_of_max_s, end_temperature_C, cooling_drop_C, duration_s`` (the drive-off's
+        duration to lock-up [s], NaN if it did not lock up within ``t_end``); ``curves``: ``oil_flow_l_per_min,
         em, time_s, clutch_temperature_C`` (every 10 ms).
     """
     v0 = vehicle or default_vehicle()
@@ -441,6 +442,9 @@ def cooling_study(
                     "time_of_max_s": float(tr["time_s"].iloc[k]),
                     "end_temperature_C": float(temp[-1]),
                     "cooling_drop_C": float(temp[k] - temp[-1]),
+                    # NaN: no lock-up within t_end (a --t-end 0.5 run reported half the
+                    # heat and no cooling without a word, review)
+                    "duration_s": float(r.metrics.get("duration_s", math.nan)),
                 }
             )
             step = max(1, int(round(0.01 / dt)))
