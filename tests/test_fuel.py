@@ -194,6 +194,19 @@ def test_cli_fuel_improvement_bad_app(tmp_path):
     assert not (tmp_path / "fuel_improvement.csv").exists()
 
 
+def test_cli_fuel_improvement_refuses_a_drive_off_that_does_not_lock_up(tmp_path, capsys):
+    """Review: --app 1 (the car barely creeps, no lock-up in 20 s) ran and printed an
+    effective saving; such a drive-off is refused before any shooting."""
+    from driveoff_sim.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["fuel-improvement", "--app", "10", "1", "--out", str(tmp_path / "o")])
+    assert exc.value.code == 2
+    err = " ".join(capsys.readouterr().err.split())
+    assert "--app 1: the drive-off without EM does not lock up within 20 s" in err
+    assert not (tmp_path / "o").exists()
+
+
 def test_effective_saving_pattern_of_5_1_2(study):
     """Largest effective saving in the electric drive-offs (10-20 % APP); at 40-50 % APP the
     recharge eats the saving (|effective| within the method's ~0.1 g resolution)."""

@@ -326,10 +326,14 @@ def restart_fuel_g(w_sync_rad_s: float, vehicle: Vehicle) -> float:
     return e / (RESTART_EFFICIENCY * vehicle.ice.fuel_lhv_J_per_g)
 
 
+#: Longest drive-off of the fuel study [s]; one that does not lock up by then is refused.
+DRIVEOFF_T_END_S = 20.0
+
+
 def _driveoff(app: float, em: bool, vehicle: Vehicle):
     from driveoff_sim.experiments import simulate_driveoff
 
-    return simulate_driveoff(app, em, vehicle=vehicle, t_end=20.0, t_after_sync=0.0)
+    return simulate_driveoff(app, em, vehicle=vehicle, t_end=DRIVEOFF_T_END_S, t_after_sync=0.0)
 
 
 def speed_aligned_time(cycle: Cycle, t_drive_off_s: float, v_mps: float) -> float:
@@ -443,12 +447,27 @@ def fuel_improvement(
     details: dict = {"urban_slice_s": URBAN_SLICE_S, "drive_off_time_s": t_do, "runs": {}}
     scen = []
     for app in apps:
+        if not (0.0 < float(app) <= 100.0):
+            raise PsychodriveError(f"--app: expected 0 < APP <= 100 %, got {float(app):g}")
+    # every drive-off first (milliseconds each): one that does not lock up is no drive-off
+    # to compare, refused before the shootings (--app 1 ran and printed a saving, review)
+    dos = {}
+    for app in apps:
+        for em in (False, True):
+            do = _driveoff(float(app), em, veh)
+            if math.isnan(do.metrics.get("duration_s", math.nan)):
+                raise PsychodriveError(
+                    f"--app {float(app):g}: the drive-off {'with' if em else 'without'} EM does "
+                    f"not lock up within {DRIVEOFF_T_END_S:g} s (speed at the end "
+                    f"{do.metrics.get('velocity_after_mps', math.nan):.2f} m/s): the fuel study "
+                    "compares finished drive-offs; give a higher APP"
+                )
+            dos[(float(app), em)] = do
+    for app in apps:
         app = float(app)
-        if not (0.0 < app <= 100.0):
-            raise PsychodriveError(f"--app: expected 0 < APP <= 100 %, got {app:g}")
         per = {}
         for em in (False, True):
-            do = _driveoff(app, em, veh)
+            do = dos[(app, em)]
             start = _start_from(do, t_do, cyc)
             # the end SOC has jumps of ~0.1 pp (discrete decisions), twice the tolerance:
             # the probing phase may need more runs than a whole cycle does (50 % APP: 62)
