@@ -110,6 +110,32 @@ def test_cli_upshift(tmp_path, capsys):
     assert len(charging) >= 1
     for g in charging.gear:
         assert f"load-point upshifting into gear {g} (" in out
+    assert "warning" not in capsys.readouterr().err  # the defaults need no warning
+
+
+def test_cli_upshift_says_what_its_settings_leave_out(tmp_path, capsys):
+    """Review: at --lpu-acc 4 the load-point run's gears 5-7 were NaN without a word; a
+    start SOC below the target let the EM charge into the main run's shifts, and one above
+    it gave no load-point upshifting, both unnamed."""
+    import pandas as pd
+
+    from driveoff_sim.cli import main
+
+    main(["upshift", "--lpu-acc", "4", "--out", str(tmp_path / "a")])
+    lpu = pd.read_csv(tmp_path / "a" / "load_point_upshift.csv").set_index("gear")
+    out = " ".join(capsys.readouterr().out.split())
+    assert lpu.heat_with_em_J.isna().sum() >= 2
+    for g in lpu.index[lpu.heat_with_em_J.isna() | lpu.heat_without_em_J.isna()]:
+        assert f"load-point upshifting run: into gear {g} (" in out and "NaN in the table" in out
+    main(["upshift", "--soc-start", "45", "--lpu-soc-start", "55", "--out", str(tmp_path / "b")])
+    err = " ".join(capsys.readouterr().err.split())
+    up = pd.read_csv(tmp_path / "b" / "upshifts.csv")
+    gears = ", ".join(str(g) for g in up.gear[up.em_torque_with_em_Nm < -1.0])
+    assert (
+        gears
+        and f"warning: --soc-start 45 %: the EM charges into the shifts into gear(s) {gears}" in err
+    )
+    assert "the EM charges into no upshift, so the run shows no load-point upshifting" in err
 
 
 def test_fine_step_halving_changes_shift_and_driveoff_heat_little():

@@ -1326,12 +1326,13 @@ def upshift_cmd(
             )
     with console.status("simulating upshift runs"):
         tab, res = upshift_study(acc, vehicle=veh, soc_start_pct=soc_start)
-        lpu, _ = upshift_study(lpu_acc, vehicle=veh, soc_start_pct=lpu_soc_start)
+        lpu_runs = upshift_study(lpu_acc, vehicle=veh, soc_start_pct=lpu_soc_start)
+        lpu = lpu_runs[0]
     staged = _staged(out_dir, UPSHIFT_OUTPUTS)
     with staged as stage:
         atomic_write_csv(stage / "upshifts.csv", tab)
         atomic_write_csv(stage / "load_point_upshift.csv", lpu)
-    for _, r in tab.iterrows():
+    def missing_line(r, runs_of, prefix=""):
         missing = [
             (em, label)
             for em, label, heat in (
@@ -1340,24 +1341,27 @@ def upshift_cmd(
             )
             if math.isnan(heat)
         ]
-        if missing:
-            why = "; ".join(
-                f"{label}: highest gear reached {int(res[em].trace.gear.max())}, "
-                f"Δv_ACA {res[em].summary['dv_aca_mps']:.2f} m/s"
-                for em, label in missing
-            )
-            runs = " and ".join(label for _, label in missing)
-            console.print(
-                f"into gear {int(r.gear)} ({r.clutch}): no power-on upshift from gear "
-                f"{int(r.gear) - 1} into this gear in the run {runs} ({why}) -- NaN in the table",
-                highlight=False,
-            )
-            continue
-        console.print(
-            f"into gear {int(r.gear)} ({r.clutch}): {r.heat_without_em_J:7.1f} J without EM, "
-            f"{r.heat_with_em_J:7.1f} J with EM",
-            highlight=False,
+        if not missing:
+            return None
+        why = "; ".join(
+            f"{label}: highest gear reached {int(runs_of[em].trace.gear.max())}, "
+            f"Δv_ACA {runs_of[em].summary['dv_aca_mps']:.2f} m/s"
+            for em, label in missing
         )
+        runs = " and ".join(label for _, label in missing)
+        return (
+            f"{prefix}into gear {int(r.gear)} ({r.clutch}): no power-on upshift from gear "
+            f"{int(r.gear) - 1} into this gear in the run {runs} ({why}) -- NaN in the table"
+        )
+
+    for _, r in tab.iterrows():
+        line = missing_line(r, res)
+        if line is None:
+            line = (
+                f"into gear {int(r.gear)} ({r.clutch}): {r.heat_without_em_J:7.1f} J without EM, "
+                f"{r.heat_with_em_J:7.1f} J with EM"
+            )
+        console.print(line, highlight=False)
     # the settings used (the SOC defaults follow the vehicle's target) and the
     # load-point-upshifting case, which was only in its CSV (walkthrough review)
     console.print(
@@ -1366,14 +1370,41 @@ def upshift_cmd(
         highlight=False,
         soft_wrap=True,
     )
+    # the with-EM column is load-point downshifting only where the EM drives into the
+    # shift; a start SOC at or below the target let it charge (9461 J vs 2667 J into 3rd
+    # at --soc-start 30, unnamed; review)
+    charging = [int(r.gear) for _, r in tab.iterrows() if r.em_torque_with_em_Nm < -1.0]
+    if charging:
+        err_console.print(
+            f"warning: --soc-start {soc_start:g} %: the EM charges into the shifts into gear(s) "
+            f"{', '.join(map(str, charging))} (load-point upshifting, not the EM driving): "
+            f"start above the target SOC {target:g} % for load-point downshifting",
+            highlight=False,
+            soft_wrap=True,
+        )
+    _, lpu_res = lpu_runs
+    shown = 0
     for _, r in lpu.iterrows():
+        line = missing_line(r, lpu_res, prefix="load-point upshifting run: ")
+        if line is not None:  # gears 5-7 were NaN without a word at --lpu-acc 4 (review)
+            console.print(line, highlight=False)
+            continue
         if not r.em_torque_with_em_Nm < -1.0 or not r.heat_without_em_J > 0.0:
             continue  # only the shifts with the EM charging are load-point upshifting
+        shown += 1
         console.print(
             f"load-point upshifting into gear {int(r.gear)} ({r.clutch}): "
             f"{r.heat_without_em_J:.0f} → {r.heat_with_em_J:.0f} J "
             f"(×{r.heat_with_em_J / r.heat_without_em_J:.1f}, EM {r.em_torque_with_em_Nm:.1f} N·m)",
             highlight=False,
+        )
+    if not shown:
+        err_console.print(
+            f"warning: load-point upshifting run ({lpu_acc:g} m/s² from {lpu_soc_start:g} % "
+            "SOC): the EM charges into no upshift, so the run shows no load-point upshifting; "
+            f"start below the target SOC {target:g} % (--lpu-soc-start)",
+            highlight=False,
+            soft_wrap=True,
         )
     console.print(written_summary(out_dir, staged.written), highlight=False)
 
