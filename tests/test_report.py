@@ -257,6 +257,9 @@ def test_logistic_and_validation_numbers(study1):
     for row, (_, r) in zip(rows, fit.coefficients.iterrows(), strict=True):
         assert row["estimate"][1] == f"{r['estimate']:.10g}"
         assert abs(_num(row["estimate"][0]) - r["estimate"]) <= 0.0005 + 1e-12
+        # every term's odds ratio, the intercept's too (SPSS's Exp(B); its cell was "–"
+        # with data-v "–" while tables/logistic.csv holds the value, review)
+        assert row["odds_ratio"][1] == f"{r['odds_ratio']:.10g}"
     vrows = page.tables["validation"]
     assert len(vrows) == len(val)
     for row, (_, r) in zip(vrows, val.iterrows(), strict=True):
@@ -561,8 +564,7 @@ def test_missing_cells_carry_the_csv_s_empty_value(study1):
         if txt == "–"
     ]
     assert missing  # study 1 has undefined cells (e.g. the EDTs of a non-significant pair)
-    # (a text cell "–", e.g. the odds ratio of an intercept, carries its text)
-    assert all(raw in ("", None, "–") for _, raw in missing), [m for m in missing if m[1]][:3]
+    assert all(raw in ("", None) for _, raw in missing), [m for m in missing if m[1]][:3]
     assert any(raw == "" for _, raw in missing)
     assert report._raw(float("nan")) == "" and report._raw(float("inf")) == "inf"
 

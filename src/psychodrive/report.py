@@ -1244,7 +1244,9 @@ def _objectivation_section(study: Any, result: Any, model: Any, figs: FigureSink
             coef(r["ci_high"]),
         ]
         if has_or:
-            cells.append(coef(r["odds_ratio"]) if term != "intercept" else text("–", "num"))
+            # the intercept's too, as SPSS's Exp(B) of the constant (a "–" cell carried
+            # data-v "–" while tables/logistic.csv holds the value, review)
+            cells.append(coef(r["odds_ratio"]))
         if has_wald:
             cells += [num(r["wald"], 2), pcell(r["p_wald"], study.alpha)]
         rows.append(Row(cells, group))
