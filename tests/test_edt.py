@@ -370,3 +370,25 @@ def test_edt_row_numbers_count_blank_lines_as_the_readers_do(tmp_path, capsys):
     )
     assert run_cli(["edt", str(f)]) == 2
     assert "row 5 (header = row 1): column 'level_a'" in capsys.readouterr().err
+
+
+def test_an_undecidable_p_bound_is_refused_and_a_lacking_pair_is_noted(tmp_path, capsys):
+    """Review: '<0.05' at --alpha 0.01 (or '<0.001' at 0.0001) was read as half its bound
+    and decided; a table lacking a pair was bounded from the others without a word."""
+    from _clirun import run_cli
+
+    f = tmp_path / "pw.csv"
+    f.write_text(
+        "criterion,factor,level_a,level_b,p_bonf\n"
+        "c,f,1,2,<0.05\nc,f,1,3,<0.001\nc,f,2,3,0.3\n"
+    )
+    assert run_cli(["edt", str(f), "--alpha", "0.01"]) == 2
+    err = " ".join(capsys.readouterr().err.split())
+    assert "row 2 (header = row 1): column 'p_bonf' = '<0.05' does not say whether p < alpha" in err
+    assert run_cli(["edt", str(f), "--alpha", "0.05"]) == 0  # <0.05 decides at 0.05
+    assert "not in the table" not in capsys.readouterr().err
+    g = tmp_path / "pw2.csv"
+    g.write_text("criterion,factor,level_a,level_b,p_bonf\nc,f,2.5,3,0.01\nc,f,3,3.5,0.2\n")
+    assert run_cli(["edt", str(g)]) == 0
+    err = " ".join(capsys.readouterr().err.split())
+    assert "pair(s) not in the table: 'f', 'c': 2.5 / 3.5" in err

@@ -1332,6 +1332,7 @@ def upshift_cmd(
     with staged as stage:
         atomic_write_csv(stage / "upshifts.csv", tab)
         atomic_write_csv(stage / "load_point_upshift.csv", lpu)
+
     def missing_line(r, runs_of, prefix=""):
         missing = [
             (em, label)

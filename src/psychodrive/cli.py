@@ -130,7 +130,7 @@ def edt(
 ) -> None:
     """Print the EDT table (thesis Table 3.20 rule) of a pairwise-comparison CSV as CSV."""
     from psychodrive._io import csv_text
-    from psychodrive.edt import edt_from_csv, read_pairwise_csv
+    from psychodrive.edt import edt_from_csv, missing_pairs, read_pairwise_csv
 
     if not 0.0 < alpha < 1.0:  # an option error, before the file is read (it blamed the file)
         raise PsychodriveError(f"--alpha {alpha:g}: expected a significance level in (0, 1)")
@@ -142,6 +142,14 @@ def edt(
         err_console.print(
             f"note: {pairwise_csv}: {n_nan} comparison(s) have no p_bonf (empty or NaN, "
             "e.g. zero variance of the differences); they count as not significant",
+            highlight=False,
+            soft_wrap=True,
+        )
+    gone = missing_pairs(pw)
+    if gone:  # a lacking pair left its region to the neighbouring pairs, unsaid (review)
+        err_console.print(
+            f"note: {pairwise_csv}: pair(s) not in the table: {'; '.join(gone)}; the EDT "
+            "regions are bounded by the pairs given",
             highlight=False,
             soft_wrap=True,
         )

@@ -209,6 +209,15 @@ def edt_table(pairwise: pd.DataFrame, alpha: float = 0.05) -> pd.DataFrame:
                 "a p-value (a number in [0, 1] or '<0.001')"
             ) from exc
     df["p_bonf"] = ps
+    # a bound "<x" says p < alpha only when x <= alpha ("<0.05" at alpha 0.01, or
+    # "<0.001" at 0.0001, was read as x/2 and decided; review): refused, not guessed
+    for i, v in enumerate(pairwise["p_bonf"].tolist()):
+        t = str(v).strip().replace(" ", "") if isinstance(v, str) else ""
+        if t.startswith("<") and float(t[1:]) > alpha:
+            raise InputError(
+                f"pairwise table row {file_row(pairwise, i)} (header = row 1): column 'p_bonf' = "
+                f"{shown(v)} does not say whether p < alpha = {alpha:g}; give the exact p-value"
+            )
     df["factor"] = df["factor"].astype(str)
     df["criterion"] = df["criterion"].astype(str)
     # one row per pair: a repeated pair (either order) made one p-value decide twice
@@ -242,6 +251,27 @@ def edt_table(pairwise: pd.DataFrame, alpha: float = 0.05) -> pd.DataFrame:
         for r in _one_group(levels, g, alpha):
             rows.append({"factor": fac, "criterion": crit, **r})
     return pd.DataFrame(rows, columns=EDT_COLUMNS)
+
+
+def missing_pairs(pairwise: pd.DataFrame) -> list[str]:
+    """The level pairs a pairwise table lacks, per factor × criterion (``"'f', 'c': 2.5 /
+    3.5"``): :func:`edt_table` bounds the regions from the pairs given, so a lacking pair
+    leaves its region's bound to the neighbouring pairs (the ``edt`` command says so)."""
+    out = []
+    df = pairwise.copy()
+    for col in ("level_a", "level_b"):
+        df[col] = pd.to_numeric(df[col], errors="coerce")
+    for (fac, crit), g in df.groupby(["factor", "criterion"], sort=False):
+        levels = np.unique(np.concatenate([g["level_a"].to_numpy(), g["level_b"].to_numpy()]))
+        lo, hi = np.minimum(g.level_a, g.level_b), np.maximum(g.level_a, g.level_b)
+        have = set(zip(lo, hi, strict=True))
+        gone = [
+            f"{a:g} / {b:g}" for k, a in enumerate(levels) for b in levels[k + 1 :]
+            if (a, b) not in have
+        ]  # fmt: skip
+        if gone:
+            out.append(f"{fac!r}, {crit!r}: {', '.join(gone)}")
+    return out
 
 
 def read_pairwise_csv(path: str | Path) -> pd.DataFrame:
