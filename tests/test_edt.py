@@ -379,8 +379,7 @@ def test_an_undecidable_p_bound_is_refused_and_a_lacking_pair_is_noted(tmp_path,
 
     f = tmp_path / "pw.csv"
     f.write_text(
-        "criterion,factor,level_a,level_b,p_bonf\n"
-        "c,f,1,2,<0.05\nc,f,1,3,<0.001\nc,f,2,3,0.3\n"
+        "criterion,factor,level_a,level_b,p_bonf\nc,f,1,2,<0.05\nc,f,1,3,<0.001\nc,f,2,3,0.3\n"
     )
     assert run_cli(["edt", str(f), "--alpha", "0.01"]) == 2
     err = " ".join(capsys.readouterr().err.split())

@@ -118,8 +118,9 @@ def test_metrics_command_on_a_written_trace(tmp_path, capsys):
         (["score", "--app", "200"], "--app 200 %: expected a pedal position between 1 and 100"),
         (["score", "--dt", "0.01"], "--dt 0.01 s: expected 1e-5 <= dt <= 0.002 s"),
         (["driveoff", "--app", "10", "--bogus"], "no such option '--bogus'"),
-        (["driveoff", "--em", "off", "30"], "unexpected argument(s) 30"),
-        (["cooling", "--app", "50", "30"], "unexpected argument(s) 30; values go after --flow"),
+        (["driveoff", "--em", "off", "30"], "unexpected value 30 after --em: --em takes one"),
+        # it said "values go after --flow", as if 30 were an oil flow (review)
+        (["cooling", "--app", "50", "30"], "unexpected value 30 after --app: --app takes one"),
     ],
 )
 def test_bad_options_exit_2_and_write_nothing(tmp_path, capsys, argv, needle):

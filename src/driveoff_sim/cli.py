@@ -57,11 +57,13 @@ def _numbers(
     Extra arguments without the option, and unknown options (which click passes on as
     extra arguments here), are errors instead of silently becoming values.
     """
+    # where a stray value stands first: "cooling --app 30 40" said "values go after
+    # --flow", as if 40 were an oil flow (review)
+    _extras_follow(option, extra)
     if extra and not first:
         raise PsychodriveError(
             f"unexpected argument(s) {' '.join(map(str, extra))}; values go after {option}"
         )
-    _extras_follow(option, extra)
     raw = list(first or []) + list(extra)
     if not raw:
         return list(default)
