@@ -311,6 +311,9 @@ def test_an_excel_sep_line_sets_the_delimiter_and_keeps_line_numbers(tmp_path):
     assert list(df.columns) == ["time_s", "acc", "note, x"] and df["acc"].tolist() == [1.2]
     f.write_text("sep=;\nspeed\n0,5\n1,5\n")
     assert read_csv_table(f)["speed"].tolist() == [0.5, 1.5]
+    f.write_text("sep=;\ntime_s,speed\n0.0,1.5\n")  # a wrong sep= line (review)
+    with pytest.raises(InputError, match="names ';' as the delimiter .* splits at commas"):
+        read_csv_table(f)
     for first in ("SEP=;", '"sep=;";;', "sep=;;"):  # Excel's spellings of the line
         f.write_text(f"{first}\nt;a\n0,5;1\n")
         assert read_csv_table(f)["t"].tolist() == [0.5], first

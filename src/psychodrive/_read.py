@@ -296,6 +296,13 @@ def read_csv_table(
         raise InputError(f"{p}: empty {what} (no header row)")
     hline, header = lines[0]
     names = [h.strip() for h in header]
+    if sep in (";", "\t") and len(names) == 1 and "," in names[0]:
+        # a "sep=;" line on a comma file read as one column, silently (review)
+        shown_sep = "tab" if sep == "\t" else repr(sep)
+        raise InputError(
+            f"{p}: the first line names {shown_sep} as the delimiter (sep=), but the header "
+            f"(row {hline}) holds none and splits at commas: correct or remove the sep= line"
+        )
     if len(names) == 1 and (";" in names[0] or "\t" in names[0]):
         raise InputError(
             f"{p}: one column {names[0]!r}; the file looks semicolon- or tab-separated, "

@@ -338,8 +338,9 @@ def _stale_levels(raw: pd.DataFrame, study: Study) -> list[str]:
             out.append(
                 f"{study.responses_path}: column {col!r} holds {stored[i]:g} for profile "
                 f"{int(prof.iloc[i])} where {study.path / 'study.toml'} gives {want[i]:g} "
-                f"({bad.size} row(s)); the analysis uses study.toml's levels (re-ingest the "
-                "questionnaires to refresh the file)"
+                f"({bad.size} row(s)); the analysis uses study.toml's levels (to refresh the "
+                "file, move responses.csv and manifest.json aside and ingest the "
+                "questionnaires again: re-ingesting a recorded file changes nothing)"
             )
     return out
 
@@ -387,8 +388,9 @@ def _check_stored(raw: pd.DataFrame, study: Study) -> None:
         )
     if problems:
         raise InputError(
-            f"{file}: does not match {study.path / 'study.toml'} (edited by hand? re-ingest the "
-            "questionnaires):\n  " + "\n  ".join(problems)
+            f"{file}: does not match {study.path / 'study.toml'} (edited by hand? restore it, or "
+            "move responses.csv and manifest.json aside and ingest the questionnaires "
+            "again):\n  " + "\n  ".join(problems)
         )
 
 
