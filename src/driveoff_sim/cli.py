@@ -110,22 +110,6 @@ def _numbers(
 CLUTCH_TEMPERATURE_WARN_C = 350.0
 
 
-def _given_on_command_line(param: str) -> bool:
-    """Whether the option ``param`` of the running command was given on the command line
-    (not its default)."""
-    try:  # typer >= 0.23 vendors click as typer._click
-        from typer._click.core import ParameterSource
-        from typer._click.globals import get_current_context
-    except ImportError:  # pragma: no cover - older typer on top of click
-        from click import get_current_context
-        from click.core import ParameterSource
-
-    ctx = get_current_context(silent=True)
-    if ctx is None:
-        return False
-    return ctx.get_parameter_source(param) == ParameterSource.COMMANDLINE
-
-
 def _cycle_first(cycle: str, extra: list[str]) -> None:
     """A CYCLE given after a multi-value option is an error saying so.
 
@@ -138,10 +122,11 @@ def _cycle_first(cycle: str, extra: list[str]) -> None:
         float(cycle)
     except ValueError:
         return
-    names = ("wltc3b", "wltc", "wltc_class3b", "urban")
+    from driveoff_sim.cycles import CYCLE_NAMES
+
     for tok in extra:
         t = str(tok)
-        if t.strip().lower() in names or t.lower().endswith(".csv"):
+        if t.strip().lower() in CYCLE_NAMES or t.lower().endswith(".csv"):
             raise PsychodriveError(
                 f"CYCLE {t!r} stands after a multi-value option, which took {cycle!r} as the "
                 f"cycle; give CYCLE right after the command (e.g. compare {t} --variant ... "
@@ -729,6 +714,7 @@ def _cycle_vehicle(vehicle: str | None):
 
 @app.command("cycle", short_help="Drive a cycle (wltc3b, urban or a CSV) under the EMS.")
 def cycle_cmd(
+    ctx: typer.Context,
     cycle: Annotated[
         str,
         typer.Argument(
@@ -882,7 +868,8 @@ def cycle_cmd(
     def run(o):
         return shoot(cyc, veh, o) if soc_neutral else cycle_sim.simulate(cyc, veh, o)
 
-    strategy_given = _given_on_command_line("strategy")
+    # a --strategy given, not its default (named below when no hybrid run uses it)
+    strategy_given = getattr(ctx.get_parameter_source("strategy"), "name", "") == "COMMANDLINE"
 
     notes: list[str] = []
 
@@ -1272,6 +1259,10 @@ def fuel_improvement_cmd(
     console.print(written_summary(out_dir, staged.written), highlight=False)
 
 
+#: EM torque held into a shift below which the EM charges (load-point upshifting) [N m].
+_EM_CHARGING_NM = -1.0
+
+
 @app.command("upshift", short_help="Clutch heat of upshifts with and without EM (Table 5.6).")
 def upshift_cmd(
     acc: Annotated[float, typer.Option(help="Constant acceleration of the run [m/s^2].")] = 0.4,
@@ -1328,8 +1319,7 @@ def upshift_cmd(
             )
     with console.status("simulating upshift runs"):
         tab, res = upshift_study(acc, vehicle=veh, soc_start_pct=soc_start)
-        lpu_runs = upshift_study(lpu_acc, vehicle=veh, soc_start_pct=lpu_soc_start)
-        lpu = lpu_runs[0]
+        lpu, lpu_res = upshift_study(lpu_acc, vehicle=veh, soc_start_pct=lpu_soc_start)
     staged = _staged(out_dir, UPSHIFT_OUTPUTS)
     with staged as stage:
         atomic_write_csv(stage / "upshifts.csv", tab)
@@ -1376,7 +1366,7 @@ def upshift_cmd(
     # the with-EM column is load-point downshifting only where the EM drives into the
     # shift; a start SOC at or below the target let it charge (9461 J vs 2667 J into 3rd
     # at --soc-start 30, unnamed; review)
-    charging = [int(r.gear) for _, r in tab.iterrows() if r.em_torque_with_em_Nm < -1.0]
+    charging = [int(r.gear) for _, r in tab.iterrows() if r.em_torque_with_em_Nm < _EM_CHARGING_NM]
     if charging:
         err_console.print(
             f"warning: --soc-start {soc_start:g} %: the EM charges into the shifts into gear(s) "
@@ -1385,14 +1375,13 @@ def upshift_cmd(
             highlight=False,
             soft_wrap=True,
         )
-    _, lpu_res = lpu_runs
     shown = 0
     for _, r in lpu.iterrows():
         line = missing_line(r, lpu_res, prefix="load-point upshifting run: ")
         if line is not None:  # gears 5-7 were NaN without a word at --lpu-acc 4 (review)
             console.print(line, highlight=False)
             continue
-        if not r.em_torque_with_em_Nm < -1.0 or not r.heat_without_em_J > 0.0:
+        if not r.em_torque_with_em_Nm < _EM_CHARGING_NM or not r.heat_without_em_J > 0.0:
             continue  # only the shifts with the EM charging are load-point upshifting
         shown += 1
         console.print(

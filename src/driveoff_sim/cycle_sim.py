@@ -628,6 +628,15 @@ def _em_step(
 
 
 @nb.njit(cache=True)
+def _soc_window_torque(t_em: float, soc: float, p: np.ndarray) -> float:
+    """``t_em`` [N m], or 0 where it would discharge at or below the SOC window's minimum or
+    charge at or above its maximum (C3, the motor torque held into an upshift)."""
+    if (soc <= p[P_SOC_MIN] and t_em > 0.0) or (soc >= p[P_SOC_MAX] and t_em < 0.0):
+        return 0.0
+    return t_em
+
+
+@nb.njit(cache=True)
 def _regen_share(braking: bool, p_brake_W: float, p_engine_W: float) -> float:
     """Share of a battery charge booked as recuperation [-].
 
@@ -1012,6 +1021,7 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
     r = p[P_R_DYN]
     m_v = _m_vehicle(p)
     em_on = cp[C_EM] > 0.5
+    overrun_charge = cp[C_OVERRUN_CHARGE] > 0.5  # --overrun-charging
     w_idle = p[P_W_IDLE]
     row = np.zeros(N_TR)
     n_cand = int(cp[C_N_CAND])
@@ -1124,7 +1134,7 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
         if mode == MODE_OPEN:
             t_ice, t_em, brake, _c = select_split(
                 t_req, v_des, i_g, i_em, w_idle, w_em, S[S_SOC], lam, S[S_TICE], em_on, False,
-                p, maps, moff, n_cand, soc_ref, S[S_TEM], cp[C_OVERRUN_CHARGE] > 0.5, h,
+                p, maps, moff, n_cand, soc_ref, S[S_TEM], overrun_charge, h,
             )  # fmt: skip
             if em_on and v <= 1e-6 and t_req <= 0.0:
                 lo = p[P_SOC_MIN]
@@ -1164,14 +1174,14 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
             w_g = w_wh * i_g
             ti1, te1, br1, c_cpl = select_split(
                 t_req, v_des, i_g, i_em, w_g, w_em, S[S_SOC], lam, S[S_TICE], em_on, True,
-                p, maps, moff, n_cand, soc_ref, S[S_TEM], cp[C_OVERRUN_CHARGE] > 0.5, h,
+                p, maps, moff, n_cand, soc_ref, S[S_TEM], overrun_charge, h,
             )  # fmt: skip
             c_dec = 1e300
             ti2, te2, br2 = 0.0, 0.0, 0.0
             if em_on and cp[C_EMDRIVE] > 0.5:
                 ti2, te2, br2, c_dec = select_split(
                     t_req, v_des, i_g, i_em, w_g, w_em, S[S_SOC], lam, S[S_TICE], em_on, False,
-                    p, maps, moff, n_cand, soc_ref, S[S_TEM], cp[C_OVERRUN_CHARGE] > 0.5, h,
+                    p, maps, moff, n_cand, soc_ref, S[S_TEM], overrun_charge, h,
                 )  # fmt: skip
                 c_dec += fuel_idle * p[P_LHV]
             margin = 0.05 * abs(c_cpl) + 200.0
@@ -1706,11 +1716,7 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
     # phase: the EM is unloaded there and drives through the target gear afterwards.
     resync = g_to % 2 == 0 and emg != g_to
     i_em_to = _ratio(p, g_to) * p[P_I_EM] if g_to % 2 == 0 else i_em_from
-    t_em_hold = S[S_TEM] if em_on else 0.0
-    if (S[S_SOC] <= p[P_SOC_MIN] and t_em_hold > 0.0) or (
-        S[S_SOC] >= p[P_SOC_MAX] and t_em_hold < 0.0
-    ):
-        t_em_hold = 0.0  # SOC window (C3)
+    t_em_hold = _soc_window_torque(S[S_TEM] if em_on else 0.0, S[S_SOC], p)
     t_em = t_em_hold
     i_em = i_em_from
     lam = S[S_LAM]
@@ -1774,10 +1780,8 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
             if abs(w_em_blk) > p[P_W_EM_MAX]:
                 t_em_max = 0.0
             t_em = 0.0 if unloaded else min(max(t_em_hold, -t_em_max), t_em_max)
-            if (S[S_SOC] <= p[P_SOC_MIN] and t_em > 0.0) or (
-                S[S_SOC] >= p[P_SOC_MAX] and t_em < 0.0
-            ):
-                t_em = 0.0  # SOC window (C3) each block, not only at the shift's start
+            # each block, not only at the shift's start
+            t_em = _soc_window_torque(t_em, S[S_SOC], p)
             ocv = interp1(maps, moff[M_OCV], S[S_SOC])
             r_b = interp2(maps, moff[M_RBATT], S[S_SOC], p[P_BATT_TEMP_K])
             t_full = interp1(maps, moff[M_FULL_LOAD], max(w_e, p[P_W_IDLE]))

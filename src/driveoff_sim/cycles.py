@@ -364,12 +364,16 @@ def load_cycle_csv(path: str | Path) -> Cycle:
     )
 
 
+#: The shipped cycles' names on the command line (WLTC 3b's three spellings, then urban).
+CYCLE_NAMES = ("wltc3b", "wltc", "wltc_class3b", "urban")
+
+
 def get_cycle(spec: str) -> Cycle:
     """Resolve a CLI cycle argument: ``wltc3b``, ``urban``, or a CSV path."""
     key = spec.strip().lower()
     if not key:
         raise InputError("cycle '': expected 'wltc3b', 'urban' or the path of a CSV file")
-    if key in ("wltc3b", "wltc", "wltc_class3b"):
+    if key in CYCLE_NAMES[:3]:
         return wltc3b()
     if key == "urban":
         return urban()

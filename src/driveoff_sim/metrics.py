@@ -209,9 +209,7 @@ def _validate(df: pd.DataFrame, source: str) -> dict[str, np.ndarray]:
             vals = pd.to_numeric(ser, errors="coerce").to_numpy(dtype=float)
         bad = np.nonzero(~np.isfinite(vals))[0]
         if bad.size:
-            lines = df.attrs.get("lines")  # file lines (blank lines, multi-line fields)
-            k = int(bad[0])
-            row = lines[k] if lines is not None and k < len(lines) else k + 2  # header: 1
+            row = file_row(df, int(bad[0]))  # file line (blank lines, multi-line fields)
             raw = df[col].iloc[bad[0]]
             got = "an empty or NaN cell" if pd.isna(raw) else repr(_plain(raw))
             raise InputError(

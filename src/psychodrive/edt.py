@@ -208,16 +208,15 @@ def edt_table(pairwise: pd.DataFrame, alpha: float = 0.05) -> pd.DataFrame:
                 f"pairwise table row {file_row(pairwise, i)} (header = row 1): column 'p_bonf' = {shown(v)} is not "
                 "a p-value (a number in [0, 1] or '<0.001')"
             ) from exc
-    df["p_bonf"] = ps
-    # a bound "<x" says p < alpha only when x <= alpha ("<0.05" at alpha 0.01, or
-    # "<0.001" at 0.0001, was read as x/2 and decided; review): refused, not guessed
-    for i, v in enumerate(pairwise["p_bonf"].tolist()):
+        # a bound "<x" (read by parse_p) says p < alpha only when x <= alpha ("<0.05" at
+        # alpha 0.01, or "<0.001" at 0.0001, was read as x/2 and decided; review)
         t = str(v).strip().replace(" ", "") if isinstance(v, str) else ""
         if t.startswith("<") and float(t[1:]) > alpha:
             raise InputError(
                 f"pairwise table row {file_row(pairwise, i)} (header = row 1): column 'p_bonf' = "
                 f"{shown(v)} does not say whether p < alpha = {alpha:g}; give the exact p-value"
             )
+    df["p_bonf"] = ps
     df["factor"] = df["factor"].astype(str)
     df["criterion"] = df["criterion"].astype(str)
     # one row per pair: a repeated pair (either order) made one p-value decide twice

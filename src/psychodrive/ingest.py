@@ -599,10 +599,7 @@ def _merge(
     """Merge parsed files into the stored ratings; with ``replaced`` (file -> cells) the
     stored ratings that ``--replace`` overwrites are listed there."""
     errors = _Errors()
-    base = existing[list(RESPONSE_COLUMNS)].copy()
-    store: dict[tuple[str, int, str], object] = {
-        (s, int(p), c): r for s, p, c, r in base.itertuples(index=False, name=None)
-    }
+    store = _store_of(existing)
     origin: dict[tuple[str, int, str], str] = {}
     for pf in parsed:
         refs = pf.cell_refs or [(None, None)] * len(pf.data)

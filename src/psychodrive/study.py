@@ -15,6 +15,7 @@ the file and key at fault.
 from __future__ import annotations
 
 import difflib
+import io
 import itertools
 import math
 import tomllib
@@ -207,8 +208,10 @@ class Study:
         if not self.responses_path.exists():
             return self.empty_responses()
         try:
+            # read once: the table and (below) the file lines of its rows
+            text = self.responses_path.read_text(encoding="utf-8-sig")
             raw = pd.read_csv(
-                self.responses_path,
+                io.StringIO(text),
                 dtype={"subject": str, "criterion": str},
                 keep_default_na=False,
                 na_values={"rating": [""]},
@@ -222,10 +225,6 @@ class Study:
             )
         # the file line of each row for the messages (pandas skips blank lines: a hand edit
         # with one named line 5 "row 4", review); the canonical file has no multi-line field
-        try:
-            text = self.responses_path.read_text(encoding="utf-8-sig")
-        except (OSError, UnicodeDecodeError):
-            text = ""
         filled = [n for n, ln in enumerate(text.splitlines(), 1) if ln.strip()][1:]
         if len(filled) == len(raw):
             raw.attrs["lines"] = filled
