@@ -334,6 +334,8 @@ def test_a_decoupled_motor_never_brakes_harder_than_asked(veh, t_req, soc, lam, 
 @settings(max_examples=60, deadline=None)
 @example(soc=0.3005, t_req=300.0, h=0.5)  # motored 11.25 N m to 29.80 % without h_step
 @example(soc=0.3005, t_req=150.0, h=0.5)
+@example(soc=0.2995, t_req=0.0, h=0.5)  # the idle motor drained its no-load loss below 30 %
+@example(soc=0.30001, t_req=100.0, h=0.5)  # ... and across the edge within the step
 @given(
     soc=st.floats(0.295, 0.305) | st.floats(0.695, 0.705),
     t_req=st.floats(-900.0, 600.0),
@@ -342,7 +344,9 @@ def test_a_decoupled_motor_never_brakes_harder_than_asked(veh, t_req, soc, lam, 
 def test_split_keeps_the_soc_window_over_the_step(veh, soc, t_req, h):
     """With the step length (h_step) no candidate whose battery current would take the SOC
     across the window's edge within the step is chosen (review: a 10 Wh battery fell from
-    40.7 % to 17.5 % in one 0.5 s coarse step; the window was checked at the step's start)."""
+    40.7 % to 17.5 % in one 0.5 s coarse step; the window was checked at the step's start).
+    At the minimum that includes "EM idle": the motor generates its own no-load loss
+    (zero torque drained it, 27.1 % for the 10 Wh battery)."""
     from driveoff_sim.battery import battery_current
     from driveoff_sim.maps import M_EM_LOSS, M_OCV, M_RBATT, interp1, interp2
     from driveoff_sim.params import P_BATT_TEMP_K, P_ETA_BATT, P_Q_BATT_AS, P_SOC_MAX, P_SOC_MIN
@@ -354,8 +358,6 @@ def test_split_keeps_the_soc_window_over_the_step(veh, soc, t_req, h):
         -1.0, 0.0, False, h,
     )  # fmt: skip
     assert _wheel(t_ice, I3) + _wheel(t_em, I_EM2) + brake <= t_req + 1e-6  # no more than asked
-    if t_em == 0.0:
-        return  # the idle motor always survives
     p_dc = t_em * w_em + interp2(maps, moff[M_EM_LOSS], w_em, abs(t_em))
     ocv = interp1(maps, moff[M_OCV], soc)
     r_b = interp2(maps, moff[M_RBATT], soc, p[P_BATT_TEMP_K])
@@ -364,3 +366,57 @@ def test_split_keeps_the_soc_window_over_the_step(veh, soc, t_req, h):
         assert soc_end >= p[P_SOC_MIN] - 1e-12
     else:
         assert soc_end <= p[P_SOC_MAX] + 1e-12
+
+
+@pytest.mark.parametrize("w_em", [20.0, 50.0, 300.0, 600.0, 1000.0])
+def test_loss_covering_torque_generates_the_motors_own_loss(veh, w_em):
+    """At the SOC minimum the motor generates 1.05 x its loss: T w = -1.05 P_loss(w, T), so
+    the DC power is -0.05 P_loss (a small charge). With the shipped loss model
+    (a + k T^2 at low speed, a = 34 W, k = 1.5 W/N^2m^2) T w = 1.05 (a + k T^2) has a root
+    only for w >= 2.1 sqrt(k a) = 15.0 rad/s: below it the torque stays at 0."""
+    from driveoff_sim.motor import LOSS_COVER_FACTOR, em_dc_power, em_loss, em_torque_limit
+    from driveoff_sim.motor import loss_covering_torque as cover
+
+    p, maps, moff = veh
+    t = cover(maps, moff, w_em, em_torque_limit(maps, moff, w_em))
+    loss = em_loss(maps, moff, w_em, t)
+    assert t < 0.0
+    assert t * w_em == pytest.approx(-LOSS_COVER_FACTOR * loss, rel=1e-6)
+    assert em_dc_power(maps, moff, w_em, t) == pytest.approx(-0.05 * loss, rel=1e-4)
+    assert cover(maps, moff, -w_em, 25.0) == pytest.approx(-t)  # generating: opposite sign
+    assert cover(maps, moff, 9.9, 25.0) == 0.0
+    assert cover(maps, moff, 14.0, 25.0) == 0.0 and cover(maps, moff, 16.5, 25.0) < 0.0
+    assert cover(maps, moff, w_em, 1e-3) == 0.0  # beyond the torque limit: none
+
+
+@settings(max_examples=80, deadline=None)
+@given(soc=st.floats(0.25, 0.3), t_req=st.floats(-900.0, 600.0), v=st.floats(0.5, 25.0))
+def test_at_the_soc_minimum_the_split_never_discharges(veh, soc, t_req, v):
+    """Coupled, at or below the window's minimum the chosen split draws no battery power,
+    "EM idle" included. Decoupled with traction asked, where the motor may not motor
+    there is no split (the cost is INFEASIBLE_COST, so the engine couples: the car stood
+    decoupled with no traction for up to the 2 s mode dwell, review)."""
+    from driveoff_sim.maps import M_EM_LOSS, interp2
+
+    p, maps, moff = veh
+    w_em = v / 0.3 * I_EM2
+    if w_em > 1000.0:
+        return
+    for coupled in (True, False):
+        w_ice = v / 0.3 * I3 if coupled else 0.0
+        t_ice, t_em, brake, cost = aecms.select_split(
+            t_req, v, I3, I_EM2, w_ice, w_em, soc, 2.5, 0.0, True, coupled, p, maps, moff, 41,
+            -1.0, 0.0, False, 0.5,
+        )  # fmt: skip
+        if not coupled and t_req > 0.0:
+            assert cost == aecms.INFEASIBLE_COST
+            continue
+        p_dc = t_em * w_em + interp2(maps, moff[M_EM_LOSS], w_em, abs(t_em))
+        if coupled or _wheel(aecms_cover(maps, moff, w_em), I_EM2) >= min(t_req, 0.0):
+            assert p_dc <= 0.0
+
+
+def aecms_cover(maps, moff, w_em):
+    from driveoff_sim.motor import em_torque_limit, loss_covering_torque
+
+    return loss_covering_torque(maps, moff, w_em, em_torque_limit(maps, moff, w_em))

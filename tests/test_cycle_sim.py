@@ -382,13 +382,38 @@ def test_a_tiny_battery_keeps_near_its_window_and_the_cli_says_when_it_leaves(tm
     s = json.loads((out / "summary.json").read_text())
     tr = pd.read_csv(out / "trace.csv")
     assert s["soc_min_pct"] == pytest.approx(tr.soc_pct.min())
-    assert 25.0 < s["soc_min_pct"] < 30.0 and 70.0 < s["soc_max_pct"] < 71.0
-    assert 0.0 < s["soc_outside_window_s"] < 30.0
+    # 29.36-70.14 %; the idle motor's no-load loss took it to 27.1 % (it now generates its
+    # own loss at the minimum); what is left is a 0.5 s step whose motor speeds up and the
+    # 10 ms block before a cut in an upshift (10 ms of 15 kW is 0.4 pp of 10 Wh)
+    assert 29.0 < s["soc_min_pct"] < 30.0 and 70.0 < s["soc_max_pct"] < 70.5
+    assert 0.0 < s["soc_outside_window_s"] < 10.0
+    # decoupled with traction asked, the car is never left without a drive (it stood
+    # decoupled with no motor torque for 7.5 s over the slice, up to the 2 s mode dwell)
+    dec = tr[(tr.phase == cycle_sim.PH_DECOUPLED) & (tr.gear > 0)]
+    assert not ((dec.wheel_torque_request_Nm > 1.0) & (dec.em_torque_Nm <= 0.0)).any()
     assert "warning: the SOC left its window 30–70 %" in " ".join(capsys.readouterr().err.split())
     # the shipped battery stays inside and says nothing
     main(["cycle", "urban", "--no-compare", "--out", str(tmp_path / "d")])
     s = json.loads((tmp_path / "d" / "summary.json").read_text())
     assert s["soc_outside_window_s"] == 0.0 and "SOC left" not in capsys.readouterr().err
+
+
+def test_a_narrow_soc_window_is_kept_by_the_idle_motor(tmp_path):
+    """A 49-51 % window: at the minimum the motor generates its own no-load loss (1.05 x)
+    instead of draining it at zero torque, which ended the urban slice at 48.3 % (review)."""
+    from driveoff_sim.params import load_vehicle
+
+    f = tmp_path / "narrow.toml"
+    f.write_text("[battery]\nmin_soc_pct = 49.0\nmax_soc_pct = 51.0\n")
+    veh = load_vehicle(f)
+    r = cycle_sim.simulate(cycles.urban(), vehicle=veh, options=cycle_sim.CycleOptions())
+    s = r.summary
+    assert s["soc_min_pct"] >= 49.0 - 0.05 and s["soc_outside_window_s"] == 0.0
+    assert abs(s["energy_balance_residual_pct"]) < 1e-6
+    tr = r.trace
+    # the rows' SOC is at their step's end: a step that starts below the minimum generates
+    at_min = tr[(tr.soc_pct.shift(1) < 49.0) & (tr.phase == cycle_sim.PH_COARSE)]
+    assert len(at_min) > 10 and (at_min.em_torque_Nm < 0.0).all()
 
 
 @pytest.mark.parametrize("grade", [5.0, 8.0])

@@ -38,7 +38,7 @@ from driveoff_sim.maps import (
 )
 from driveoff_sim.maps import interp1 as map_interp1
 from driveoff_sim.maps import interp2 as map_interp2
-from driveoff_sim.motor import em_dc_power, em_torque_limit
+from driveoff_sim.motor import em_dc_power, em_torque_limit, loss_covering_torque
 from driveoff_sim.params import (
     P_BATT_TEMP_K,
     P_ECMS_AP,
@@ -191,7 +191,9 @@ def select_split(
         Parameter vector (:func:`driveoff_sim.params.pack_params`) and flat maps
         (:func:`driveoff_sim.maps.build_maps`).
     n_cand : int
-        Number of EM torque candidates (plus "EM idle").
+        Number of EM torque candidates (plus "EM idle": zero torque, or at the SOC
+        window's minimum the torque that generates the motor's own no-load loss,
+        :func:`driveoff_sim.motor.loss_covering_torque`).
     soc_target : float
         SOC reference of the penalty (Eq. 4.43) [-]; negative = the vehicle's target.
     t_em_prev : float
@@ -236,6 +238,23 @@ def select_split(
     # the speeds are the same for every candidate: locate the map rows once
     i_f, w_f = locate_x(maps, moff[M_FUEL], w_ice)
     i_m, w_m = locate_x(maps, moff[M_EM_LOSS], abs(w_em))
+    # "EM idle" is zero torque, but at the SOC window's minimum (or reaching it within the
+    # step) the motor generates its own no-load loss instead of draining it from the battery
+    # (decoupled, where that does not brake the car harder than asked)
+    t_idle = 0.0
+    if em_ok:
+        p_idle = interp2_at(maps, moff[M_EM_LOSS], i_m, w_m, 0.0)
+        if p_idle > 0.0:
+            i_idle = battery_current(p_idle, ocv, r_b, eta_b)
+            if soc - i_idle * max(h_step, 0.0) / p[P_Q_BATT_AS] < p[P_SOC_MIN] or (
+                soc <= p[P_SOC_MIN]
+            ):
+                t_cover = loss_covering_torque(maps, moff, w_em, t_em_hi)
+                if (
+                    ice_connected
+                    or wheel_from_shaft(t_cover, i_em_path, eta_tr) >= min(t_wh_req, 0.0) - 1e-9
+                ):
+                    t_idle = t_cover
     best_cost = 1e300
     best_ice = 0.0
     best_em = 0.0
@@ -247,7 +266,7 @@ def select_split(
     n_extra = 1 if n > 1 else 0
     for k in range(n + 1 + n_extra):
         if k == n or n == 1:
-            t_em = 0.0
+            t_em = t_idle
         elif k == n + 1:
             rest_em = t_wh_req
             if ice_connected:
@@ -256,6 +275,13 @@ def select_split(
             t_em = min(max(t_em, -t_em_hi), t_em_hi)
         else:
             t_em = -t_em_hi + 2.0 * t_em_hi * k / (n - 1)
+            if t_em == 0.0:
+                t_em = t_idle  # the grid's middle (odd n) is "EM idle" too
+        if t_em == 0.0 and t_wh_req > 0.0 and not ice_connected:
+            # decoupled with traction asked, an idle motor is no split: the engine couples
+            # (the car stood decoupled with no traction for the mode dwell, up to 1.5 s,
+            # where the SOC window left the motor nothing to give; review)
+            continue
         t_wh_em = wheel_from_shaft(t_em, i_em_path, eta_tr)
         rest = t_wh_req - t_wh_em
         brake = 0.0
@@ -277,8 +303,16 @@ def select_split(
                 # the table reaches zero on the drag line (clamped: a hair below it
                 # between two speed rows)
                 fuel = max(interp2_at(maps, moff[M_FUEL], i_f, w_f, t_ice), 0.0)
-            if t_ice > 0.0 and t_wh_req < 0.0 and not overrun_charge:
-                continue  # no engine charging in overrun (coasting or braking)
+            if (
+                t_ice > 0.0
+                and t_wh_req < 0.0
+                and not overrun_charge
+                and (t_em != t_idle or t_idle == 0.0)
+            ):
+                # no engine charging in overrun (coasting or braking); the motor covering its
+                # own loss at the SOC minimum is not charging (light coasting otherwise left
+                # no split at all)
+                continue
             t_wh_ice = wheel_from_shaft(t_ice, i_gear, eta_tr)
         else:
             if t_wh_em < min(t_wh_req, 0.0) - 1e-9:

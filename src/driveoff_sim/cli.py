@@ -960,15 +960,16 @@ def cycle_cmd(
             soft_wrap=True,
         )
     if s["soc_outside_window_s"] > 0.0:
-        # the EMS keeps the window (over each step), but the spinning motor's no-load loss
-        # drains on at zero torque (a 10 Wh battery: 14.6-83.1 % before the step-ahead
-        # check, 27.1-70.2 % with it; a 49-51 % window: 48.3 %; review)
+        # the EMS keeps the window over each step, the idle motor generates its own loss at
+        # the minimum; a very small battery still crosses an edge within one step (10 Wh:
+        # 14.6-83.1 % before the step-ahead check, 27.1-70.2 % with it, 29.4-70.1 % with
+        # the loss covered; review)
         err_console.print(
             f"warning: the SOC left its window {veh.battery.min_soc_pct:g}–"
             f"{veh.battery.max_soc_pct:g} % for {s['soc_outside_window_s']:.1f} s (range "
-            f"{s['soc_min_pct']:.2f}–{s['soc_max_pct']:.2f} %): the EMS stops the motor at "
-            "the window's edges, but the spinning motor's no-load loss drains the battery on; "
-            "a small \\[battery] capacity_kWh or a narrow window shows it",
+            f"{s['soc_min_pct']:.2f}–{s['soc_max_pct']:.2f} %): the EMS keeps the motor "
+            "within the window over each coarse step and 10 ms upshift block, but a small "
+            "\\[battery] capacity_kWh or a narrow window moves across an edge within one",
             highlight=False,
             soft_wrap=True,
         )

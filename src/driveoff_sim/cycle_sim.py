@@ -87,6 +87,7 @@ import pandas as pd
 
 from driveoff_sim import clutch_life
 from driveoff_sim.aecms import (
+    INFEASIBLE_COST,
     equivalence_factor,
     penalty,
     select_split,
@@ -116,7 +117,12 @@ from driveoff_sim.maps import (
     interp2_at,
     locate_x,
 )
-from driveoff_sim.motor import current_limited_em_torque, em_dc_power, em_torque_limit
+from driveoff_sim.motor import (
+    current_limited_em_torque,
+    em_dc_power,
+    em_torque_limit,
+    loss_covering_torque,
+)
 from driveoff_sim.params import (
     P_AREA,
     P_BATT_TEMP_K,
@@ -205,9 +211,20 @@ def _purge_stale_kernel_cache() -> None:
     here = Path(__file__).resolve().parent
     # numba does not invalidate a caller's cache when a callee in another module changes:
     # fingerprint the callees' sources (our sibling modules and the map look-ups) as well
+    # (motor, battery, engine and blocks were missing: a changed motor or battery function
+    # would have left the cycle kernels running its old machine code)
     callee_src = "".join(
         (here / f"{m}.py").read_text(encoding="utf-8")
-        for m in ("aecms", "backward", "shifting", "clutch_life")
+        for m in (
+            "aecms",
+            "backward",
+            "shifting",
+            "clutch_life",
+            "motor",
+            "battery",
+            "engine",
+            "blocks",
+        )
     )
     for f in (_maps.interp1, _maps.interp2, _maps._locate, _maps.locate_x, _maps.interp2_at):
         callee_src += inspect.getsource(getattr(f, "py_func", f))
@@ -628,10 +645,18 @@ def _em_step(
 
 
 @nb.njit(cache=True)
-def _soc_window_torque(t_em: float, soc: float, p: np.ndarray) -> float:
-    """``t_em`` [N m], or 0 where it would discharge at or below the SOC window's minimum or
-    charge at or above its maximum (C3, the motor torque held into an upshift)."""
-    if (soc <= p[P_SOC_MIN] and t_em > 0.0) or (soc >= p[P_SOC_MAX] and t_em < 0.0):
+def _soc_window_torque(
+    t_em: float, soc: float, p: np.ndarray, maps: np.ndarray, moff: np.ndarray, w_em: float
+) -> float:
+    """The motor torque held into an upshift [N m] within the SOC window (C3).
+
+    At or below the window's minimum it is at most the torque that generates the motor's
+    own no-load loss at ``w_em`` [rad/s] (:func:`driveoff_sim.motor.loss_covering_torque`;
+    zero torque drains that loss), at or above its maximum it does not charge (0).
+    """
+    if soc <= p[P_SOC_MIN]:
+        return min(t_em, loss_covering_torque(maps, moff, w_em, em_torque_limit(maps, moff, w_em)))
+    if soc >= p[P_SOC_MAX] and t_em < 0.0:
         return 0.0
     return t_em
 
@@ -1193,7 +1218,12 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
                 S[S_TMODE] = 0.0
                 mode = MODE_EMDRIVE
                 m_eq = m_v
-            elif mode == MODE_EMDRIVE and ((dwell_ok and c_cpl < c_dec - margin) or c_dec >= 1e299):
+            elif mode == MODE_EMDRIVE and (
+                (dwell_ok and c_cpl < c_dec - margin) or c_dec >= INFEASIBLE_COST
+            ):
+                # electric driving with no feasible split couples at once, dwell or not (the
+                # check compared with 1e299, which the split's 1e12 never reached: a car at
+                # the SOC minimum stood decoupled for a second with no traction)
                 # re-couple: the engine spins itself up to the gear speed, speed-matched
                 dke = 0.5 * p[P_J_E] * (w_g * w_g - S[S_WE] ** 2)
                 if dke > 0.0:
@@ -1716,7 +1746,9 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
     # phase: the EM is unloaded there and drives through the target gear afterwards.
     resync = g_to % 2 == 0 and emg != g_to
     i_em_to = _ratio(p, g_to) * p[P_I_EM] if g_to % 2 == 0 else i_em_from
-    t_em_hold = _soc_window_torque(S[S_TEM] if em_on else 0.0, S[S_SOC], p)
+    t_em_hold = S[S_TEM] if em_on else 0.0
+    if em_on:
+        t_em_hold = _soc_window_torque(t_em_hold, S[S_SOC], p, maps, moff, S[S_V] * i_em_from / r)
     t_em = t_em_hold
     i_em = i_em_from
     lam = S[S_LAM]
@@ -1780,8 +1812,15 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
             if abs(w_em_blk) > p[P_W_EM_MAX]:
                 t_em_max = 0.0
             t_em = 0.0 if unloaded else min(max(t_em_hold, -t_em_max), t_em_max)
-            # each block, not only at the shift's start
-            t_em = _soc_window_torque(t_em, S[S_SOC], p)
+            if em_on and not unloaded and t_em_max > 0.0:
+                # each block, not only at the shift's start; a torque cut at the window's
+                # edge stays cut for the rest of the shift (the SOC creeping back over the
+                # minimum gave one 10 ms block of the held motoring torque: 0.34 pp of a
+                # 10 Wh battery)
+                t_win = _soc_window_torque(t_em, S[S_SOC], p, maps, moff, w_em_blk)
+                if t_win != t_em:
+                    t_em_hold = 0.0
+                t_em = t_win
             ocv = interp1(maps, moff[M_OCV], S[S_SOC])
             r_b = interp2(maps, moff[M_RBATT], S[S_SOC], p[P_BATT_TEMP_K])
             t_full = interp1(maps, moff[M_FULL_LOAD], max(w_e, p[P_W_IDLE]))

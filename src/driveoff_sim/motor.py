@@ -20,7 +20,19 @@ __all__ = [
     "em_dc_power",
     "em_efficiency",
     "current_limited_em_torque",
+    "loss_covering_torque",
+    "LOSS_COVER_FACTOR",
+    "LOSS_COVER_MIN_RADPS",
 ]
+
+#: Share of its own loss a motor covers by generating at the SOC window's minimum [-]
+#: (:func:`loss_covering_torque`; a little more than all, so that the SOC creeps back up
+#: rather than down over a step whose speed changes).
+LOSS_COVER_FACTOR = 1.05
+#: Slowest motor speed [rad/s] at which :func:`loss_covering_torque` generates the loss
+#: (below it the torque needed runs up against the limit; the standing car charges through
+#: the engine instead, ``cycle_sim.STANDSTILL_CHARGE_BAND``).
+LOSS_COVER_MIN_RADPS = 10.0
 
 
 @nb.njit(cache=True)
@@ -89,3 +101,50 @@ def current_limited_em_torque(
         else:
             lo = mid
     return lo
+
+
+@nb.njit(cache=True)
+def loss_covering_torque(maps: np.ndarray, moff: np.ndarray, w_em: float, t_max: float) -> float:
+    """Generating torque [N m] whose power covers the motor's own loss (DC power ≤ 0).
+
+    A spinning motor at zero torque draws its no-load loss (standby, iron, windage) from
+    the battery. At the SOC window's minimum the energy management makes it generate that
+    loss instead, ``T w = -LOSS_COVER_FACTOR P_loss(w, T)`` (the drivetrain pays it), so
+    the battery is not drained below the window (a 10 Wh battery left its 30–70 % window
+    down to 27.1 % through the no-load loss alone, review).
+
+    Parameters
+    ----------
+    maps, moff : numpy.ndarray
+        Flat maps (:func:`driveoff_sim.maps.build_maps`).
+    w_em : float
+        Motor speed [rad/s].
+    t_max : float
+        Torque limit at that speed [N m] (:func:`em_torque_limit`).
+
+    Returns
+    -------
+    float
+        The torque [N m] (opposite in sign to ``w_em``), or 0 below
+        :data:`LOSS_COVER_MIN_RADPS`, where no torque within the limit covers the loss or
+        where it has not converged.
+    """
+    w = abs(w_em)
+    if w < LOSS_COVER_MIN_RADPS or t_max <= 0.0:
+        return 0.0
+    # fixed point T = f P_loss(w, T) / w from T = 0: the iterates rise monotonically to the
+    # smallest solution; where there is none (the copper loss of the torque outgrows what
+    # it generates: below ~15 rad/s for the shipped motor) they pass the limit
+    t = 0.0
+    for _ in range(60):
+        t_new = LOSS_COVER_FACTOR * em_loss(maps, moff, w, t) / w
+        if t_new > t_max:
+            return 0.0
+        if abs(t_new - t) <= 1e-9 * (1.0 + t_new):
+            t = t_new
+            break
+        t = t_new
+    t = -t if w_em > 0.0 else t
+    if em_dc_power(maps, moff, w_em, t) > 0.0:
+        return 0.0
+    return t
