@@ -159,6 +159,9 @@ def test_pairwise_sentence():
     assert apa.pairwise_sentence(row, "m/s²") == (
         "2.5 vs 3 m/s²: Mdiff = −0.52, 95% CI [−0.83, −0.21], t(22) = −4.10, p = .002 (Bonferroni)"
     )
+    # a study at α = .01 has 99 % intervals in its table (review: labelled "95%")
+    assert "99% CI [−0.83" in apa.pairwise_sentence(row, "m/s²", alpha=0.01)
+    assert apa.ci_label(0.001) == "99.9%" and apa.ci_label(0.05) == "95%"
 
 
 def test_shapiro_and_mauchly_sentences():
@@ -188,6 +191,15 @@ def test_logistic_sentence_odds_ratio_is_exp_b():
     assert f"OR = {math.exp(0.301):.3g}" in text
     assert "SE = 0.110 (cluster-robust)" in text
     assert "OR" not in apa.logistic_sentence({**row, "term": "intercept"})
+    # each interval follows its own estimate: b's after b, the odds ratio's after OR (review:
+    # b's interval after the OR read as the OR's, "OR = 0.612, 95% CI [−0.652, −0.329]")
+    assert text.startswith("mean_jerk: b = 0.301, 95% CI [0.0850, 0.517], SE")
+    assert text.endswith(f"OR = 1.35, 95% CI [{math.exp(0.085):.3g}, {math.exp(0.517):.3g}]")
+    given = apa.logistic_sentence({**row, "odds_ratio_ci_low": 1.07, "odds_ratio_ci_high": 1.71})
+    assert given.endswith("OR = 1.35, 95% CI [1.07, 1.71]")
+    assert apa.logistic_sentence({**row, "term": "intercept"}).startswith(
+        "intercept: b = 0.301, 95% CI [0.0850, 0.517]"
+    )
 
 
 def test_validation_sentence_inside_outside():

@@ -275,6 +275,46 @@ def test_separation_is_detected_and_warned(tmp_path):
     assert b is not None and np.all(s * (X @ b) >= -1e-9) and np.sum(s * (X @ b)) > 0
 
 
+def test_a_separated_cross_validation_fold_is_left_out_and_named():
+    """Full data not separated, but one subject holds the only high rating below 3.5 m/s²:
+    without it the training fold is separated, and its last Newton iterate predicted
+    P(high) = 2.8e-10 for that row, 44 % of the whole cv_log_loss (review). The fold is now
+    left out with a warning."""
+    from psychodrive.objectivation import fit_models
+
+    rng = np.random.default_rng(0)
+    rows = []
+    for s in range(12):
+        for i, acc in enumerate([2.5, 3.0, 3.5]):
+            for j, jerk in enumerate([5.0, 7.0, 9.0]):
+                r = 2 if acc < 3.5 else int(rng.integers(1, 6))
+                if s == 0 and acc == 3.0 and jerk == 5.0:
+                    r = 5
+                rows.append(
+                    dict(subject=f"S{s:02d}", profile=3 * i + j + 1, criterion="c", rating=r,
+                         max_acceleration=acc, mean_jerk=jerk)
+                )  # fmt: skip
+    d = pd.DataFrame(rows)
+    f = fit_models(d, ["max_acceleration", "mean_jerk"], cv=True)
+    st = f.statistics.iloc[0]
+    assert not st["separation"]
+    assert any("1 of 12 leave-one-subject-out training folds" in w for w in f.warnings)
+    # the other 11 folds: the log-loss of their held-out rows, refitted here with
+    # statsmodels directly (S00's fold is the separated one)
+    import statsmodels.api as sm
+
+    y = d["rating"].isin([4, 5]).to_numpy(float)
+    X = sm.add_constant(d[["max_acceleration", "mean_jerk"]].to_numpy(float))
+    losses = []
+    for s in sorted(d["subject"].unique())[1:]:
+        test = (d["subject"] == s).to_numpy()
+        b = sm.Logit(y[~test], X[~test]).fit(disp=0).params
+        p = 1.0 / (1.0 + np.exp(-(X[test] @ b)))
+        losses += list(-(y[test] * np.log(p) + (1 - y[test]) * np.log(1 - p)))
+    assert st["cv_log_loss"] == pytest.approx(np.mean(losses), rel=1e-6)
+    assert st["cv_log_loss"] < 0.3 and np.isfinite(st["cv_auc"])  # it was 0.460
+
+
 def test_no_separation_on_overlapping_data(small):
     df, res = small
     assert not res.statistics["separation"].any()

@@ -267,6 +267,41 @@ def test_logistic_and_validation_numbers(study1):
         assert row["within_ci"][1] == ("true" if r["within_ci"] else "false")
 
 
+def test_logistic_sentences_give_each_estimate_its_own_interval(study1):
+    """The odds ratio is followed by its own interval (tables/logistic.csv's
+    odds_ratio_ci_low/high), b by b's (review: b's interval stood after the OR, so comfort
+    read "OR = 0.612, 95% CI [−0.652, −0.329]", a negative interval of an odds ratio)."""
+    _, _, fit, _, _, page = study1
+    text = " ".join(page.text.split())
+    checked = 0
+    for _, r in fit.coefficients.iterrows():
+        b_ci = f"95% CI [{apa.fmt_sig(r['ci_low'])}, {apa.fmt_sig(r['ci_high'])}]"
+        assert f"b = {apa.fmt_sig(r['estimate'])}, {b_ci}" in text
+        if r["term"] != "intercept":
+            lo, hi = apa.fmt_sig(r["odds_ratio_ci_low"]), apa.fmt_sig(r["odds_ratio_ci_high"])
+            assert f"OR = {apa.fmt_sig(r['odds_ratio'])}, 95% CI [{lo}, {hi}]" in text
+            assert r["odds_ratio_ci_low"] > 0.0
+            checked += 1
+    assert checked >= 4
+
+
+def test_pairwise_intervals_are_labelled_with_the_study_s_level(tmp_path):
+    """The pairwise table holds 1 − α intervals: at α = .01 the page says 99 % (it said
+    95 % whatever α was, review)."""
+    dst = tmp_path / "study2_response_time"
+    shutil.copytree(STUDIES / "study2_response_time", dst)
+    toml = dst / "study.toml"
+    toml.write_text(toml.read_text().replace("alpha = 0.05", "alpha = 0.01"))
+    study = load_study(dst)
+    result = analyze_study(study)
+    page = _parse(report.render_html(report.build_study_report(result, study, figures=False)))
+    text = " ".join(page.text.split())
+    assert "Bonferroni-adjusted 99 % confidence interval" in text
+    assert "99% CI [" in text and "95% CI [" not in text
+    pw = result.pairwise.iloc[0]
+    assert f"99% CI [{apa.fmt_num(pw['ci_low'])}, {apa.fmt_num(pw['ci_high'])}]" in text
+
+
 def test_page_is_self_contained(study1):
     *_, rep, page = study1
     html_text = report.render_html(rep)

@@ -168,6 +168,20 @@ def test_manova_singular_covariance_says_so():
     assert man["note"].str.contains("singular").all()
 
 
+@pytest.mark.parametrize("scale", [1e-6, 1e3, 1e5, 1e8])
+def test_manova_does_not_depend_on_a_criterion_s_scale(scale):
+    """Wilks' Λ is invariant to rescaling one criterion (review: at 1e5 times another's SD
+    the rank test on the raw covariance eigenvalues made every effect NaN, "singular")."""
+    Y = random_Y(3, 20, 3, 3, 2)
+    base = rm_manova(tidy(Y), within=("A", "B"))
+    Y2 = Y.copy()
+    Y2[..., 1] *= scale
+    man = rm_manova(tidy(Y2), within=("A", "B"))
+    assert (man["note"] == "").all()
+    np.testing.assert_allclose(man["value"], base["value"], rtol=1e-8)
+    np.testing.assert_allclose(man["p"], base["p"], rtol=1e-7)
+
+
 def test_rm_batch_matches_per_study_tables():
     rng = np.random.default_rng(0)
     Y = np.clip(np.rint(rng.normal(3, 1.2, size=(4, 30, 3, 3, 3))), 1, 5)

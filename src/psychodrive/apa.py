@@ -41,6 +41,7 @@ __all__ = [
     "CORRECTION_LABELS",
     "anova_sentence",
     "manova_sentence",
+    "ci_label",
     "pairwise_sentence",
     "shapiro_sentence",
     "mauchly_sentence",
@@ -324,7 +325,14 @@ def manova_sentence(row: Mapping[str, Any], *, html: bool = False) -> str:
     return _out(parts, html)
 
 
-def pairwise_sentence(row: Mapping[str, Any], unit: str = "", *, html: bool = False) -> str:
+def ci_label(alpha: float) -> str:
+    """The confidence level of ``1 − alpha`` intervals as a percentage (``95%``, ``99.9%``)."""
+    return f"{100.0 * (1.0 - float(alpha)):.10g}%"
+
+
+def pairwise_sentence(
+    row: Mapping[str, Any], unit: str = "", *, html: bool = False, alpha: float = 0.05
+) -> str:
     """APA sentence of one Bonferroni-adjusted pairwise comparison.
 
     Parameters
@@ -332,6 +340,9 @@ def pairwise_sentence(row: Mapping[str, Any], unit: str = "", *, html: bool = Fa
     row : mapping
         One row of the pairwise table: ``level_a, level_b, mean_diff, t, df, p_bonf,
         ci_low, ci_high``.
+    alpha : float
+        Significance level of the analysis; the table's intervals are ``1 − alpha``
+        intervals (a study at α = .01 has 99% CIs).
     unit : str
         Unit of the factor levels, printed after them.
 
@@ -347,7 +358,10 @@ def pairwise_sentence(row: Mapping[str, Any], unit: str = "", *, html: bool = Fa
         _sym("M", html),
         _t("diff", html) if not html else "<sub>diff</sub>",
         f" = {fmt_num(row.get('mean_diff'))}, ",
-        _t(f"95% CI [{fmt_num(row.get('ci_low'))}, {fmt_num(row.get('ci_high'))}], ", html),
+        _t(
+            f"{ci_label(alpha)} CI [{fmt_num(row.get('ci_low'))}, {fmt_num(row.get('ci_high'))}], ",
+            html,
+        ),
     ]
     if is_finite(row.get("t")):
         parts += [_sym("t", html), f"({fmt_df(row.get('df'))}) = {fmt_num(row['t'])}, "]
@@ -398,13 +412,16 @@ def logistic_sentence(row: Mapping[str, Any], *, html: bool = False) -> str:
     ----------
     row : mapping
         One row of ``tables/logistic.csv``: ``term, estimate, se, se_cluster, z, p,
-        ci_low, ci_high`` (CI and z from the cluster-robust SE).
+        ci_low, ci_high, odds_ratio_ci_low, odds_ratio_ci_high`` (CIs and z from the
+        cluster-robust SE).
 
     Returns
     -------
     str
-        E.g. ``mean_jerk: b = 0.30, SE = 0.11 (cluster-robust), z = 2.73, p = .006,
-        OR = 1.35, 95% CI [0.08, 0.52]``.
+        E.g. ``mean_jerk: b = 0.30, 95% CI [0.08, 0.52], SE = 0.11 (cluster-robust),
+        z = 2.73, p = .006, OR = 1.35, 95% CI [1.08, 1.68]``: each interval follows its
+        own estimate (the coefficient's interval after the odds ratio read as the odds
+        ratio's: "OR = 0.612, 95% CI [−0.652, −0.329]", review).
     """
     b = row.get("estimate")
     se = row.get("se_cluster") if is_finite(row.get("se_cluster")) else row.get("se")
@@ -413,6 +430,7 @@ def logistic_sentence(row: Mapping[str, Any], *, html: bool = False) -> str:
         _t(f"{row.get('term')}: ", html),
         _sym("b", html),
         f" = {fmt_sig(b)}, ",
+        _t(f"95% CI [{fmt_sig(row.get('ci_low'))}, {fmt_sig(row.get('ci_high'))}], ", html),
         _sym("SE", html),
         _t(f" = {fmt_sig(se)}{se_kind}, ", html),
         _sym("z", html),
@@ -421,9 +439,12 @@ def logistic_sentence(row: Mapping[str, Any], *, html: bool = False) -> str:
     ]
     if str(row.get("term")) != "intercept" and is_finite(b):
         parts += [", ", _sym("OR", html), f" = {fmt_sig(math.exp(float(b)))}"]
-    parts.append(
-        _t(f", 95% CI [{fmt_sig(row.get('ci_low'))}, {fmt_sig(row.get('ci_high'))}]", html)
-    )
+        lo, hi = row.get("odds_ratio_ci_low"), row.get("odds_ratio_ci_high")
+        if not (is_finite(lo) and is_finite(hi)):  # a row without them: exp of b's bounds
+            lo, hi = row.get("ci_low"), row.get("ci_high")
+            lo = math.exp(float(lo)) if is_finite(lo) else lo
+            hi = math.exp(float(hi)) if is_finite(hi) else hi
+        parts.append(_t(f", 95% CI [{fmt_sig(lo)}, {fmt_sig(hi)}]", html))
     return _out(parts, html)
 
 

@@ -391,13 +391,27 @@ def _cv_ticker(label: str, total: int) -> Callable[[], None]:
     return tick
 
 
+#: A training fold's largest |linear predictor| above which its refit is checked for
+#: separation (P = 3e-7; a fit that did not converge is checked too).
+_LOSO_SEPARATION_CHECK = 15.0
+
+
 def _loso_predictions(
     y: np.ndarray, X: np.ndarray, groups: np.ndarray, label: str = ""
-) -> np.ndarray:
-    """Held-out probabilities of leave-one-subject-out refits (NaN where a refit fails)."""
+) -> tuple[np.ndarray, int]:
+    """Held-out probabilities of leave-one-subject-out refits (NaN where a refit fails or
+    its training fold is (quasi-)separated) and the number of separated folds.
+
+    A separated fold has no maximum-likelihood estimate: its "fit" is the last Newton
+    iterate, whose held-out probabilities depend on the iteration limit (review: one such
+    fold gave a held-out P(high) of 2.8e-10, 44 % of the whole cv_log_loss).
+    """
     import statsmodels.api as sm
 
+    separated = 0
+
     def held_out(test: np.ndarray) -> np.ndarray | None:
+        nonlocal separated
         train = ~test
         if y[train].min() == y[train].max():
             return None
@@ -407,9 +421,17 @@ def _loso_predictions(
                 res = sm.Logit(y[train], X[train]).fit(method="newton", maxiter=100, disp=0)
             except (np.linalg.LinAlgError, ValueError):
                 return None
-        return logistic(X[test] @ res.params)
+        params = np.asarray(res.params, dtype=float)
+        suspicious = not res.mle_retvals.get("converged", True) or (
+            np.abs(X[train] @ params).max() > _LOSO_SEPARATION_CHECK
+        )
+        if suspicious and separation_direction(y[train], X[train]) is not None:
+            separated += 1
+            return None
+        return logistic(X[test] @ params)
 
-    return _loso(groups, len(y), held_out, label)
+    pred = _loso(groups, len(y), held_out, label)
+    return pred, separated
 
 
 def _loso(
@@ -600,7 +622,14 @@ def _binary_criterion(
         cov = cov_c = None
     p_hat = logistic(X @ est)
     st = _fit_stats(y, p_hat, float(res.llf), float(res.llnull), X.shape[1], n_subj)
-    st.update(_cv_stats(y, _loso_predictions(y, X, groups, f"{crit} (binary)") if cv else None))
+    held, n_sep = _loso_predictions(y, X, groups, f"{crit} (binary)") if cv else (None, 0)
+    if n_sep:
+        warn.append(
+            f"criterion {crit!r}: {n_sep} of {n_subj} leave-one-subject-out training folds "
+            "are (quasi-)separated (no maximum-likelihood estimate without that subject); "
+            "their held-out rows are left out of cv_log_loss and cv_auc"
+        )
+    st.update(_cv_stats(y, held))
     st["separation"] = sep is not None
     st["converged"] = converged
     if sep is not None:  # fitted probabilities of a diverging fit: no goodness-of-fit test

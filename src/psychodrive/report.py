@@ -985,12 +985,18 @@ def _pairwise_section(study: Any, result: Any, figs: FigureSink) -> Section:
                     f"Pairwise comparisons of {lower_name(f.name)}",
                     cols,
                     rows,
-                    note="CI: Bonferroni-adjusted 95 % confidence interval of the mean difference.",
+                    note=(
+                        f"CI: Bonferroni-adjusted {apa.ci_label(study.alpha).replace('%', ' %')}"
+                        " confidence interval of the mean difference."
+                    ),
                 ),
             )
         )
         items = [
-            (pretty_name(r["criterion"]), apa.pairwise_sentence(r, unit, html=True))
+            (
+                pretty_name(r["criterion"]),
+                apa.pairwise_sentence(r, unit, html=True, alpha=study.alpha),
+            )
             for _, r in sub.iterrows()
         ]
         blocks.append(Block("apa", ApaBlock("APA-style results", items)))

@@ -414,14 +414,19 @@ def hotelling_one_sample(Z: np.ndarray) -> dict[str, np.ndarray]:
             "status": status,
         }
     zbar, S = _centred_cov(Z)
-    w, V = np.linalg.eigh(S)
-    proj = np.einsum("...ji,...j->...i", V, zbar)
+    # T^2 does not depend on each variable's scale: decompose the correlation matrix, so
+    # that the rank test does too (on the covariance a variable 1e5 times another's SD made
+    # every effect "singular"; review)
+    var = np.diagonal(S, axis1=-2, axis2=-1)
+    # a variance of rounding noise only (every subject the same score) is zero
+    var_ok = var > _RTOL_SS * (Z**2).mean(axis=-2)
+    d = np.sqrt(np.where(var_ok, var, 1.0))
+    R = S / (d[..., :, None] * d[..., None, :])
+    w, V = np.linalg.eigh(R)
+    proj = np.einsum("...ji,...j->...i", V, zbar / d)
     wmax = w[..., -1:]
     good = w > _RTOL_RANK * np.maximum(wmax, np.finfo(float).tiny)
-    # a covariance of rounding noise only (every subject the same scores) is zero
-    ref = (Z**2).mean(axis=(-2, -1))[..., None]
-    good &= wmax > _RTOL_SS * ref
-    singular = ~good.all(axis=-1)
+    singular = ~good.all(axis=-1) | ~var_ok.all(axis=-1)
     with np.errstate(divide="ignore", invalid="ignore"):
         t2 = n * np.where(good, proj**2 / np.where(good, w, 1.0), 0.0).sum(axis=-1)
     t2 = np.where(singular, np.nan, t2)
