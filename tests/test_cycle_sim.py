@@ -416,6 +416,45 @@ def test_a_narrow_soc_window_is_kept_by_the_idle_motor(tmp_path):
     assert len(at_min) > 10 and (at_min.em_torque_Nm < 0.0).all()
 
 
+def test_at_200_kmh_the_motor_stands_in_neutral_and_an_even_gear_overspeed_is_flagged(
+    tmp_path, capsys
+):
+    """Review: at a constant 200 km/h in 7th the even shaft stayed in 6th, the motor at
+    13 489 rpm against its 12 000 rpm limit, unable to give torque while its no-load loss
+    drained the battery to -110.8 % SOC. With no even gear below 95 % of its speed limit the
+    shaft is in neutral and the motor stands; where it must turn with an even driving gear
+    (the upshift through 6th at 200 km/h) the overspeed is in the summary, on stderr and on
+    the page."""
+    import json
+
+    from driveoff_sim.cli import main
+    from driveoff_sim.params import default_vehicle, pack_params
+
+    p = pack_params(default_vehicle())
+    v200 = 200.0 / 3.6
+    assert cycle_sim._em_gear(7, v200, p) == 0 and cycle_sim._em_gear_open(v200, p) == 0
+    assert cycle_sim._em_gear(7, 30.0, p) == 6 and cycle_sim._em_gear(5, 20.0, p) == 4
+    assert cycle_sim._em_ratio(0, p) == 0.0
+    t = np.arange(0.0, 301.0)
+    const = cycles.cycle_from_arrays("c200", t, np.full_like(t, v200))
+    r = cycle_sim.simulate(const, options=cycle_sim.CycleOptions())
+    s = r.summary
+    assert s["soc_min_pct"] == pytest.approx(50.0, abs=1e-9) and s["em_overspeed_s"] == 0.0
+    assert (r.trace.em_speed_rpm == 0.0).all() and (r.trace.gear == 7).all()
+    assert abs(s["energy_balance_residual_pct"]) < 1e-6
+    tt = np.arange(0.0, 201.0)
+    vv = np.interp(tt, [0.0, 5.0, 60.0, 150.0, 190.0, 200.0], [0, 0, 200, 200, 0, 0])
+    f = tmp_path / "hw.csv"
+    f.write_text("time_s,speed_kmh\n" + "\n".join(f"{a},{b}" for a, b in zip(tt, vv, strict=True)))
+    main(["cycle", str(f), "--no-compare", "--out", str(tmp_path / "h")])
+    s = json.loads((tmp_path / "h" / "summary.json").read_text())
+    assert s["em_overspeed_s"] > 0.0 and s["max_em_speed_rpm"] > 13000.0
+    assert s["em_max_speed_rpm"] == pytest.approx(12000.0)
+    assert 30.0 <= s["soc_min_pct"] and s["soc_max_pct"] <= 70.0
+    assert "the motor ran above its 12000 rpm limit" in " ".join(capsys.readouterr().err.split())
+    assert "Motor overspeed" in (tmp_path / "h" / "index.html").read_text(encoding="utf-8")
+
+
 @pytest.mark.parametrize("grade", [5.0, 8.0])
 def test_uphill_wltc_is_followed(grade):
     """The shift map is built on the flat; it is entered at the grade-equivalent acceleration,

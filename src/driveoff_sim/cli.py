@@ -991,6 +991,14 @@ def cycle_cmd(
             highlight=False,
             soft_wrap=True,
         )
+    if s["em_overspeed_s"] > 0.0:
+        err_console.print(
+            f"warning: the motor ran above its {s['em_max_speed_rpm']:.0f} rpm limit for "
+            f"{s['em_overspeed_s']:.1f} s (up to {s['max_em_speed_rpm']:.0f} rpm), turning with "
+            "an even gear, unable to give torque there",
+            highlight=False,
+            soft_wrap=True,
+        )
 
     def finite(x) -> bool:
         return x is not None and math.isfinite(x)

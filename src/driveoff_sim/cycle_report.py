@@ -636,6 +636,15 @@ def build_cycle_page(
                 "the cycle asks for more acceleration than the car has in its gears.",
             }
         )
+    if s.get("em_overspeed_s", 0.0) > 0.0:
+        notices.append(
+            {
+                "title": "Motor overspeed",
+                "body": f"The motor ran above its {s['em_max_speed_rpm']:.0f} rpm limit for "
+                f"{s['em_overspeed_s']:.1f} s (up to {s['max_em_speed_rpm']:.0f} rpm), turning "
+                "with an even gear; it gives no torque there.",
+            }
+        )
     duration = float(main.cycle.time_s[-1] - main.cycle.time_s[0])
     report = Report(
         title=f"Driving cycle {s.get('cycle')} — {run_label(s)}",

@@ -53,7 +53,7 @@ Phases and step sizes (multi-rate)
 
 Assumptions of ours (not in the thesis) are named where they are made: the EM rides on
 the even shaft in the even gear next below the engaged odd gear (or above it if the EM
-would overspeed); during an upshift the EM keeps the torque of the last EMS decision,
+would overspeed, or in neutral, standing, if both would); during an upshift the EM keeps the torque of the last EMS decision,
 except that for an upshift *into an even gear* the even shaft is re-synchronised from
 the EM's gear to the target gear in the preparation phase (EM unloaded), after which
 the EM drives through the (longer) target gear, and that while the driver brakes the
@@ -544,7 +544,15 @@ def _cycle_at(ct: np.ndarray, cv: np.ndarray, cg: np.ndarray, t: float) -> tuple
 
 @nb.njit(cache=True)
 def _em_gear(gear: int, v: float, p: np.ndarray) -> int:
-    """Even gear the EM drives through (assumption, see module docstring)."""
+    """Even gear the EM drives through (assumption, see module docstring).
+
+    With an odd gear driving, the even shaft is pre-selected into the neighbouring even
+    gear below (or above) that keeps the motor below 95 % of its maximum speed, or into
+    neutral, 0, where none does: the motor then stands (at 200 km/h in 7th it ran through
+    6th at 13 489 rpm against its 12 000 rpm limit, unable to give torque, its no-load loss
+    draining the battery to -110.8 % SOC; review). With an even gear driving, the motor
+    turns with it.
+    """
     if gear % 2 == 0:
         return gear
     w_wh = v / p[P_R_DYN]
@@ -552,7 +560,17 @@ def _em_gear(gear: int, v: float, p: np.ndarray) -> int:
     if w_wh * _ratio(p, lo) * p[P_I_EM] <= 0.95 * p[P_W_EM_MAX]:
         return lo
     hi = gear + 1 if gear < 7 else 6
-    return hi
+    if w_wh * _ratio(p, hi) * p[P_I_EM] <= 0.95 * p[P_W_EM_MAX]:
+        return hi
+    return 0
+
+
+@nb.njit(cache=True)
+def _em_ratio(emg: int, p: np.ndarray) -> float:
+    """Motor-to-wheel ratio through even gear ``emg`` [-]; 0 in neutral (``emg`` 0)."""
+    if emg <= 0:
+        return 0.0
+    return _ratio(p, emg) * p[P_I_EM]
 
 
 @nb.njit(cache=True)
@@ -576,12 +594,13 @@ def _within_speed_limits(gear: int, v: float, p: np.ndarray) -> int:
 @nb.njit(cache=True)
 def _em_gear_open(v: float, p: np.ndarray) -> int:
     """Even gear of the EM with both clutches open: 2nd, or the lowest even gear that keeps
-    the motor below 95 % of its maximum speed (rolling fast without traction)."""
+    the motor below 95 % of its maximum speed (rolling fast without traction), or neutral
+    (0) where none does."""
     w_wh = v / p[P_R_DYN]
     for g in (2, 4, 6):
         if w_wh * _ratio(p, g) * p[P_I_EM] <= 0.95 * p[P_W_EM_MAX]:
             return g
-    return 6
+    return 0  # neutral: the motor stands (:func:`_em_gear`)
 
 
 @nb.njit(cache=True)
@@ -1045,7 +1064,8 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
     dt = cp[C_DT]
     r = p[P_R_DYN]
     m_v = _m_vehicle(p)
-    em_on = cp[C_EM] > 0.5
+    em_avail = cp[C_EM] > 0.5
+    em_on = em_avail
     overrun_charge = cp[C_OVERRUN_CHARGE] > 0.5  # --overrun-charging
     w_idle = p[P_W_IDLE]
     row = np.zeros(N_TR)
@@ -1150,8 +1170,10 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
         v = S[S_V]
         w_wh = v / r
         emg = _em_gear_open(v, p) if mode == MODE_OPEN else _em_gear(gear, v, p)
-        i_em = _ratio(p, emg) * p[P_I_EM]
+        i_em = _em_ratio(emg, p)
         w_em = w_wh * i_em
+        # the motor in neutral stands with its inverter off: no torque, no loss
+        em_on = em_avail and emg > 0
         lam = _lambda(S, cp, p)
         soc_ref = _soc_ref(S, cp, p)
         charging = False
@@ -1740,7 +1762,7 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
     i_t = _ratio(p, g_to)
     em_on = cp[C_EM] > 0.5
     emg = _em_gear(g_from, S[S_V], p)
-    i_em_from = _ratio(p, emg) * p[P_I_EM]
+    i_em_from = _em_ratio(emg, p)  # 0: the even shaft in neutral, the motor stands
     # EM torque held from the last EMS decision. For an upshift into an even gear the even
     # shaft is re-synchronised from the EM's gear to the target gear in the preparation
     # phase: the EM is unloaded there and drives through the target gear afterwards.
@@ -1809,7 +1831,7 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
             unloaded = phase == 0 and resync
             w_em_blk = v * i_em / r
             t_em_max = em_torque_limit(maps, moff, w_em_blk)
-            if abs(w_em_blk) > p[P_W_EM_MAX]:
+            if abs(w_em_blk) > p[P_W_EM_MAX] or i_em == 0.0:
                 t_em_max = 0.0
             t_em = 0.0 if unloaded else min(max(t_em_hold, -t_em_max), t_em_max)
             if em_on and not unloaded and t_em_max > 0.0:
@@ -1859,7 +1881,7 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
                     p[P_I_CHG_MAX],
                 )
             t_wh_em = wheel_from_shaft(t_em, i_em, eta)
-            p_dc = em_dc_power(maps, moff, w_em_blk, t_em) if em_on else 0.0
+            p_dc = em_dc_power(maps, moff, w_em_blk, t_em) if em_on and i_em > 0.0 else 0.0
             i_b = battery_current(p_dc, ocv, r_b, p[P_ETA_BATT])
             soc_ref = _soc_ref(S, cp, p)
         v_des_now = v_des + a_des_blk * (S[S_T] - (t_next_slow - max(h, dt_slow)))
@@ -1939,7 +1961,9 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
         # load-point-upshifting torque's; a zero request counts as overrun, as in the coarse
         # step (a charge with no engine power then comes from the car's kinetic energy)
         regen = _regen_share(t_req <= 0.0, -t_req * v_mid / r, t_e * w_e_mid)
-        _em_batt_book(t_em, w_em_mid, w_em_blk, p_dc, i_b, ocv, h, S, A, p, em_on, regen)
+        _em_batt_book(
+            t_em, w_em_mid, w_em_blk, p_dc, i_b, ocv, h, S, A, p, em_on and i_em > 0.0, regen
+        )
         v_des_end = v_des_now + a_des_blk * h
         A[A_DVABS] += 0.5 * (abs(v_des_now - v) + abs(v_des_end - v_new)) * h
         _integrate_soc_error(S, cp, p, soc_ref, h)
@@ -2811,6 +2835,13 @@ def _collect(
         "clutch2_max_temperature_C": float(t2.max()) if len(trace) else float(p[P_T_OIL_C]),
         "engine_overspeed_s": float(dts[col["engine_speed_rpm"] > w_max_rpm].sum()),
         "engine_max_speed_rpm": w_max_rpm,
+        # the motor turns with an even driving gear: above its limit it gives no torque
+        # (an odd gear leaves the even shaft in neutral where no even gear keeps it below)
+        "max_em_speed_rpm": float(np.abs(col["em_speed_rpm"]).max()) if len(trace) else 0.0,
+        "em_overspeed_s": float(
+            dts[np.abs(col["em_speed_rpm"]) > float(p[P_W_EM_MAX]) / RPM * (1.0 + 1e-9)].sum()
+        ),
+        "em_max_speed_rpm": round(float(p[P_W_EM_MAX]) / RPM, 6),
         # the SOC window (the EMS keeps it; a very small battery leaves it through the
         # spinning motor's no-load loss and the last step before a cut)
         "soc_min_pct": float(col["soc_pct"].min()) if len(trace) else 100.0 * soc0,
