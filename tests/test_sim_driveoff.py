@@ -419,3 +419,47 @@ def test_hill_hold_key_is_checked(tmp_path):
     f.write_text("[controller]\nhill_hold_s = -1\n")
     with pytest.raises(InputError, match=r"\[controller\] hill_hold_s"):
         load_vehicle(f)
+
+
+def _veh(tmp_path, name, text):
+    from driveoff_sim.params import load_vehicle
+
+    f = tmp_path / name
+    f.write_text(text)
+    return load_vehicle(f)
+
+
+def test_a_motor_that_cannot_help_leaves_the_drive_off_of_the_car_without_it(tmp_path):
+    """Review: with a 0.001 N m motor the hybrid crept at 0.02 m/s² at 10 % APP and did not
+    lock up (0.19 m/s after 10 s) where the car without the motor locks up in 7.61 s: the
+    ECMS left the request to a motor that could not give it (C2 is small near standstill).
+    The delivered torque is now at least the request less the motor's feasible torque, so
+    as the motor shrinks the drive-off tends to the one without it."""
+    tiny = _veh(tmp_path, "t.toml", "[em]\nmax_torque_Nm = 0.001\nmax_power_kW = 0.001\n")
+    for app in (10, 20):
+        a = simulate_driveoff(app, True, tiny).metrics
+        b = simulate_driveoff(app, False, tiny).metrics
+        for k in ("duration_s", "max_acceleration_mps2", "heat_J", "fuel_g"):
+            assert a[k] == pytest.approx(b[k], rel=2e-3), (app, k)
+    # a 5 N m motor locks up at 10 % APP too (it crept at 1.9 m/s without lock-up)
+    m5 = simulate_driveoff(10, True, _veh(tmp_path, "m5.toml", "[em]\nmax_torque_Nm = 5.0\n"))
+    assert math.isfinite(m5.metrics["duration_s"])
+
+
+@pytest.mark.parametrize("app", [10, 20, 50])
+def test_a_drive_off_at_the_soc_minimum_is_the_engine_s(tmp_path, app):
+    """Starting at the 30 % SOC minimum, the motor may not discharge: 10 and 20 % APP
+    with "EM" did not lock up (0.17 m/s after 10 s) and 50 % reached 1.70 m/s² against
+    2.99 without it: the idle motor's no-load loss at zero torque counted as a discharge,
+    so every candidate paid the C3 penalty and the motor motored on at 29.9 %. Now the
+    engine drives off as without the motor (the motor may charge: a little more fuel)."""
+    veh = _veh(tmp_path, "s.toml", "[battery]\ninitial_soc_pct = 30.0\n")
+    a = simulate_driveoff(app, True, veh)
+    b = simulate_driveoff(app, False, veh).metrics
+    assert math.isfinite(a.metrics["duration_s"])
+    assert a.metrics["duration_s"] < 1.15 * b["duration_s"]
+    assert a.metrics["max_acceleration_mps2"] >= 0.95 * b["max_acceleration_mps2"]
+    assert a.metrics["electric_energy_J"] <= 100.0  # no discharge to speak of
+    # what it loses is the idle motor's no-load loss (0.025 pp at 10 % APP: at launch
+    # speeds no generating torque covers it)
+    assert a.trace.soc_pct.min() >= 30.0 - 0.05

@@ -47,7 +47,7 @@ from driveoff_sim.maps import (
     interp2_at,
     locate_x,
 )
-from driveoff_sim.motor import em_dc_power, em_torque_limit
+from driveoff_sim.motor import current_limited_em_torque, em_dc_power, em_torque_limit
 from driveoff_sim.params import (
     P_BATT_TEMP_K,
     P_ECMS_AP,
@@ -283,6 +283,18 @@ def ecms_split(
     f_prev = _fuel_at(maps, moff, fi, fw, t_drag, t_prev_c)
     kk = i_gear * v_ref / r
     curv = 2.0 * p2 * kk * kk / C2_POWER_SCALE_W
+    # the cost may leave part of the request to the motor near standstill (C2 is small
+    # there), but never more than the motor can give: the delivered torque is at least the
+    # request less the motor's feasible motoring torque (its limit within the discharge
+    # current, none at the SOC minimum). A motor that cannot help left the engine at the
+    # ~5 N m C4 held while the request was 20.5 N m, and the hybrid at 30 % SOC (or with a
+    # 1 N m motor) did not lock up at 10-20 % APP where the car without it did (review)
+    em_cap = 0.0
+    if soc > p[P_SOC_MIN] and t_em_max > 0.0:
+        em_cap = current_limited_em_torque(
+            maps, moff, t_em_max, w_em, v_oc, r_b, eta_b, p[P_I_DIS_MAX], p[P_I_CHG_MAX]
+        )
+    t_deliver_min = t_req - em_cap * ratio
     best = np.inf
     best_ice = t_req
     best_em = 0.0
@@ -301,18 +313,23 @@ def ecms_split(
         if (
             cur > p[P_I_DIS_MAX]
             or cur < -p[P_I_CHG_MAX]
-            or (soc <= p[P_SOC_MIN] and p_dc > 0.0)
-            or (soc >= p[P_SOC_MAX] and p_dc < 0.0)
+            or (t_em != 0.0 and soc <= p[P_SOC_MIN] and p_dc > 0.0)
+            or (t_em != 0.0 and soc >= p[P_SOC_MAX] and p_dc < 0.0)
         ):
+            # C3; the idle motor's no-load loss at zero torque is not a discharge the EMS
+            # chooses (counted as one, every candidate paid p3 at the SOC minimum, so the
+            # motor motored on at 29.9 % while the engine stayed at ~1.7 N m; review)
             c_em += p[P_P3]
         t_rem = clip(t_req - t_em * ratio, 0.0, t_ice_max)
         f_rem = _fuel_at(maps, moff, fi, fw, t_drag, t_rem)
         s_fuel = (f_rem - f_zero) * lhv / t_rem if t_rem > 0.0 else 0.0
         wh_rest = t_wh_des - t_em * i_even * i_em
+        t_floor = clip(t_deliver_min - t_em * ratio, 0.0, t_rem)
         # ICE candidates for this EM torque: completing the request (C2 = 0), keeping the
-        # last torque (C4 = 0), zero, and the stationary points of C1 + p2 C2 + p4 C4 on
-        # either side of the last torque (C2 is quadratic, C1 and C4 piecewise linear)
-        for j in range(5):
+        # last torque (C4 = 0), zero, the stationary points of C1 + p2 C2 + p4 C4 on
+        # either side of the last torque (C2 is quadratic, C1 and C4 piecewise linear),
+        # and the least torque that keeps the delivery floor
+        for j in range(6):
             if j == 0:
                 t_ice = t_rem
                 f = f_rem
@@ -322,6 +339,11 @@ def ecms_split(
             elif j == 2:
                 t_ice = 0.0
                 f = f_zero
+            elif j == 5:
+                if t_floor <= 0.0:
+                    continue
+                t_ice = t_floor
+                f = _fuel_at(maps, moff, fi, fw, t_drag, t_ice)
             else:
                 if curv <= 0.0:
                     continue
@@ -332,6 +354,8 @@ def ecms_split(
                 f = _fuel_at(maps, moff, fi, fw, t_drag, t_ice)
             if 0.0 < t_ice < t_ice_min:
                 continue  # C3: below the controllable clutch torque
+            if t_ice < t_floor - 1e-9:
+                continue  # less than the request the motor cannot make up
             dp = (wh_rest - t_ice * i_gear) * v_ref / r
             c = (
                 f * lhv
