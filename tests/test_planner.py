@@ -349,6 +349,44 @@ def test_cli_plan_rerun_without_edt_rows_removes_the_old_edt_figure(tmp_path):
     assert "edt" not in set(pd.read_csv(out / "power.csv")["kind"])
 
 
+def test_cli_plan_effects_of_a_levels_run_are_reusable(tmp_path, capsys):
+    """README: effects.toml is reusable as --effects FILE. After a --levels run it held the
+    interpolated 5-value effects: reused with the same --levels it crashed in the
+    interpolation (ValueError traceback), without them it was refused. It now keeps the
+    study's tested levels, so both reuses run and the same --levels reproduces the run."""
+    lv = ["--levels", "max_acceleration=2.5,2.75,3,3.25,3.5"]
+    base = ["plan", str(STUDIES / "study1_acc_jerk"), "--sims", "20", "--subjects", "10"]
+    a = tmp_path / "a"
+    assert _run([*base, *lv, "--out", str(a)]) == 0
+    text = (a / "effects.toml").read_text()
+    assert "The effects at the study's tested levels; --levels interpolates them." in text
+    again = tmp_path / "again"
+    code = _run([*base, *lv, "--effects", str(a / "effects.toml"), "--out", str(again)])
+    assert code == 0, capsys.readouterr().err
+    pd.testing.assert_frame_equal(
+        pd.read_csv(a / "power.csv"),
+        pd.read_csv(again / "power.csv"),
+        check_exact=False,
+        rtol=1e-12,
+    )
+    plain = tmp_path / "plain"
+    assert _run([*base, "--effects", str(a / "effects.toml"), "--out", str(plain)]) == 0
+    # a file with 5 values per level (for other levels) is named with --levels too, not a
+    # traceback
+    import re
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text(
+        re.sub(r'"max_acceleration" = \[[^\]]*\]', '"max_acceleration" = [0, 0, 0, 0, 0]', text)
+    )
+    capsys.readouterr()
+    code = _run([*base, *lv, "--effects", str(bad), "--out", str(tmp_path / "b")])
+    err = " ".join(capsys.readouterr().err.split())
+    assert code == 2 and "bad.toml (against the study's levels)" in err
+    assert "expected 3 values" in err and "Traceback" not in err
+    assert not (tmp_path / "b").exists()
+
+
 @pytest.mark.parametrize(
     ("args", "msg"),
     [

@@ -476,20 +476,27 @@ def plan(
         for name in ("effects.toml", "power.csv", "plan.json", "power.png", "edt.png"):
             check_not_input(plan_dir / name, (effects,), "--out")
     spec, source = load_effects(study, effects)
-    design, reference = study, "auto"
-    if levels:
-        design = candidate_study(study, parse_levels(levels, study))
-        spec, reference = adapt_spec(spec, study, design), None
-        source += " (interpolated to --levels " + " ".join(levels) + ")"
     # the spec against the design before the progress bar starts, naming the spec file
     # (README review: the criteria mismatch came after "simulating ... 0/11000", unnamed)
     from psychodrive.synth import check_spec_against_design, design_arrays
 
-    if design.design == "factorial" and len(design.factors) == 2:
-        try:
-            check_spec_against_design(spec, design_arrays(design), design.criterion_names)
-        except PsychodriveError as exc:
-            raise PsychodriveError(f"--effects {source}: {exc}") from None
+    def check(sp, d, what: str) -> None:
+        if d.design == "factorial" and len(d.factors) == 2:
+            try:
+                check_spec_against_design(sp, design_arrays(d), d.criterion_names)
+            except PsychodriveError as exc:
+                raise PsychodriveError(f"--effects {what}: {exc}") from None
+
+    spec_study = spec  # at the study's tested levels: what effects.toml keeps
+    design, reference = study, "auto"
+    if levels:
+        # the spec fits the study's levels before it is interpolated (an effects.toml of
+        # a --levels run with 5 values per factor crashed in the interpolation, review)
+        check(spec, study, f"{source} (against the study's levels)")
+        design = candidate_study(study, parse_levels(levels, study))
+        spec, reference = adapt_spec(spec, study, design), None
+        source += " (interpolated to --levels " + " ".join(levels) + ")"
+    check(spec, design, source)
     columns = (*Progress.get_default_columns()[:2], MofNCompleteColumn(), TimeRemainingColumn())
     with Progress(*columns, console=err_console, transient=False) as bar:
         task = bar.add_task(f"simulating {study.name}", total=len(counts) * sims)
@@ -503,7 +510,7 @@ def plan(
             reference_edt=reference,
         )
     dest = out if out is not None else Path("reports") / study.name / "plan"
-    paths = write_plan(result, dest, effects_source=source)
+    paths = write_plan(result, dest, effects_source=source, spec=spec_study)
     console.print(
         f"{study.name}: {len(counts)} subject counts x {sims} simulated studies in "
         f"{result.meta['elapsed_s']:.1f} s (effects: {escape(source)})"

@@ -918,9 +918,22 @@ def power_figure(
 
 
 def write_plan(
-    result: PlanResult, out_dir: str | Path, effects_source: str = ""
+    result: PlanResult, out_dir: str | Path, effects_source: str = "", spec: Any = None
 ) -> dict[str, Path]:
     """Write ``power.csv``, ``power.png`` (+ ``edt.png``), ``effects.toml``, ``plan.json``.
+
+    Parameters
+    ----------
+    result : PlanResult
+    out_dir : path
+    effects_source : str
+        Where the effects came from (recorded in ``plan.json`` and the file's header).
+    spec : SynthSpec, optional
+        The effects at the study's tested levels, written to ``effects.toml`` (default:
+        ``result.spec``, the simulated ones). A ``--levels`` run simulates them
+        interpolated to other levels; keeping the study's levels in the file makes it
+        reusable as ``--effects FILE`` with or without the same ``--levels`` (the
+        interpolated file had 5 values per factor, which neither accepted, review).
 
     Returns
     -------
@@ -960,14 +973,18 @@ def write_plan(
                 "out as in the reference study",
                 kind="edt",
             )
-        spec = replace(
-            result.spec, subjects=max(result.meta.get("subjects", [result.spec.subjects]))
+        base = result.spec if spec is None else spec
+        base = replace(base, subjects=max(result.meta.get("subjects", [base.subjects])))
+        at = (
+            ""
+            if spec is None or spec is result.spec
+            else "\nThe effects at the study's tested levels; --levels interpolates them."
         )
         atomic_write_text(
             stage / "effects.toml",
             spec_to_toml(
-                spec,
-                header=f"Effects simulated by 'psychodrive plan' ({effects_source or 'spec'}).\n"
+                base,
+                header=f"Effects simulated by 'psychodrive plan' ({effects_source or 'spec'}).{at}\n"
                 "Usable as --effects FILE (its subjects/seed are checked, not used by the planner).",
             ),
         )
