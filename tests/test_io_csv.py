@@ -216,6 +216,23 @@ def test_score_and_metrics_name_the_file_line_of_a_bad_cell(tmp_path):
         driveoff_metrics(read_trace_csv(str(t)), source=str(t))
 
 
+def test_a_typo_in_a_decimal_comma_column_is_named_where_it_stands(tmp_path):
+    """README review: one text cell in a decimal-comma column made the column text, so the
+    error blamed its first number ("row 2 ... got '8,5'" for an 'abc' in the last row of a
+    cycle). A column whose fields are mostly numbers is a number column; the typo is named."""
+    from psychodrive.scoring import score_file
+
+    f = tmp_path / "m.csv"
+    f.write_text("max_acceleration_mps2;mean_jerk_mps3\n3,2;8,5\n3,1;7,5\n3,0;abc\n")
+    with pytest.raises(InputError, match=r"row 4 \(header = row 1\), .*got 'abc'"):
+        score_file(f)
+    rows = ["time_s;speed_kmh", *(f"{t};{t},5" for t in range(30)), "30;abc"]
+    c = tmp_path / "c.csv"
+    c.write_text("\n".join(rows) + "\n")
+    with pytest.raises(InputError, match=r"row 32, column speed_kmh: expected a number, got 'abc'"):
+        load_cycle_csv(c)
+
+
 def test_only_number_columns_of_a_spreadsheet_export_get_decimal_points(tmp_path):
     """'2,10' in a column of names (a driver or a version) became '2.10'; a p-value bound
     '<0,001' stayed '<0,001' beside converted p-values (noticed in session 9)."""
@@ -296,14 +313,21 @@ def test_an_excel_sep_line_sets_the_delimiter_and_keeps_line_numbers(tmp_path):
     the header has 2"); it names the delimiter and is skipped, lines still counted."""
     f = tmp_path / "s.csv"
     f.write_text("sep=;\r\nmax_acceleration_mps2;mean_jerk_mps3\r\n2,5;3\r\n3;x\r\n")
-    with pytest.raises(InputError, match=r"row 4"):
+    # ... and the header is named as row 2 (it said "header = row 1", README review)
+    with pytest.raises(InputError, match=r"row 4 \(header = row 2\)"):
         from psychodrive.scoring import score_file
 
         score_file(f)
     f.write_text("sep=;\nt;a\n0,5;1\n")
     df = read_csv_table(f)
     assert list(df.columns) == ["t", "a"] and df["t"].tolist() == [0.5]
-    assert df.attrs["lines"] == [3]
+    assert df.attrs["lines"] == [3] and df.attrs["header_line"] == 2
+    from psychodrive.edt import edt_table
+
+    p = tmp_path / "p.csv"
+    p.write_text("sep=;\nlevel_a;level_b;criterion;factor;p_bonf\n2,5;3;c;f;x\n")
+    with pytest.raises(InputError, match=r"pairwise table row 3 \(header = row 2\)"):
+        edt_table(read_csv_table(p))
     # the named delimiter is used, not guessed from the header (review: a header cell
     # with a comma, and a one-column file, were misread)
     f.write_text("sep=;\ntime_s;acc;note, x\n0,5;1,2;a\n")

@@ -79,17 +79,24 @@ _MISSING = frozenset({"", "na", "nan", "n/a", "#n/a", "null", "none", "<na>"})
 
 
 def _number_columns(rows: list[list[str]]) -> set[int]:
-    """Indices of the columns whose every field in ``rows`` is a number or missing: only
-    their decimal commas are decimal marks (``2,10`` in a ``driver`` column of names is
-    text)."""
+    """Indices of the columns of numbers: more of their fields in ``rows`` are numbers than
+    text (missing fields aside; a tie, ``A`` beside ``2,10``, is text). Only their decimal commas are decimal
+    marks (``2,10`` in a ``driver`` column of names is text); a stray text field in a
+    column of numbers (a typo, ``abc``) is left for the reader to name (the column was
+    taken for text, so its first decimal-comma number was blamed: "row 2 ... got '8,5'"
+    for an ``abc`` in row 1800, README review)."""
     width = max((len(r) for r in rows), default=0)
-    text = {
-        k
-        for r in rows
-        for k, f in enumerate(r)
-        if f.strip().lower() not in _MISSING and not _NUMBERISH.match(f)
-    }
-    return set(range(width)) - text
+    n_num = [0] * width
+    n_text = [0] * width
+    for r in rows:
+        for k, f in enumerate(r):
+            if f.strip().lower() in _MISSING:
+                continue
+            if _NUMBERISH.match(f):
+                n_num[k] += 1
+            else:
+                n_text[k] += 1
+    return {k for k in range(width) if n_text[k] == 0 or n_num[k] > n_text[k]}
 
 
 def _as_comma_csv(text: str, label: str, delimiter: str | None = None) -> str | None:
@@ -206,6 +213,12 @@ def strip_excel_sep(text: str) -> tuple[str, str | None]:
     if m is None:
         return text, None
     return ("\r" if first.endswith("\r") else "") + nl + rest, m.group(1)
+
+
+def header_row(table: pd.DataFrame) -> int:
+    """File row of a table's header (1, or 2 below an Excel ``sep=`` line; README review:
+    messages said "header = row 1" there)."""
+    return int(table.attrs.get("header_line", 1))
 
 
 def file_row(table: pd.DataFrame, i: int) -> int:
@@ -339,7 +352,8 @@ def read_csv_table(
         raise InputError(f"{p}: cannot be read as CSV ({' '.join(str(exc).split())})") from None
     df.columns = [str(c).strip() for c in df.columns]
     if len(df) == len(lines) - 1:
-        # the file line of every data row (header = row 1, blank lines counted), for
-        # messages that name a row
+        # the file line of every data row (blank lines and an Excel sep= line counted), for
+        # messages that name a row, and the header's (row 2 below a sep= line)
         df.attrs["lines"] = [line for line, _ in lines[1:]]
+        df.attrs["header_line"] = int(lines[0][0])
     return df

@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 
 from psychodrive._io import atomic_write_csv
-from psychodrive._read import file_row
+from psychodrive._read import file_row, header_row
 from psychodrive.errors import InputError
 from psychodrive.errors import shown as shown_value
 from psychodrive.models import ModelSet, load_model
@@ -72,7 +72,7 @@ def predictor_values(
                     else shown_value(cell.item() if hasattr(cell, "item") else cell)
                 )
                 raise InputError(
-                    f"{where}: row {file_row(df, i)} (header = row 1), column {c!r}: expected a "
+                    f"{where}: row {file_row(df, i)} (header = row {header_row(df)}), column {c!r}: expected a "
                     f"finite number [{p.unit}], got {shown}"
                 )
             huge = np.abs(v) > MAX_PREDICTOR_ABS
@@ -81,7 +81,7 @@ def predictor_values(
                 # inf - inf NaN for slopes of both signs; review)
                 i = int(np.flatnonzero(huge)[0])
                 raise InputError(
-                    f"{where}: row {file_row(df, i)} (header = row 1), column {c!r}: "
+                    f"{where}: row {file_row(df, i)} (header = row {header_row(df)}), column {c!r}: "
                     f"{v[i]:g} [{p.unit}] is beyond any drive-off (|value| at most "
                     f"{MAX_PREDICTOR_ABS:g})"
                 )
@@ -90,7 +90,7 @@ def predictor_values(
             i = int(np.flatnonzero(~np.isclose(vals[0], vals[1], rtol=1e-9, atol=1e-12))[0])
             raise InputError(
                 f"{where}: columns {cands[0]!r} and {cands[1]!r} both give predictor {p.name!r} "
-                f"but disagree in row {file_row(df, i)} (header = row 1); keep one of them"
+                f"but disagree in row {file_row(df, i)} (header = row {header_row(df)}); keep one of them"
             )
         out[p.name] = vals[0]
     return pd.DataFrame(out, index=df.index)
