@@ -805,3 +805,28 @@ def test_analyze_refuses_a_folder_holding_another_study_s_report(study, tmp_path
     assert "holds the report of study 'study1_acc_jerk'" in err and "would mix" in err
     assert _digest(rep) == before
     assert run_cli(["analyze", str(s1), "--out", str(rep)]) == 0  # its own report re-runs
+
+
+def test_a_copied_study_toml_that_keeps_the_name_does_not_replace_the_report(
+    study, tmp_path, capsys
+):
+    """README review: a copy of study1's study.toml that kept [study] name wrote into
+    study1's report folder without a word (results.json then said n = 4). A report of the
+    same name from another, still existing study folder is refused; a moved study folder
+    (the recorded one gone) may re-run."""
+    import shutil
+
+    s1, _ = study
+    rep = tmp_path / "R"
+    assert run_cli(["analyze", str(s1), "--out", str(rep)]) == 0
+    before = _digest(rep)
+    copy = tmp_path / "my"
+    shutil.copytree(s1, copy)
+    capsys.readouterr()
+    assert run_cli(["analyze", str(copy), "--out", str(rep)]) == 2
+    err = " ".join(capsys.readouterr().err.split())
+    assert f"holds the report of the study 'study1_acc_jerk' in {s1.resolve()}" in err
+    assert "[study] name" in err and _digest(rep) == before
+    moved = tmp_path / "moved"
+    shutil.move(str(s1), moved)
+    assert run_cli(["analyze", str(moved), "--out", str(rep)]) == 0

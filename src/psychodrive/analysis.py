@@ -138,17 +138,20 @@ class AnalysisResult:
         return out
 
 
-def _check_same_study(out: Path, name: str, option: str) -> None:
-    """Refuse an output folder holding another study's report (its ``results.json`` names
-    another study): the new report replaced it and left the other study's models, plan
-    and scores beside it, a mix of two studies (review)."""
+def _check_same_study(out: Path, name: str, option: str, folder: Path | None = None) -> None:
+    """Refuse an output folder holding another study's report: its ``results.json`` names
+    another study (the new report replaced it and left the other study's models, plan
+    and scores beside it, a mix of two studies, review), or a study of the same name in
+    another folder that still holds it (a copied ``study.toml`` that kept ``[study] name``
+    overwrote the bundled study's report, README review)."""
     import json
 
     prev = out / "results.json"
     if not prev.is_file():
         return
     try:
-        other = json.loads(prev.read_text(encoding="utf-8"))["metadata"]["study"]
+        meta = json.loads(prev.read_text(encoding="utf-8"))["metadata"]
+        other = meta["study"]
     except (OSError, ValueError, KeyError, TypeError):
         return  # not an analyze report: the foreign-output check has spoken
     if isinstance(other, str) and other != name:
@@ -157,6 +160,32 @@ def _check_same_study(out: Path, name: str, option: str) -> None:
             f"{name!r} there would mix the two studies' files: choose another folder "
             f"(default reports/{name})"
         )
+    theirs = meta.get("study_folder") if isinstance(meta, dict) else None
+    if folder is None or not isinstance(theirs, str):
+        return
+    here = Path(folder).resolve()
+    if Path(theirs) != here and (Path(theirs) / "study.toml").is_file():
+        raise InputError(
+            f"{option} {out}: holds the report of the study {name!r} in {theirs}; {here} "
+            f"has the same [study] name, and its report would replace that one: give it a "
+            "name of its own in its study.toml ([study] name) or choose another folder (--out)"
+        )
+
+
+def _pipeline_up_link(out: Path, name: str) -> list[tuple[str, str]]:
+    """The "↑ All studies" link of a report inside a pipeline's output folder: its parent's
+    ``summary.json`` lists the study (an ``analyze`` re-run after ``pipeline`` dropped the
+    link from the page, README review)."""
+    import json
+
+    try:
+        summary = json.loads((out.parent / "summary.json").read_text(encoding="utf-8"))
+        names = {s.get("name") for s in summary.get("studies", [])}
+    except (OSError, ValueError, AttributeError, TypeError):
+        return []
+    if name in names and (out.parent / "index.html").is_file():
+        return [("../index.html", "↑ All studies")]
+    return []
 
 
 def with_reported_test(anova: pd.DataFrame, sphericity: pd.DataFrame, alpha: float) -> pd.DataFrame:
@@ -347,6 +376,9 @@ def analyze_study(study: Any) -> AnalysisResult:
         "warnings": [*stale, *warn_msgs],
         "psychodrive_version": __version__,
         "responses_sha256": sha256_file(study.responses_path),
+        # the study folder (a copy of a study.toml that keeps its [study] name is another
+        # study with the same name: its report must not silently replace this one's)
+        "study_folder": str(Path(study.path).resolve()),
     }
     return AnalysisResult(
         study=study,
@@ -436,7 +468,7 @@ def run_analyze(
     check_out_folder(out, option or "output folder")
     check_not_in_a_study(out, option or "output folder")
     check_foreign_outputs(out, "psychodrive analyze")
-    _check_same_study(out, study.name, option or "output folder")
+    _check_same_study(out, study.name, option or "output folder", study.path)
     # a figures/ that is a file (or read-only) failed after tables/ and results.json had
     # been replaced: every folder is checked before any work
     check_writable_folders(out, ("tables", "figures"))
@@ -460,7 +492,9 @@ def run_analyze(
     from psychodrive.report import build_analysis_report, write_report
 
     report, report_tables = build_analysis_report(result, study, out)
-    report.links = list(links or [])
+    if links is None:
+        links = _pipeline_up_link(out, study.name)
+    report.links = list(links)
 
     # every file this run writes is recorded in results.json (metadata.outputs), so that
     # a later run removes exactly the ones of an earlier run it no longer writes
