@@ -160,6 +160,46 @@ def test_outputs_are_deterministic_and_consistent(tmp_path):
     assert summary["studies"][0]["n"] == n1
 
 
+def test_a_fitted_model_the_simulator_cannot_score_is_named(tmp_path, monkeypatch):
+    """README review: a study whose predictors are not simulator metrics (a factor renamed
+    jerk_level) had only scoring/published and no word why; it is named with its
+    predictors in summary.json, on the summary page and by the CLI."""
+    import psychodrive.pipeline as pl
+    from psychodrive._io import atomic_write_csv
+    from psychodrive.scoring import score_table
+
+    table = pd.DataFrame({"app_pct": [20.0], "em": [False], "max_acceleration_mps2": [2.6],
+                          "mean_jerk_mps3": [4.0]})  # fmt: skip
+
+    def fake_score(model, out_dir, links=()):
+        scores = score_table(table, model)
+        atomic_write_csv(out_dir / "scores.csv", scores)
+        return scores
+
+    monkeypatch.setattr(pl, "_simulator_scoring", lambda: fake_score)
+    monkeypatch.setattr(pl, "SIMULATED_PREDICTORS", frozenset({"max_acceleration"}))
+    studies = _copy(["study1_acc_jerk", "study1_validation"], tmp_path / "studies")
+    out = tmp_path / "reports"
+    res = run_pipeline(studies, out, progress=False, jobs=1)
+    why = res.scoring["not_scored"]["study1_acc_jerk"]
+    assert "mean_jerk are not drive-off metrics of the simulator (max_acceleration)" in why
+    summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    assert summary["scoring"]["not_scored"] == {"study1_acc_jerk": why}
+    assert set(summary["scoring"]["runs"]) == {"published"}
+    page = " ".join((out / "index.html").read_text(encoding="utf-8").split())
+    assert "<b>study1_acc_jerk</b> model: not scored: its model" in page
+    # an analyze re-run of a study in the pipeline's folder keeps the link up to the summary
+    # page (README review: it was dropped)
+    from psychodrive.analysis import run_analyze
+
+    link = 'href="../index.html"'
+    assert link in (out / "study1_acc_jerk" / "index.html").read_text(encoding="utf-8")
+    run_analyze(studies / "study1_acc_jerk", out / "study1_acc_jerk")
+    assert link in (out / "study1_acc_jerk" / "index.html").read_text(encoding="utf-8")
+    run_analyze(studies / "study1_acc_jerk", tmp_path / "alone")
+    assert link not in (tmp_path / "alone" / "index.html").read_text(encoding="utf-8")
+
+
 def test_scoring_step_uses_the_fitted_and_the_published_model(tmp_path, monkeypatch):
     """The pipeline hands the simulator scoring the model file it fitted, and the published model."""
     import psychodrive.pipeline as pl

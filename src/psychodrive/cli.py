@@ -580,6 +580,8 @@ def pipeline(
         console.print(
             f"[dim]scoring: {escape(res.scoring.get('message', 'not run'))}[/]", highlight=False
         )
+    for name, why in sorted(res.scoring.get("not_scored", {}).items()):
+        console.print(f"[dim]scoring: {escape(name)} not scored: {escape(why)}[/]", highlight=False)
     if res.index_path is not None:
         console.print(f"summary: {escape(str(res.index_path))}", highlight=False)
     if not res.ok:

@@ -452,10 +452,19 @@ def _scoring_step(res: PipelineResult, out: Path, record: Callable) -> dict[str,
         }
     runs: dict[str, Any] = {}
     models: list[tuple[str, Any]] = [("published", "published")]
+    not_scored: dict[str, str] = {}
     for oc in res.studies:
         if oc.ok and oc.model_path is not None and oc.study is not None:
             if set(oc.study.predictors) <= SIMULATED_PREDICTORS:
                 models.append((oc.name, oc.model_path))
+            else:
+                # said, not silently left out (README review: a study whose factor was
+                # renamed had only scoring/published and no word why)
+                other = sorted(set(oc.study.predictors) - SIMULATED_PREDICTORS)
+                not_scored[oc.name] = (
+                    f"its model's predictor(s) {', '.join(other)} are not drive-off metrics "
+                    f"of the simulator ({', '.join(sorted(SIMULATED_PREDICTORS))})"
+                )
     for label, model in models:
         dest = out / "scoring" / label
         links = [("../../index.html", "↑ All studies")]
@@ -470,7 +479,7 @@ def _scoring_step(res: PipelineResult, out: Path, record: Callable) -> dict[str,
             runs[label] = {"ok": False, "error": _one_line(value), "dir": dest}
         else:
             runs[label] = {"ok": True, "table": value, "dir": dest, "model": str(model)}
-    return {"status": "done", "runs": runs}
+    return {"status": "done", "runs": runs, "not_scored": not_scored}
 
 
 # ------------------------------------------------------------------ summary
@@ -578,6 +587,7 @@ def _summary_json(res: PipelineResult, out: Path, tables: dict[str, pd.DataFrame
                 }
                 for k, v in sorted(res.scoring.get("runs", {}).items())
             },
+            "not_scored": dict(sorted(res.scoring.get("not_scored", {}).items())),
         },
         "tables": sorted(f"summary/{n}.csv" for n in tables),
     }
@@ -807,6 +817,8 @@ def _index_report(res: PipelineResult, out: Path, tables: dict[str, pd.DataFrame
                 links.append(
                     f"<li><b>{escape(label)}</b> model: {badge('failed', 'bad')} {escape(run['error'])}</li>"
                 )
+        for label, why in sorted(sc.get("not_scored", {}).items()):
+            links.append(f"<li><b>{escape(label)}</b> model: not scored: {escape(why)}</li>")
         blocks.append(Block("html", Markup('<ul class="apa">' + "".join(links) + "</ul>")))
         # side by side: every fitted model with the published model's criteria next to it
         pub = ok_runs.get("published")
