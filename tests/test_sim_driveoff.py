@@ -463,3 +463,19 @@ def test_a_drive_off_at_the_soc_minimum_is_the_engine_s(tmp_path, app):
     # what it loses is the idle motor's no-load loss (0.025 pp at 10 % APP: at launch
     # speeds no generating torque covers it)
     assert a.trace.soc_pct.min() >= 30.0 - 0.05
+
+
+@pytest.mark.parametrize("grade", [-3.0, -10.0])
+@pytest.mark.parametrize("app", [10, 30])
+def test_downhill_response_time_and_mean_jerk_do_not_depend_on_the_step(grade, app):
+    """Physics review: downhill the car rolls from the pedal step, so the first sample
+    after it was already above 15 % of the peak: the response time was a fraction of one
+    step (0.35 ms at 1 ms, 0.035 ms at 0.1 ms) and the mean jerk the step over dt. The rise
+    is measured from the roll's acceleration there; the values converge with dt."""
+    v = _hill(grade, 0.0)
+    fine = simulate_driveoff(app, False, v, dt=1e-4).metrics
+    coarse = simulate_driveoff(app, False, v, dt=1e-3).metrics
+    assert fine["response_time_ms"] > 100.0
+    assert coarse["response_time_ms"] == pytest.approx(fine["response_time_ms"], rel=0.01)
+    assert coarse["mean_jerk_mps3"] == pytest.approx(fine["mean_jerk_mps3"], rel=0.02)
+    assert fine["mean_jerk_mps3"] < 5.0

@@ -341,8 +341,19 @@ def driveoff_metrics(
     amax = float(aw[max(ipk - h, 0) : ipk + h + 1].max())
     out["max_acceleration_mps2"] = amax
     jpk = max(ipk - h, 0) + int(np.argmax(aw[max(ipk - h, 0) : ipk + h + 1]))
-    t15, i15 = _crossing(tw[: jpk + 1], aw[: jpk + 1], 0.15 * amax)
-    t85, i85 = _crossing(tw[: jpk + 1], aw[: jpk + 1], 0.85 * amax)
+    # the 15 %/85 % levels of the rise to the peak; where the car already accelerates at
+    # the first sample after the pedal step at the 15 % level (a downhill roll from the
+    # step: no driveline responds within one step), the rise is measured from that
+    # acceleration, not from 0 (the step itself gave a response time of a fraction of
+    # one step and a mean jerk of the step over dt: 2783 m/s^3 at 1 ms, 27 831 at 0.1 ms
+    # at -30 % grade, physics review)
+    base, j0 = 0.0, 0
+    if jpk >= 2 and aw[1] >= 0.15 * amax:
+        base, j0 = float(aw[1]), 1
+    lo, hi = base + 0.15 * (amax - base), base + 0.85 * (amax - base)
+    t15, i15 = _crossing(tw[j0 : jpk + 1], aw[j0 : jpk + 1], lo)
+    t85, i85 = _crossing(tw[j0 : jpk + 1], aw[j0 : jpk + 1], hi)
+    i15, i85 = (i15 + j0 if i15 >= 0 else i15), (i85 + j0 if i85 >= 0 else i85)
     out["response_time_ms"] = (t15 - t0) * 1e3
     if i15 >= 0 and i85 - i15 >= 1:
         tt = tw[i15 : i85 + 1]
@@ -350,7 +361,7 @@ def driveoff_metrics(
         tc = tt - tt.mean()
         slope = float(np.dot(tc, aa - aa.mean()) / np.dot(tc, tc))  # least-squares slope
     elif t85 > t15:
-        slope = 0.7 * amax / (t85 - t15)
+        slope = 0.7 * (amax - base) / (t85 - t15)
     else:
         slope = nan
     out["mean_jerk_mps3"] = float(slope)
