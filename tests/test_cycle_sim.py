@@ -455,6 +455,37 @@ def test_at_200_kmh_the_motor_stands_in_neutral_and_an_even_gear_overspeed_is_fl
     assert "Motor overspeed" in (tmp_path / "h" / "index.html").read_text(encoding="utf-8")
 
 
+@pytest.mark.parametrize("grade", [0.0, 5.0])
+def test_each_cycle_drive_off_row_closes_its_own_energy_balance(grade):
+    """Physics review: a cycle's driveoffs.csv did not add up (fuel + electric against the
+    kinetic energy and the losses): 811 J of 29.3 kJ on the flat (the engine's rotational
+    energy, in no column), 4028 J of 37.2 kJ at 5 % (no grade column), -133 kJ for a drive-off
+    that began rolling (kinetic_energy_J was 1/2 m v^2 at the end, not the gain), and
+    electric_energy_J was the DC energy, so loss_battery_J was not part of it. Each row
+    now closes: fuel (LHV) + electric = kinetic gain + engine + grade energy + losses."""
+    from driveoff_sim.params import default_vehicle
+
+    t = np.arange(0.0, 101.0)
+    v = np.interp(t, [0, 5, 20, 35, 40, 45, 60, 100], [0, 0, 30, 30, 4, 4, 40, 40]) / 3.6
+    r = cycle_sim.simulate(cycles.cycle_from_arrays("roll", t, v, np.full_like(t, grade)))
+    d = r.driveoffs
+    assert len(d) == 2 and list(d.from_standstill) == [1, 0]
+    lhv = default_vehicle().ice.fuel_lhv_J_per_g
+    e_in = d.fuel_g * lhv + d.electric_energy_J
+    losses = d[[c for c in d.columns if c.startswith("loss_")]].sum(axis=1)
+    e_out = d.kinetic_energy_J + d.engine_kinetic_energy_J + d.grade_energy_J + losses
+    np.testing.assert_allclose(e_in - e_out, d.energy_residual_J, atol=1e-6)
+    assert (d.energy_residual_J.abs() < 1e-6 * e_in).all()
+    m = cycle_sim._m_vehicle(cycle_sim.pack_params(default_vehicle()))
+    ke = 0.5 * m * (d.velocity_after_mps**2 - d.velocity_start_mps**2)
+    np.testing.assert_allclose(d.kinetic_energy_J, ke, rtol=1e-12)
+    assert (d.engine_kinetic_energy_J > 0.0).all()
+    if grade > 0.0:
+        assert (d.grade_energy_J > 0.0).all()
+    else:
+        assert (d.grade_energy_J == 0.0).all()
+
+
 @pytest.mark.parametrize("grade", [5.0, 8.0])
 def test_uphill_wltc_is_followed(grade):
     """The shift map is built on the flat; it is entered at the grade-equivalent acceleration,

@@ -436,6 +436,10 @@ DO_COLUMNS = (
     "locked_up",
     "velocity_start_mps",
     "from_standstill",
+    "engine_kinetic_energy_J",
+    "grade_energy_J",
+    "loss_brake_J",
+    "energy_residual_J",
 )
 #: Standstill charging (ours): with the car standing, the clutch open and the SOC below
 #: the lower SOC limit, the engine charges the battery through clutch C2 with no even gear
@@ -1420,6 +1424,7 @@ def _launch(
     a0 = A.copy()
     t0 = S[S_T]
     v0 = S[S_V]
+    we0 = S[S_WE]
     # start-stop electric launch: the engine stays off while the EM alone drives
     eoff = cp[C_EOFF_LAUNCH] > 0.5 and use_em and S[S_WE] <= 0.0
     if not eoff and (S[S_MODE] != MODE_OPEN or S[S_WE] < w_idle):
@@ -1731,8 +1736,11 @@ def _launch(
         DO[ndo, 4] = v_end
         DO[ndo, 5] = heat
         DO[ndo, 6] = A[A_FUEL_G] - a0[A_FUEL_G]
-        DO[ndo, 7] = A[A_E_DC] - a0[A_E_DC]
-        DO[ndo, 8] = 0.5 * m_v * v_end * v_end
+        # the battery's chemical energy, as the drive-off table's (it was the DC energy, so
+        # loss_battery_J was not part of it), and the gain of kinetic energy (it was
+        # 1/2 m v^2 at the end: -133 kJ off for a drive-off that began rolling; review)
+        DO[ndo, 7] = A[A_E_CHEM] - a0[A_E_CHEM]
+        DO[ndo, 8] = 0.5 * m_v * (v_end * v_end - v0 * v0)
         DO[ndo, 9] = fuel_elec
         DO[ndo, 10] = 1.0 if (use_em and not ever_clutch) else 0.0
         DO[ndo, 11] = A[A_L_ICE] - a0[A_L_ICE]
@@ -1744,6 +1752,17 @@ def _launch(
         DO[ndo, 17] = 1.0 if locked else 0.0
         DO[ndo, 18] = v0
         DO[ndo, 19] = 1.0 if v0 < STANDSTILL_MPS else 0.0
+        # the rest of the drive-off's energy balance: the engine's rotational energy from
+        # its start speed to lock-up, the work against the grade, the friction brake and
+        # what is left (fuel + electric = the kinetic, engine and grade energy + losses)
+        DO[ndo, 20] = 0.5 * p[P_J_E] * (S[S_WE] * S[S_WE] - we0 * we0)
+        DO[ndo, 21] = A[A_E_GRADE] - a0[A_E_GRADE]
+        DO[ndo, 22] = A[A_L_BRAKE] - a0[A_L_BRAKE]
+        e_in = (A[A_E_FUEL] - a0[A_E_FUEL]) + DO[ndo, 7]
+        e_out = DO[ndo, 8] + DO[ndo, 20] + DO[ndo, 21] + DO[ndo, 22]
+        for q in (A_L_ICE, A_L_CL1, A_L_CL2, A_L_TR, A_L_EM, A_L_BATT, A_L_ROLL, A_L_AERO):
+            e_out += A[q] - a0[q]
+        DO[ndo, 23] = e_in - e_out
         ndo += 1
     return ntr, ndo
 
