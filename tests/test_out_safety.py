@@ -830,3 +830,66 @@ def test_a_copied_study_toml_that_keeps_the_name_does_not_replace_the_report(
     moved = tmp_path / "moved"
     shutil.move(str(s1), moved)
     assert run_cli(["analyze", str(moved), "--out", str(rep)]) == 0
+
+
+@pytest.mark.parametrize("cmd", ["validate", "score", "metrics"])
+def test_a_one_file_output_replaces_only_an_earlier_output_of_its_command(tmp_path, capsys, cmd):
+    """README review: `validate --out` and `score --out` replaced any unprotected file (a
+    copy of a questionnaire export, the repository's README.md). An existing non-empty
+    file is replaced only if it has the command's columns (an earlier output); an empty
+    file or a new name is written."""
+    import pandas as pd
+
+    metrics = tmp_path / "m.csv"
+    pd.DataFrame({"max_acceleration_mps2": [2.5], "mean_jerk_mps3": [6.0]}).to_csv(
+        metrics, index=False
+    )
+    trace = tmp_path / "t.csv"
+    t = [i * 0.01 for i in range(200)]
+    pd.DataFrame({"time_s": t, "acceleration_mps2": [min(x, 1.0) * 2 for x in t]}).to_csv(
+        trace, index=False
+    )
+
+    def run(out):
+        if cmd == "validate":
+            return run_cli(
+                ["validate", "published", str(STUDIES / "study1_validation"), "--out", str(out)]
+            )
+        if cmd == "score":
+            return run_cli(["score", str(metrics), "--out", str(out)])
+        return run_sim(["metrics", str(trace), "--out", str(out)])
+
+    notes = tmp_path / "notes.csv"
+    notes.write_text("subject,profile,sportiness\nS1,1,4\n")
+    before = notes.read_bytes()
+    assert run(notes) == 2
+    err = " ".join(capsys.readouterr().err.split())
+    assert "exists and is not an output of" in err and "choose another file name" in err
+    assert notes.read_bytes() == before
+    own = tmp_path / "own.csv"
+    assert run(own) == 0
+    assert run(own) == 0  # its own earlier output is replaced
+    empty = tmp_path / "empty.csv"
+    empty.write_text("")
+    assert run(empty) == 0 and empty.stat().st_size > 0
+
+
+def test_out_of_memory_while_the_message_prints_is_still_a_message(
+    study, tmp_path, monkeypatch, capfd
+):
+    """README review: memory ran out while modules loaded; the handler's rich print failed
+    in turn and gave a nested traceback. The message then goes out as plain bytes."""
+    import psychodrive._cli as cli_mod
+    import psychodrive.planner as planner
+
+    def boom(*a, **k):
+        raise MemoryError("while importing")
+
+    monkeypatch.setattr(planner, "plan_study", boom)
+    monkeypatch.setattr(cli_mod._err_console, "print", boom)
+    s1, _ = study
+    out = tmp_path / "p"
+    assert run_cli(["plan", str(s1), "--sims", "2", "--out", str(out)]) == 1
+    err = capfd.readouterr().err
+    assert "error: out of memory (while importing): ask for less" in err
+    assert "Traceback" not in err and not out.exists()

@@ -391,7 +391,13 @@ def metrics_cmd(
                 f"--out {out}: expected a .json file (the metrics as an object) or a .csv "
                 "file (one row, as psychodrive score reads it)"
             )
-        check_out_file(out, "--out", inputs=(trace_csv,))
+        check_out_file(
+            out,
+            "--out",
+            inputs=(trace_csv,),
+            expect_columns=("max_acceleration_mps2", "mean_jerk_mps3"),
+            command="driveoff-sim metrics",
+        )
     df = read_trace_csv(trace_csv)
     met = driveoff_metrics(
         df, vehicle_mass_kg=mass_kg, sync_tolerance_rpm=sync_tolerance_rpm, source=trace_csv

@@ -182,10 +182,18 @@ def check_out_file(
     inputs: tuple[str | os.PathLike[str], ...] = (),
     model: bool = False,
     model_study: str | None = None,
+    expect_columns: tuple[str, ...] = (),
+    command: str = "",
 ) -> None:
     """Fail before any work if ``path`` cannot be written as a file (a folder is there, or
     a file stands where one of its folders should be), or is an input of the command or a
     study's stored file (:func:`check_not_input`).
+
+    ``expect_columns``: the command writes a table (``.csv``) or an object (``.json``) with
+    these columns or keys; an existing non-empty file replaces only if it has them, i.e.
+    is an earlier output of the command (``validate --out README.md`` replaced the
+    repository's README, ``score --out`` a questionnaire export, README review).
+    ``command`` names the command in the message.
 
     ``model``: the command writes a model file (``fit``). It replaces only a model file
     (or an empty one); other commands never replace a model file (``score --out
@@ -231,12 +239,46 @@ def check_out_file(
                 f"{option} {p}: exists and is not a model file; a fit replaces only a "
                 "model file (choose another file name)"
             )
+        if expect_columns and not is_model and p.stat().st_size > 0:
+            have = _first_columns(p)
+            missing = [c for c in expect_columns if c not in have]
+            if missing:
+                shown = ", ".join(repr(c) for c in missing[:3]) + (
+                    ", ..." if len(missing) > 3 else ""
+                )
+                raise InputError(
+                    f"{option} {p}: exists and is not an output of `{command or 'this command'}` "
+                    f"(no column {shown}); writing it would replace that file (choose another "
+                    "file name, or remove it first)"
+                )
         other = doc.get("study") if doc is not None else None
         if model and model_study is not None and isinstance(other, str) and other != model_study:
             raise InputError(
                 f"{option} {p}: is the model of study {other!r}; a fit of {model_study!r} "
                 "would replace it (choose another file name)"
             )
+
+
+def _first_columns(path: Path, limit: int = 1 << 16) -> set[str]:
+    """The column names of a CSV file's header, or the keys of a JSON object (empty if it
+    is neither; read from its first ``limit`` bytes for a CSV)."""
+    import csv
+    import json
+
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(limit)
+    except OSError:
+        return set()
+    text = head.decode("utf-8-sig", errors="replace")
+    if text.lstrip().startswith("{"):
+        try:
+            doc = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return set()
+        return set(doc) if isinstance(doc, dict) else set()
+    first = text.splitlines()[0] if text.splitlines() else ""
+    return {c.strip() for c in next(csv.reader([first]), [])}
 
 
 def read_only_file(path: str | os.PathLike[str]) -> Path | None:

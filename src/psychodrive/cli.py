@@ -329,8 +329,16 @@ def validate(
     from psychodrive.validation import validate_study
 
     if out is not None:
+        from psychodrive.validation import VALIDATION_COLUMNS
+
         inputs = (model,) if Path(model).exists() else ()
-        check_out_file(out, "--out", inputs=inputs)
+        check_out_file(
+            out,
+            "--out",
+            inputs=inputs,
+            expect_columns=tuple(VALIDATION_COLUMNS),
+            command="psychodrive validate",
+        )
     m = load_model(model)
     import warnings
 

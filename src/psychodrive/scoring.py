@@ -146,7 +146,13 @@ def score_file(
         raise InputError(f"metrics file {path} does not exist")
     if out is not None:
         models = (model,) if isinstance(model, str | os.PathLike) and Path(model).exists() else ()
-        check_out_file(out, "--out", inputs=(path, *models))
+        check_out_file(
+            out,
+            "--out",
+            inputs=(path, *models),
+            expect_columns=SCORE_COLUMNS,
+            command="psychodrive score",
+        )
     # literal "nan"/"NA" cells are kept as text, so that errors quote them (they read as
     # "an empty cell"); pd.to_numeric below still parses every number
     df = read_csv_table(path, "metrics file", keep_default_na=False)
