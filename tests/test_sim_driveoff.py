@@ -263,6 +263,15 @@ def test_energy_table_columns(runs):
         "residual_pct",
     } <= set(tab.columns)
     assert len(tab) == 2 * len(runs[1])
+    # the drive-off window ends at the kernel's lock-up, a few ms after the metrics'
+    # duration (speeds within 10 rpm), the run window at the run's end (physics review)
+    for r in runs[1].values():
+        rows = tab[(tab.app_pct == r.app_pct) & (tab.em == E.EM_LABELS[r.em])]
+        do = rows[rows.window == "driveoff"].window_end_s.iloc[0]
+        run = rows[rows.window == "run"].window_end_s.iloc[0]
+        assert do <= run == pytest.approx(float(r.trace.time_s.iloc[-1]), abs=2e-3)
+        if math.isfinite(r.metrics["duration_s"]):
+            assert 0.0 <= do - r.metrics["duration_s"] < 0.05
 
 
 @pytest.mark.parametrize("app", [0.0, 1e-9, 0.5, 101.0, float("nan")])

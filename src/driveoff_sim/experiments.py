@@ -374,14 +374,27 @@ def sweep(
 def energy_table(results: Sequence[DriveoffResult]) -> pd.DataFrame:
     """Energy inputs, outputs and losses per run [J] (the quantities of Fig. 5.8).
 
-    Two rows per run: ``window = "driveoff"`` (pedal step to lock-up) and ``window = "run"``
-    (the whole simulated time); columns ``app_pct, em, window`` then the keys of
-    :func:`energy_balance`.
+    Two rows per run: ``window = "driveoff"`` (pedal step to the kernel's lock-up, the
+    clutch sticking) and ``window = "run"`` (the whole simulated time); columns ``app_pct,
+    em, window, window_end_s`` then the keys of :func:`energy_balance`. The drive-off
+    window ends a few ms after the metrics' ``duration_s`` (engine and clutch speeds within
+    10 rpm; 4-37 ms for the shipped car), so its fuel and electric energy are up to ~1 %
+    above the metrics' (physics review: both were labelled "pedal step to lock-up").
     """
     rows = []
     for r in results:
-        for window, e in (("driveoff", r.energy_driveoff), ("run", r.energy)):
-            rows.append({"app_pct": r.app_pct, "em": EM_LABELS[r.em], "window": window, **e})
+        t_run = float(r.state[K.X_T])
+        t_do = r.sync_time_s if math.isfinite(r.sync_time_s) else t_run
+        for window, e, t_w in (("driveoff", r.energy_driveoff, t_do), ("run", r.energy, t_run)):
+            rows.append(
+                {
+                    "app_pct": r.app_pct,
+                    "em": EM_LABELS[r.em],
+                    "window": window,
+                    "window_end_s": t_w,
+                    **e,
+                }
+            )
     return pd.DataFrame(rows)
 
 
