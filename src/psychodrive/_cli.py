@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from collections.abc import Callable
 
@@ -160,12 +161,18 @@ def _run(app: typer.Typer, argv: list[str] | None) -> None:
         # plan --subjects 10000 --sims 100000 under a memory limit ended in a numpy
         # traceback (review)
         detail = f" ({exc})" if str(exc) else ""
-        _err_console.print(
-            f"[bold red]error:[/] out of memory{escape(detail)}: ask for less at once (fewer "
-            "subjects, simulations, APPs or a shorter cycle)",
-            highlight=False,
-            soft_wrap=True,
+        text = (
+            f"out of memory{detail}: ask for less at once (fewer subjects, simulations, APPs "
+            "or a shorter cycle)"
         )
+        try:
+            _err_console.print(
+                f"[bold red]error:[/] {escape(text)}", highlight=False, soft_wrap=True
+            )
+        except Exception:  # noqa: BLE001 - out of memory while printing (rich imports)
+            # memory ran out while modules loaded and the console's own imports failed
+            # too: a nested traceback (README review); the plain bytes need no memory
+            os.write(2, f"error: {text}\n".encode("utf-8", "replace"))
         sys.exit(1)
     except (typer.Abort, KeyboardInterrupt):
         _err_console.print("aborted")
