@@ -9,7 +9,7 @@ import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from driveoff_sim import aecms, backward
+from driveoff_sim import aecms, backward, cycle_sim, cycles
 
 
 def test_time_of_arrival_closed_form():
@@ -420,3 +420,26 @@ def aecms_cover(maps, moff, w_em):
     from driveoff_sim.motor import em_torque_limit, loss_covering_torque
 
     return loss_covering_torque(maps, moff, w_em, em_torque_limit(maps, moff, w_em))
+
+
+def test_the_soc_penalty_never_makes_a_charge_cost_inside_the_window():
+    """Eq. 4.43 with the A-ECMS reference below the window's middle went negative inside
+    the window (target 40 %, SOC 62.8 %: p = -0.48), so a charge cost more than none."""
+    assert aecms.penalty(0.628, 0.40, 0.30, 0.70, 3.0) == 0.0
+    assert aecms.penalty(0.55, 0.40, 0.30, 0.70, 3.0) == pytest.approx(1.0 - 0.75**3)
+    assert aecms.penalty(0.50, 0.50, 0.30, 0.70, 3.0) == 1.0
+    assert aecms.penalty(0.30, 0.50, 0.30, 0.70, 3.0) == pytest.approx(2.0)
+
+
+def test_a_long_descent_is_recuperated_up_to_the_window_s_maximum():
+    """Physics review: on 5 km at -8 % the A-ECMS stopped recuperating at 62.7 % SOC (the
+    70 % maximum not reached) and the friction brake took 3.92 MJ, 69 kJ more than with the
+    plain ECMS, which fills the battery to 70 %."""
+    t = np.arange(0.0, 331.0)
+    v = np.interp(t, [0, 5, 20, 320, 330], [0, 0, 60, 60, 0]) / 3.6
+    c = cycles.cycle_from_arrays("descent", t, v, np.full_like(t, -8.0))
+    a = cycle_sim.simulate(c, options=cycle_sim.CycleOptions(strategy="a-ecms"))
+    e = cycle_sim.simulate(c, options=cycle_sim.CycleOptions(strategy="ecms"))
+    assert a.summary["soc_max_pct"] > 69.9
+    brake_a, brake_e = a.energy["friction_brake_J"], e.energy["friction_brake_J"]
+    assert brake_a == pytest.approx(brake_e, rel=0.005)
