@@ -2041,3 +2041,35 @@ def test_cli_cycle_warns_of_a_clutch_beyond_its_material_limit(tmp_path, capsys)
     assert s["clutch1_max_temperature_C"] > CLUTCH_TEMPERATURE_WARN_C
     err = " ".join(capsys.readouterr().err.split())
     assert f"warning: a clutch plate reached {s['clutch1_max_temperature_C']:.0f} °C" in err
+
+
+def test_a_freed_vehicle_s_cached_maps_never_serve_another_vehicle():
+    """Review (found as an order-dependent test failure): the cycle caches of maps and
+    shift maps were keyed by id(vehicle) alone; a vehicle freed after its run left its maps
+    to the next vehicle that got the same id, which then ran with the first one's
+    parameters. The entry is used only for the very object it was built for."""
+    import gc
+
+    from driveoff_sim.params import default_vehicle, with_overrides
+
+    c = cycles.urban()
+    fuel = {}
+    for mass in (1620.0, 2400.0, 1620.0, 2400.0):
+        veh = with_overrides(default_vehicle(), vehicle={"mass_kg": mass})
+        cycle_sim._vehicle_arrays(veh, True)  # fill the cache, then free the vehicle
+        fuel.setdefault(mass, []).append(
+            cycle_sim.simulate(c, veh, cycle_sim.CycleOptions(mode="conventional")).summary[
+                "fuel_g"
+            ]
+        )
+        del veh
+        gc.collect()
+    assert fuel[1620.0][0] == fuel[1620.0][1] and fuel[2400.0][0] == fuel[2400.0][1]
+    assert fuel[2400.0][0] > 1.2 * fuel[1620.0][0]
+    # a stale entry of an id is replaced, not used
+    a = with_overrides(default_vehicle(), vehicle={"mass_kg": 1000.0})
+    cache = {}
+    assert cycle_sim._cached(cache, a, (), lambda: "a") == "a"
+    b = with_overrides(default_vehicle(), vehicle={"mass_kg": 1001.0})
+    cache[(id(b),)] = (a, "stale")  # as if b had got a's freed id
+    assert cycle_sim._cached(cache, b, (), lambda: "b") == "b"

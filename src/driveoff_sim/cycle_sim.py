@@ -2403,29 +2403,52 @@ def _electric_launch(opt: CycleOptions) -> bool:
 
 
 _SHIFT_MAP_CACHE: dict = {}
+#: Vehicles whose maps and shift maps are kept (the most recently used).
+_CACHE_SIZE = 16
+
+
+def _cached(cache: dict, vehicle: Vehicle, key: tuple, build):
+    """``build()`` for ``vehicle`` and ``key``, kept in ``cache``.
+
+    The entry holds the vehicle itself and is used only for that very object: keyed by
+    ``id(vehicle)`` alone, a vehicle freed after its run left its maps to the next vehicle
+    that got the same id (a loop over two vehicle files ran the second with the first's
+    parameters; review). Holding it keeps its id unique while cached; the oldest entries
+    are dropped beyond :data:`_CACHE_SIZE`.
+    """
+    k = (id(vehicle), *key)
+    hit = cache.get(k)
+    if hit is not None and hit[0] is vehicle:
+        cache[k] = cache.pop(k)  # most recently used last
+        return hit[1]
+    value = build()
+    cache[k] = (vehicle, value)
+    while len(cache) > _CACHE_SIZE:
+        cache.pop(next(iter(cache)))
+    return value
 
 
 def _shift_map(vehicle: Vehicle, p, maps, moff, opt: CycleOptions):
-    key = (id(vehicle), opt.w_min_drive_rpm, opt.w_max_shift_rpm)
-    if key not in _SHIFT_MAP_CACHE:
+    def build():
         vg = np.arange(0.0, 45.01, 0.5)
         ag = np.arange(-1.5, 2.51, 0.1)
         gm = build_shift_map(
             vg, ag, p, maps, moff, opt.w_min_drive_rpm * RPM, opt.w_max_shift_rpm * RPM
         )
-        _SHIFT_MAP_CACHE[key] = (gm, vg, ag)
-    return _SHIFT_MAP_CACHE[key]
+        return (gm, vg, ag)
+
+    return _cached(_SHIFT_MAP_CACHE, vehicle, (opt.w_min_drive_rpm, opt.w_max_shift_rpm), build)
 
 
 _MAPS_CACHE: dict = {}
 
 
 def _vehicle_arrays(vehicle: Vehicle, em_enabled: bool):
-    key = (id(vehicle), em_enabled)
-    if key not in _MAPS_CACHE:
+    def build():
         ms = build_maps(vehicle)
-        _MAPS_CACHE[key] = (pack_params(vehicle, em_enabled=em_enabled), ms.maps, ms.moff)
-    return _MAPS_CACHE[key]
+        return (pack_params(vehicle, em_enabled=em_enabled), ms.maps, ms.moff)
+
+    return _cached(_MAPS_CACHE, vehicle, (em_enabled,), build)
 
 
 def simulate(
