@@ -219,13 +219,27 @@ def test_score_and_metrics_name_the_file_line_of_a_bad_cell(tmp_path):
 def test_a_typo_in_a_decimal_comma_column_is_named_where_it_stands(tmp_path):
     """README review: one text cell in a decimal-comma column made the column text, so the
     error blamed its first number ("row 2 ... got '8,5'" for an 'abc' in the last row of a
-    cycle). A column whose fields are mostly numbers is a number column; the typo is named."""
+    cycle). The columns a command reads as numbers get decimal points whatever stands in
+    them; the typo is named."""
     from psychodrive.scoring import score_file
 
     f = tmp_path / "m.csv"
     f.write_text("max_acceleration_mps2;mean_jerk_mps3\n3,2;8,5\n3,1;7,5\n3,0;abc\n")
     with pytest.raises(InputError, match=r"row 4 \(header = row 1\), .*got 'abc'"):
         score_file(f)
+    # ... while a text column that is mostly number-like keeps its commas and its marks
+    # (diff review: 'driver' 2,10 / 2,11 / Anna became 2.10, and fw_version 1.2 / beta
+    # beside decimal-comma metrics was refused as a mix of decimal marks)
+    g = tmp_path / "g.csv"
+    g.write_text(
+        "driver;fw_version;max_acceleration_mps2;mean_jerk_mps3\n"
+        "2,10;1.2;3,2;8,5\n2,11;1.3;3,1;7,5\nAnna;beta;3,0;6,5\n"
+    )
+    df = read_csv_table(g, number_columns=("max_acceleration_mps2", "mean_jerk_mps3"))
+    assert df["driver"].tolist() == ["2,10", "2,11", "Anna"]
+    assert df["fw_version"].tolist() == ["1.2", "1.3", "beta"]
+    assert df["mean_jerk_mps3"].tolist() == [8.5, 7.5, 6.5]
+    assert len(score_file(g)) == 3
     rows = ["time_s;speed_kmh", *(f"{t};{t},5" for t in range(30)), "30;abc"]
     c = tmp_path / "c.csv"
     c.write_text("\n".join(rows) + "\n")

@@ -213,3 +213,20 @@ def test_a_trace_at_the_median_step_bounds_is_accepted():
         a = np.clip(np.sin(np.pi * (t - t[0]) / (t[-1] - t[0])), 0.0, None) * 3.0
         m = driveoff_metrics(pd.DataFrame({"time_s": t, "acceleration_mps2": a}))
         assert np.isfinite(m["max_acceleration_mps2"])
+
+
+@pytest.mark.parametrize("dt", [0.001, 0.01, 0.05, 0.1])
+def test_a_flat_rise_keeps_its_response_time_at_any_sampling(dt):
+    """Diff review: the downhill baseline (first sample after the step at the 15 % level)
+    caught a flat drive-off sampled at 0.1 s, whose first sample already holds the
+    driveline's rise: its response time moved from 90 to 175 ms. The baseline applies only
+    within 5 ms of the step. 0 -> 3 m/s^2 over 0.6 s: 15 % at 90 ms."""
+    import numpy as np
+
+    from driveoff_sim.metrics import driveoff_metrics
+
+    t = np.arange(0, 3.0, dt)
+    a = np.clip(t / 0.6, 0, 1) * 3.0
+    a = np.where(t > 1.5, 3.0 - (t - 1.5), a)
+    m = driveoff_metrics({"time_s": t, "acceleration_mps2": a})
+    assert m["response_time_ms"] == pytest.approx(90.0, abs=1e-6)

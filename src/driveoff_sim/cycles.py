@@ -312,7 +312,13 @@ def load_cycle_csv(path: str | Path) -> Cycle:
         raise InputError(f"{path}: cycle file not found")
     # the checked reader: ragged rows, repeated or ';'-separated headers, encodings, huge
     # cells are named with their file line; cells stay text so that errors quote them
-    df = read_csv_table(path, "cycle file", dtype=str, keep_default_na=False)
+    df = read_csv_table(
+        path,
+        "cycle file",
+        number_columns=("time_s", "speed_kmh", "speed_mps", "grade_pct"),
+        dtype=str,
+        keep_default_na=False,
+    )
     cols = list(df.columns)
     lines_all = np.asarray(df.attrs.get("lines", range(2, 2 + len(df))), dtype=int)
     # rows of empty fields (",,") are skipped, the others keep their file line

@@ -89,6 +89,10 @@ METRIC_NAMES = (
     "em_efficiency_pct",
 )
 REQUIRED_COLUMNS = ("time_s", "acceleration_mps2")
+#: Longest time from the pedal step to the first sample after it for which an acceleration
+#: already at the 15 % level counts as the car's own roll (downhill), the 15/85 % levels
+#: then being those of the rise from it [s]: no driveline torque builds up that fast.
+BASELINE_MAX_S = 0.005
 #: The optional columns each metric needs (a metric is NaN without them).
 METRIC_NEEDS: dict[str, tuple[str, ...]] = {
     "duration_s": ("engine_speed_rpm", "clutch_speed_rpm"),
@@ -347,8 +351,11 @@ def driveoff_metrics(
     # acceleration, not from 0 (the step itself gave a response time of a fraction of
     # one step and a mean jerk of the step over dt: 2783 m/s^3 at 1 ms, 27 831 at 0.1 ms
     # at -30 % grade, physics review)
+    # (within BASELINE_MAX_S of the step, so a coarsely sampled trace whose first sample
+    # already holds the driveline's rise keeps the levels from 0: at 0.1 s sampling a flat
+    # drive-off's response time moved from 90 to 175 ms; diff review)
     base, j0 = 0.0, 0
-    if jpk >= 2 and aw[1] >= 0.15 * amax:
+    if jpk >= 2 and aw[1] >= 0.15 * amax and tw[1] - tw[0] <= BASELINE_MAX_S:
         base, j0 = float(aw[1]), 1
     lo, hi = base + 0.15 * (amax - base), base + 0.85 * (amax - base)
     t15, i15 = _crossing(tw[j0 : jpk + 1], aw[j0 : jpk + 1], lo)
@@ -426,4 +433,4 @@ def read_trace_csv(path: str) -> pd.DataFrame:
     """Read a measured drive-off trace CSV with a clear error when it cannot be parsed."""
     from psychodrive._read import read_csv_table
 
-    return read_csv_table(path, "trace file")
+    return read_csv_table(path, "trace file", number_columns=(*REQUIRED_COLUMNS, *OPTIONAL_COLUMNS))

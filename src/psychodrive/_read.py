@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 import re
+from collections.abc import Collection
 from pathlib import Path
 from typing import Any
 
@@ -79,27 +80,22 @@ _MISSING = frozenset({"", "na", "nan", "n/a", "#n/a", "null", "none", "<na>"})
 
 
 def _number_columns(rows: list[list[str]]) -> set[int]:
-    """Indices of the columns of numbers: more of their fields in ``rows`` are numbers than
-    text (missing fields aside; a tie, ``A`` beside ``2,10``, is text). Only their decimal commas are decimal
-    marks (``2,10`` in a ``driver`` column of names is text); a stray text field in a
-    column of numbers (a typo, ``abc``) is left for the reader to name (the column was
-    taken for text, so its first decimal-comma number was blamed: "row 2 ... got '8,5'"
-    for an ``abc`` in row 1800, README review)."""
+    """Indices of the columns whose every field in ``rows`` is a number or missing: only
+    their decimal commas are decimal marks (``2,10`` in a ``driver`` column of names is
+    text)."""
     width = max((len(r) for r in rows), default=0)
-    n_num = [0] * width
-    n_text = [0] * width
-    for r in rows:
-        for k, f in enumerate(r):
-            if f.strip().lower() in _MISSING:
-                continue
-            if _NUMBERISH.match(f):
-                n_num[k] += 1
-            else:
-                n_text[k] += 1
-    return {k for k in range(width) if n_text[k] == 0 or n_num[k] > n_text[k]}
+    text = {
+        k
+        for r in rows
+        for k, f in enumerate(r)
+        if f.strip().lower() not in _MISSING and not _NUMBERISH.match(f)
+    }
+    return set(range(width)) - text
 
 
-def _as_comma_csv(text: str, label: str, delimiter: str | None = None) -> str | None:
+def _as_comma_csv(
+    text: str, label: str, delimiter: str | None = None, number_columns: Collection[str] = ()
+) -> str | None:
     """``text`` re-written as a comma-separated CSV if it is ``;``- or tab-separated (its
     header is one field for commas and several for one of them), with decimal commas made
     decimal points; ``None`` if it is not.
@@ -115,6 +111,11 @@ def _as_comma_csv(text: str, label: str, delimiter: str | None = None) -> str | 
 
     ``delimiter``: the delimiter an Excel ``sep=`` line named (``;`` or tab: used instead
     of the guess from the header; another one: ``None``, read as a comma CSV).
+
+    ``number_columns``: header names the caller reads as numbers; their decimal commas are
+    decimal points even where a field is text (a typo, ``abc``), so that the caller names
+    that field (the column was taken for text, and the message blamed its first number:
+    "row 2 ... got '8,5'" for an ``abc`` in row 1800, README review).
     """
     import csv
     import io
@@ -140,6 +141,8 @@ def _as_comma_csv(text: str, label: str, delimiter: str | None = None) -> str | 
     hi = next((i for i, (_, r) in enumerate(rows) if any(f.strip() for f in r)), len(rows))
     header = rows[hi][1] if hi < len(rows) else []
     numeric = _number_columns([r for _, r in rows[hi + 1 :]])
+    wanted = {str(c).strip() for c in number_columns}
+    numeric |= {k for k, h in enumerate(header) if h.strip() in wanted}
 
     def at(line: int, k: int, value: str) -> str:
         col = header[k].strip() if k < len(header) else f"field {k + 1}"
@@ -243,7 +246,10 @@ def _is_json(text: str) -> bool:
 
 
 def read_csv_table(
-    path: str | os.PathLike[str], what: str = "CSV file", **kwargs: Any
+    path: str | os.PathLike[str],
+    what: str = "CSV file",
+    number_columns: Collection[str] = (),
+    **kwargs: Any,
 ) -> pd.DataFrame:
     """Read a CSV table with a clear error for what pandas would misread.
 
@@ -259,6 +265,9 @@ def read_csv_table(
         The CSV file.
     what : str
         What the file is, for the messages (``"trace file"``).
+    number_columns : collection of str
+        Columns the caller reads as numbers: in a ``;``/tab file their decimal commas are
+        decimal points even beside a text field, which the caller then names.
     **kwargs
         Passed to :func:`pandas.read_csv` (``dtype``, ``keep_default_na``, ...).
 
@@ -288,7 +297,7 @@ def read_csv_table(
             "(a header row of column names, then one row per record)"
         )
     text, sep = strip_excel_sep(text)
-    converted = _as_comma_csv(text, f"{p}", sep)
+    converted = _as_comma_csv(text, f"{p}", sep, number_columns)
     if converted is not None:
         text = converted
     csv.field_size_limit(max(csv.field_size_limit(), 1 << 24))

@@ -288,7 +288,10 @@ def read_pairwise_csv(path: str | Path) -> pd.DataFrame:
     from psychodrive._read import read_csv_table
 
     df = read_csv_table(
-        path, "pairwise-comparison CSV", dtype={"p_bonf": str, "criterion": str, "factor": str}
+        path,
+        "pairwise-comparison CSV",
+        number_columns=("level_a", "level_b", "p_bonf", "mean_diff", "ci_low", "ci_high"),
+        dtype={"p_bonf": str, "criterion": str, "factor": str},
     )
     missing = [c for c in REQUIRED if c not in df.columns]
     if missing:

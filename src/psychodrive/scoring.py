@@ -155,10 +155,11 @@ def score_file(
         )
     # literal "nan"/"NA" cells are kept as text, so that errors quote them (they read as
     # "an empty cell"); pd.to_numeric below still parses every number
-    df = read_csv_table(path, "metrics file", keep_default_na=False)
+    model = load_model(model)
+    numbers = [c for p in model.predictors for c in (p.column, p.name)]
+    df = read_csv_table(path, "metrics file", number_columns=numbers, keep_default_na=False)
     if df.empty:
         raise InputError(f"{path}: no drive-offs (the table has no data rows)")
-    model = load_model(model)
     scored = score_table(df, model, where=str(path))
     if out is not None:
         atomic_write_csv(out, scored)
