@@ -182,6 +182,28 @@ def test_manova_does_not_depend_on_a_criterion_s_scale(scale):
     np.testing.assert_allclose(man["p"], base["p"], rtol=1e-7)
 
 
+def test_manova_criterion_rated_alike_in_every_cell_is_singular_whatever_its_noise():
+    """Diff review: a criterion every subject rates alike in every cell, up to the last bit
+    ((base + x) - x), has contrast scores of rounding noise only; with the rank test on the
+    correlation matrix noise against noise passed (F = 0.58, p finite). Its scores are
+    noise relative to the ratings themselves and are dropped: the covariance is singular."""
+    from psychodrive.stats.core import manova_effects
+
+    rng = np.random.default_rng(5)
+    n, a, b = 12, 3, 2
+    Y = np.empty((n, a, b, 2))
+    Y[..., 0] = rng.normal(size=(n, a, b))
+    base = rng.uniform(1, 7, size=n)
+    for i in range(a):
+        for j in range(b):
+            x = rng.uniform(0, 100, size=n)
+            Y[:, i, j, 1] = (base + x) - x
+    assert np.ptp(Y[..., 1].reshape(n, -1), axis=1).max() > 0.0  # noise, not exact
+    out = manova_effects(Y)
+    for r in out.values():
+        assert int(r["status"]) == 2 and np.isnan(r["F"])
+
+
 def test_rm_batch_matches_per_study_tables():
     rng = np.random.default_rng(0)
     Y = np.clip(np.rint(rng.normal(3, 1.2, size=(4, 30, 3, 3, 3))), 1, 5)

@@ -477,7 +477,12 @@ def manova_effects(Y: np.ndarray, kind: str = "polynomial") -> dict[str, dict[st
         # (..., n, a, b, c) -> (..., n, q, c) -> (..., n, q*c)
         Yc = Y - Y.mean(axis=(-3, -2), keepdims=True)  # see transform_scores
         Z = np.einsum("...ijc,qij->...qc", Yc, M.reshape(M.shape[0], a, b))
-        Z = _drop_noise(Z, np.abs(Yc).max(axis=(-4, -3, -2))[..., None, None, :])
+        # noise relative to the ratings themselves, not to their centred values: a
+        # criterion every subject rates alike in every cell (up to the last bit) has
+        # centred values of rounding noise only, and noise against noise passed (the
+        # correlation-scaled rank test then blew it up to F = 0.58, p finite; review)
+        scale = np.maximum(np.abs(Yc).max(axis=(-4, -3, -2)), np.abs(Y).max(axis=(-4, -3, -2)))
+        Z = _drop_noise(Z, scale[..., None, None, :])
         Z = Z.reshape(*Z.shape[:-2], Z.shape[-2] * Z.shape[-1])
         out[key] = hotelling_one_sample(Z)
     return out
