@@ -829,6 +829,10 @@ def test_a_copied_study_toml_that_keeps_the_name_does_not_replace_the_report(
     assert "[study] name" in err and _digest(rep) == before
     moved = tmp_path / "moved"
     shutil.move(str(s1), moved)
+    # another study now in the old folder does not hold the report's study
+    shutil.copytree(STUDIES / "study2_response_time", s1)
+    assert run_cli(["analyze", str(moved), "--out", str(rep)]) == 0
+    shutil.rmtree(s1)
     assert run_cli(["analyze", str(moved), "--out", str(rep)]) == 0
 
 
@@ -872,6 +876,18 @@ def test_a_one_file_output_replaces_only_an_earlier_output_of_its_command(tmp_pa
     empty = tmp_path / "empty.csv"
     empty.write_text("")
     assert run(empty) == 0 and empty.stat().st_size > 0
+    if cmd == "metrics":
+        # a measured metrics table and a score output have the two metric columns too
+        # (diff review: both were replaced by one metrics row)
+        measured = tmp_path / "measured.csv"
+        measured.write_text("driver,max_acceleration_mps2,mean_jerk_mps3\nA,2.5,6\nB,2.6,7\n")
+        assert run(measured) == 2
+        scored = tmp_path / "scored.csv"
+        assert run_cli(["score", str(own), "--out", str(scored)]) == 0
+        kept = scored.read_bytes()
+        assert run(scored) == 2 and scored.read_bytes() == kept
+        js = tmp_path / "own.json"
+        assert run(js) == 0 and run(js) == 0  # its own JSON object
 
 
 def test_out_of_memory_while_the_message_prints_is_still_a_message(

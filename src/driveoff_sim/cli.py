@@ -375,7 +375,7 @@ def metrics_cmd(
     ] = None,
 ) -> None:
     """Drive-off metrics of a measured (or simulated) trace, with the simulator's definitions."""
-    from driveoff_sim.metrics import driveoff_metrics, read_trace_csv
+    from driveoff_sim.metrics import METRIC_NAMES, driveoff_metrics, read_trace_csv
     from psychodrive._io import atomic_write_csv, atomic_write_json, check_out_file
 
     if mass_kg is not None and not (0 < mass_kg < 1e6):
@@ -395,7 +395,8 @@ def metrics_cmd(
             out,
             "--out",
             inputs=(trace_csv,),
-            expect_columns=("max_acceleration_mps2", "mean_jerk_mps3"),
+            expect_columns=tuple(METRIC_NAMES),
+            forbid_columns=("region", "extrapolated", "app_pct", "em"),
             command="driveoff-sim metrics",
         )
     df = read_trace_csv(trace_csv)

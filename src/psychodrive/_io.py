@@ -184,6 +184,7 @@ def check_out_file(
     model_study: str | None = None,
     expect_columns: tuple[str, ...] = (),
     command: str = "",
+    forbid_columns: tuple[str, ...] = (),
 ) -> None:
     """Fail before any work if ``path`` cannot be written as a file (a folder is there, or
     a file stands where one of its folders should be), or is an input of the command or a
@@ -193,7 +194,9 @@ def check_out_file(
     these columns or keys; an existing non-empty file replaces only if it has them, i.e.
     is an earlier output of the command (``validate --out README.md`` replaced the
     repository's README, ``score --out`` a questionnaire export, README review).
-    ``command`` names the command in the message.
+    ``command`` names the command in the message. ``forbid_columns``: columns the
+    command's output never has (a ``score`` output holds the metrics' columns too, and
+    ``metrics --out`` replaced it, diff review).
 
     ``model``: the command writes a model file (``fit``). It replaces only a model file
     (or an empty one); other commands never replace a model file (``score --out
@@ -242,6 +245,13 @@ def check_out_file(
         if expect_columns and not is_model and p.stat().st_size > 0:
             have = _first_columns(p)
             missing = [c for c in expect_columns if c not in have]
+            extra = [c for c in forbid_columns if c in have]
+            if extra and not missing:
+                raise InputError(
+                    f"{option} {p}: exists and is not an output of `{command or 'this command'}` "
+                    f"(it has column {extra[0]!r}); writing it would replace that file (choose "
+                    "another file name, or remove it first)"
+                )
             if missing:
                 shown = ", ".join(repr(c) for c in missing[:3]) + (
                     ", ..." if len(missing) > 3 else ""

@@ -138,6 +138,19 @@ class AnalysisResult:
         return out
 
 
+def _study_name_at(folder: Path) -> str | None:
+    """The ``[study] name`` of the study.toml in ``folder``, ``None`` if there is none (a
+    moved study whose old folder now holds another study may re-run, diff review)."""
+    import tomllib
+
+    try:
+        doc = tomllib.loads((folder / "study.toml").read_text(encoding="utf-8"))
+    except (OSError, ValueError, UnicodeDecodeError):
+        return None
+    name = doc.get("study", {}).get("name") if isinstance(doc.get("study"), dict) else None
+    return name if isinstance(name, str) else None
+
+
 def _check_same_study(out: Path, name: str, option: str, folder: Path | None = None) -> None:
     """Refuse an output folder holding another study's report: its ``results.json`` names
     another study (the new report replaced it and left the other study's models, plan
@@ -164,7 +177,7 @@ def _check_same_study(out: Path, name: str, option: str, folder: Path | None = N
     if folder is None or not isinstance(theirs, str):
         return
     here = Path(folder).resolve()
-    if Path(theirs) != here and (Path(theirs) / "study.toml").is_file():
+    if Path(theirs) != here and _study_name_at(Path(theirs)) == name:
         raise InputError(
             f"{option} {out}: holds the report of the study {name!r} in {theirs}; {here} "
             f"has the same [study] name, and its report would replace that one: give it a "
