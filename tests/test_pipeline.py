@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -369,3 +371,23 @@ def test_a_failed_fit_still_writes_the_study_s_rm_report(tmp_path):
     assert (rep / "index.html").is_file() and (rep / "tables" / "anova.csv").is_file()
     assert len(pd.read_csv(rep / "tables" / "anova.csv")) > 0
     assert not (rep / "models" / "objectivation.json").exists()
+
+
+def test_summary_page_marks_wilks_p_at_each_study_s_alpha(tmp_path):
+    """Pages review: the summary's Wilks table marked p at a hard-coded .05, so p = .015 of a
+    study at alpha = .01 showed as significant there and not on the study's own page."""
+    studies = _copy(["study1_acc_jerk", "study1_validation"], tmp_path / "studies")
+    toml = studies / "study1_acc_jerk" / "study.toml"
+    toml.write_text(toml.read_text().replace("alpha = 0.05", "alpha = 0.0001"))
+    out = tmp_path / "reports"
+    run_pipeline(studies, out, progress=False, jobs=1, scoring=False)
+    w = pd.read_csv(out / "summary" / "manova_wilks.csv")
+    html = (out / "index.html").read_text(encoding="utf-8")
+    table = html[html.index('data-table="manova_wilks"') :]
+    table = table[: table.index("</table>")]
+    cells = re.findall(r'<td class="num( sig)?" data-col="p" data-v="([^"]+)"', table)
+    marked = {float(v) for sig, v in cells if sig}
+    p = w["p"].to_numpy(dtype=float)
+    assert ((p >= 0.0001) & (p < 0.05)).any()  # a p the old .05 marked
+    for x in p[np.isfinite(p)]:
+        assert any(abs(x - m) <= 1e-9 * max(abs(x), 1e-300) for m in marked) == (x < 0.0001)

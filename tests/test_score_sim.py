@@ -156,6 +156,25 @@ def test_findings_hold_on_the_thesis_drive_offs_and_fail_when_the_modes_are_swap
     assert one["em_lowers_heat"] is None and one["sportiness_rises_with_app"] is True
 
 
+def test_a_rise_or_fall_shows_on_the_page():
+    """Pages review: "comfort falls" held on 87.3879 -> 87.3785 % (0.009 pp), which the
+    page showed as "87.4 %, 87.4 %". The detail has as many decimals as show each step."""
+    scores = S.join_scores(thesis_driveoffs(), "published")
+    wo = scores["em"] == "without_em"
+    last = scores[wo]["app_pct"].max()
+    prev = scores[wo & (scores["app_pct"] < last)]["app_pct"].max()
+    flat = scores.copy()
+    p_prev = float(flat.loc[wo & (flat["app_pct"] == prev), "p_comfort"].iloc[0])
+    flat.loc[wo & (flat["app_pct"] == last), "p_comfort"] = p_prev - 0.00009
+    f = {x.key: x for x in S.findings(flat)}["comfort_falls_with_app"]
+    assert f.holds is True
+    shown = [part.split(": ")[1] for part in f.detail.split(", ")]
+    assert len(set(shown[-2:])) == 2, f.detail  # 0.009 pp apart: three decimals
+    assert shown[-1] == f"{100 * (p_prev - 0.00009):.3f} %"
+    assert S._distinct_digits(np.array([87.3879, 87.3785])) == 2
+    assert S._distinct_digits(np.array([10.0, 20.0, 20.0])) == 1
+
+
 def test_missing_metric_column_is_named():
     df = thesis_driveoffs().drop(columns=["heat_J"])
     with pytest.raises(InputError, match="heat_J"):

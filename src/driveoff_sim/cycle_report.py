@@ -57,7 +57,7 @@ _ROWS: tuple[tuple[str, str, int, float], ...] = (
     ("clutch_heat_per_km_kJ", "clutch heat per km [kJ/km]", 2, 1.0),
     ("clutch1_max_temperature_C", "max plate temperature C1 [°C]", 1, 1.0),
     ("clutch2_max_temperature_C", "max plate temperature C2 [°C]", 1, 1.0),
-    ("drive_offs", "drive-offs (from standstill)", 0, 1.0),
+    ("drive_offs", "drive-offs / of them from standstill", 0, 1.0),
     ("max_speed_error_mps", "max speed error [m/s]", 2, 1.0),
     ("time_outside_2kmh_s", "time outside ±2 km/h [s]", 1, 1.0),
     ("max_engine_speed_rpm", "max engine speed [rpm]", 0, 1.0),
@@ -176,7 +176,8 @@ def _key_table(runs: Sequence[tuple[str, dict]], thesis: dict | None) -> Any:
             if key in _HYBRID_ROWS and s.get("mode") == "conventional":
                 text = "—"
             if key == "drive_offs" and key in s:
-                text = f"{int(s['drive_offs'])} ({int(s.get('drive_offs_from_standstill', 0))})"
+                # "/", not brackets: the table's brackets hold thesis values (pages review)
+                text = f"{int(s['drive_offs'])} / {int(s.get('drive_offs_from_standstill', 0))}"
             ref = (thesis or {}).get(label, {}).get(key)
             raw = s.get(key)
             value = f"{float(raw):.10g}" if isinstance(raw, int | float) and text != "—" else None

@@ -513,6 +513,16 @@ def _fmt_pct(x: float) -> str:
     return f"{100 * x:.1f} %"
 
 
+def _distinct_digits(values: np.ndarray, lo: int = 1, hi: int = 4) -> int:
+    """Fewest decimals (``lo``..``hi``) at which adjacent different values print differently."""
+    for d in range(lo, hi + 1):
+        shown = [f"{x:.{d}f}" for x in values]
+        pairs = zip(shown, shown[1:], values, values[1:], strict=False)
+        if all(a != b for a, b, x, y in pairs if x != y):
+            return d
+    return hi
+
+
 def findings(scores: pd.DataFrame) -> list[Finding]:
     """The qualitative findings of thesis 5.1.2, checked on a scores table.
 
@@ -546,8 +556,11 @@ def findings(scores: pd.DataFrame) -> list[Finding]:
         v = without[col].to_numpy(dtype=float)
         d = np.diff(v)
         holds = bool(np.all(d > 0) if rises else np.all(d < 0))
+        # as many decimals as show every step ("falls" was backed by "87.4 %, 87.4 %" for a
+        # fall of 0.009 pp; pages review)
+        digits = _distinct_digits(100.0 * v)
         detail = ", ".join(
-            f"{a:g} %: {_fmt_pct(p)}" for a, p in zip(without["app_pct"], v, strict=True)
+            f"{a:g} %: {100 * p:.{digits}f} %" for a, p in zip(without["app_pct"], v, strict=True)
         )
         out.append(Finding(f"{crit}_{verb}_with_app", st, holds, detail))
     p = _pair(scores)

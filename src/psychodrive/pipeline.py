@@ -673,6 +673,9 @@ def _index_report(res: PipelineResult, out: Path, tables: dict[str, pd.DataFrame
     # --- MANOVA (Wilks) across studies
     if "manova_wilks" in tables:
         w = tables["manova_wilks"]
+        # each study's own alpha marks its p values (a hard-coded .05 marked p = .015 of a
+        # study at alpha = .01 as significant; pages review)
+        alphas = {oc.name: float(oc.study.alpha) for oc in res.studies if oc.study is not None}
         rows = []
         for (_, r), group in zip(w.iterrows(), group_starts(w["study"]), strict=True):
             rows.append(
@@ -684,7 +687,7 @@ def _index_report(res: PipelineResult, out: Path, tables: dict[str, pd.DataFrame
                         num(r["F"], 2),
                         Cell(apa.fmt_df(r["df1"]), None, "num"),
                         Cell(apa.fmt_df(r["df2"]), None, "num"),
-                        pcell(r["p"], 0.05),
+                        pcell(r["p"], alphas.get(r["study"], 0.05)),
                         # a sentence: keeps a readable width (the table scrolls on a phone)
                         Cell(apa.manova_sentence(r, html=True), None, "prose"),
                     ],
@@ -852,7 +855,10 @@ def _index_report(res: PipelineResult, out: Path, tables: dict[str, pd.DataFrame
             )
         intro = (
             "The simulated APP sweep with and without the electric motor, scored subjectively (probability "
-            "of a high rating per criterion, region) and ecologically (clutch heat, drive-off fuel), thesis 5.1.2."
+            "of a high rating per criterion, region) and ecologically (clutch heat, drive-off fuel), thesis 5.1.2. "
+            "The drive-offs are simulated with reconstructed simulator maps (engine, motor, battery and "
+            "controller maps replacing the thesis's unpublished ones), so their clutch heat and fuel are "
+            "the reconstruction's, not measurements."
         )
     else:
         blocks = [

@@ -528,11 +528,15 @@ def _design_section(study: Any, result: Any) -> Section:
                     [
                         Row(
                             [
-                                text(
-                                    str(f.get(k, ""))
+                                (
+                                    text(
+                                        str(f.get(k, "")),
+                                        "num" if k in ("rows", "subjects", "missing") else "",
+                                    )
                                     if k != "sha256"
-                                    else str(f.get(k, ""))[:16] + "…",
-                                    "num" if k in ("rows", "subjects", "missing") else "",
+                                    # the prefix shown, the full hash in data-v (it held the
+                                    # prefix and "…", not manifest.json's value; pages review)
+                                    else Cell(str(f.get(k, ""))[:16] + "…", str(f.get(k, "")))
                                 )
                                 for k in keys
                             ]
