@@ -302,6 +302,20 @@ def test_pairwise_intervals_are_labelled_with_the_study_s_level(tmp_path):
     assert f"99% CI [{apa.fmt_num(pw['ci_low'])}, {apa.fmt_num(pw['ci_high'])}]" in text
 
 
+def test_manifest_hash_cell_carries_the_full_hash(study1):
+    """Pages review: the sha256 cell's data-v held the 16-character prefix and "…", not
+    the hash of manifest.json; the cell shows the prefix, data-v the full hash."""
+    import json
+
+    study, *_, page = study1
+    files = json.loads((study.path / "manifest.json").read_text(encoding="utf-8"))["files"]
+    rows = next(t for t in page.tables.values() if t and "sha256" in t[0])
+    assert len(rows) == len(files)
+    for row, f in zip(rows, files, strict=True):
+        text, v = row["sha256"]
+        assert v == f["sha256"] and len(v) == 64 and text == v[:16] + "…"
+
+
 def test_page_is_self_contained(study1):
     *_, rep, page = study1
     html_text = report.render_html(rep)
