@@ -382,7 +382,7 @@ def test_a_tiny_battery_keeps_near_its_window_and_the_cli_says_when_it_leaves(tm
     s = json.loads((out / "summary.json").read_text())
     tr = pd.read_csv(out / "trace.csv")
     assert s["soc_min_pct"] == pytest.approx(tr.soc_pct.min())
-    # 29.36-70.14 %; the idle motor's no-load loss took it to 27.1 % (it now generates its
+    # 29.46-70.16 %; the idle motor's no-load loss took it to 27.1 % (it now generates its
     # own loss at the minimum); what is left is a 0.5 s step whose motor speeds up and the
     # 10 ms block before a cut in an upshift (10 ms of 15 kW is 0.4 pp of 10 Wh)
     assert 29.0 < s["soc_min_pct"] < 30.0 and 70.0 < s["soc_max_pct"] < 70.5

@@ -969,7 +969,7 @@ def cycle_cmd(
     if s["soc_outside_window_s"] > 0.0:
         # the EMS keeps the window over each step, the idle motor generates its own loss at
         # the minimum; a very small battery still crosses an edge within one step (10 Wh:
-        # 14.6-83.1 % before the step-ahead check, 27.1-70.2 % with it, 29.4-70.1 % with
+        # 14.6-83.1 % before the step-ahead check, 27.1-70.2 % with it, 29.5-70.2 % with
         # the loss covered; review)
         err_console.print(
             f"warning: the SOC left its window {veh.battery.min_soc_pct:g}–"

@@ -136,14 +136,18 @@ def loss_covering_torque(maps: np.ndarray, moff: np.ndarray, w_em: float, t_max:
     # smallest solution; where there is none (the copper loss of the torque outgrows what
     # it generates: below ~15 rad/s for the shipped motor) they pass the limit
     t = 0.0
+    converged = False
     for _ in range(60):
         t_new = LOSS_COVER_FACTOR * em_loss(maps, moff, w, t) / w
         if t_new > t_max:
             return 0.0
         if abs(t_new - t) <= 1e-9 * (1.0 + t_new):
             t = t_new
+            converged = True
             break
         t = t_new
+    if not converged:  # near the speed below which there is no solution (diff review)
+        return 0.0
     t = -t if w_em > 0.0 else t
     if em_dc_power(maps, moff, w_em, t) > 0.0:
         return 0.0
