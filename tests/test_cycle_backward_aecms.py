@@ -429,6 +429,11 @@ def test_the_soc_penalty_never_makes_a_charge_cost_inside_the_window():
     assert aecms.penalty(0.55, 0.40, 0.30, 0.70, 3.0) == pytest.approx(1.0 - 0.75**3)
     assert aecms.penalty(0.50, 0.50, 0.30, 0.70, 3.0) == 1.0
     assert aecms.penalty(0.30, 0.50, 0.30, 0.70, 3.0) == pytest.approx(2.0)
+    # the drive-off controller's copy too (a [controller] target_soc_pct of 35 % is allowed)
+    from driveoff_sim.controller import soc_penalty
+
+    assert soc_penalty(0.65, 0.35, 0.30, 0.70, 3.0) == 0.0
+    assert soc_penalty(0.55, 0.40, 0.30, 0.70, 3.0) == pytest.approx(1.0 - 0.75**3)
 
 
 def test_a_long_descent_is_recuperated_up_to_the_window_s_maximum():

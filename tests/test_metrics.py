@@ -230,3 +230,23 @@ def test_a_flat_rise_keeps_its_response_time_at_any_sampling(dt):
     a = np.where(t > 1.5, 3.0 - (t - 1.5), a)
     m = driveoff_metrics({"time_s": t, "acceleration_mps2": a})
     assert m["response_time_ms"] == pytest.approx(90.0, abs=1e-6)
+
+
+def test_the_5_ms_downhill_rule_does_not_depend_on_float_rounding_of_the_step():
+    """Quick review: a 200 Hz trace's step is 0.0049999... or 0.0050000...044 s depending on
+    where the pedal step falls, and the rule applied to every other start (response time
+    95 ms or 0 ms). Every start gives the same metrics."""
+    import numpy as np
+    import pandas as pd
+
+    from driveoff_sim.metrics import driveoff_metrics
+
+    t = np.round(np.arange(0, 3, 0.005), 3)
+    got = set()
+    for i0 in (20, 21, 23, 24):
+        a = np.where(t < t[i0], 1.0, 1.0 + 2.0 * np.clip((t - t[i0] - 0.05) / 0.3, 0, 1))
+        a = np.where(t > t[i0] + 0.8, 3.0 - 2.0 * np.clip((t - t[i0] - 0.8) / 0.3, 0, 1), a)
+        app = np.where(t >= t[i0], 30.0, 0.0)
+        m = driveoff_metrics(pd.DataFrame({"time_s": t, "acceleration_mps2": a, "app_pct": app}))
+        got.add((round(m["response_time_ms"], 6), round(m["mean_jerk_mps3"], 6)))
+    assert got == {(95.0, round(2.0 / 0.3, 6))}

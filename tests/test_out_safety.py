@@ -886,6 +886,16 @@ def test_a_one_file_output_replaces_only_an_earlier_output_of_its_command(tmp_pa
         assert run_cli(["score", str(own), "--out", str(scored)]) == 0
         kept = scored.read_bytes()
         assert run(scored) == 2 and scored.read_bytes() == kept
+        from driveoff_sim.metrics import METRIC_NAMES
+
+        wide = tmp_path / "wide.csv"  # every metric plus subject and trial (quick review)
+        wide.write_text(
+            ",".join(["subject", "trial", *METRIC_NAMES])
+            + "\n"
+            + ",".join(["S1", "1"] + ["1"] * len(METRIC_NAMES))
+            + "\n"
+        )
+        assert run(wide) == 2
         js = tmp_path / "own.json"
         assert run(js) == 0 and run(js) == 0  # its own JSON object
 

@@ -204,6 +204,18 @@ def test_manova_criterion_rated_alike_in_every_cell_is_singular_whatever_its_noi
         assert int(r["status"]) == 2 and np.isnan(r["F"])
 
 
+def test_anova_of_a_criterion_rated_alike_up_to_one_ulp_is_not_estimable():
+    """Quick review: the MANOVA dropped such noise, the per-criterion ANOVA did not (F = 3.14,
+    p = .10 from rounding noise): both scale the noise by the ratings themselves."""
+    rng = np.random.default_rng(1)
+    n, a, b, c = 12, 3, 2, 2
+    Y = rng.normal(4, 1, (n, a, b, c))
+    Y[..., 1] = 4.0 + rng.choice([-1, 0, 1], (n, a, b)) * np.spacing(4.0)
+    r = rm_batch(Y)
+    assert np.isnan(r["anova_p"][1]).all() and np.isfinite(r["anova_p"][0]).all()
+    assert np.isnan(r["manova_p"]).all()  # a criterion with no variance: singular
+
+
 def test_rm_batch_matches_per_study_tables():
     rng = np.random.default_rng(0)
     Y = np.clip(np.rint(rng.normal(3, 1.2, size=(4, 30, 3, 3, 3))), 1, 5)

@@ -396,7 +396,7 @@ def metrics_cmd(
             "--out",
             inputs=(trace_csv,),
             expect_columns=tuple(METRIC_NAMES),
-            forbid_columns=("region", "extrapolated", "app_pct", "em"),
+            exact_columns=True,
             command="driveoff-sim metrics",
         )
     df = read_trace_csv(trace_csv)

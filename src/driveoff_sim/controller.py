@@ -131,10 +131,12 @@ def clutch_torque_p_law(
 
 @nb.njit(cache=True)
 def soc_penalty(soc: float, soc_target: float, soc_min: float, soc_max: float, a_p: float) -> float:
-    """SOC penalty p(SOC), Eq. (4.43): 1 - ((SOC - SOC_t) / ((SOC_max - SOC_min)/2))^a_p [-]."""
+    """SOC penalty p(SOC), Eq. (4.43): 1 - ((SOC - SOC_t) / ((SOC_max - SOC_min)/2))^a_p [-],
+    floored at 0 as the cycle EMS's (:func:`driveoff_sim.aecms.penalty`): with a target
+    below the window's middle it turned negative inside the window (review)."""
     x = (soc - soc_target) / (0.5 * (soc_max - soc_min))
     s = 1.0 if x >= 0.0 else -1.0
-    return 1.0 - s * abs(x) ** a_p
+    return max(1.0 - s * abs(x) ** a_p, 0.0)
 
 
 @nb.njit(cache=True)

@@ -91,7 +91,8 @@ METRIC_NAMES = (
 REQUIRED_COLUMNS = ("time_s", "acceleration_mps2")
 #: Longest time from the pedal step to the first sample after it for which an acceleration
 #: already at the 15 % level counts as the car's own roll (downhill), the 15/85 % levels
-#: then being those of the rise from it [s]: no driveline torque builds up that fast.
+#: then being those of the rise from it [s]: no driveline torque builds up that fast (a
+#: 200 Hz trace's 0.0050000000000000044 s step counts; quick review).
 BASELINE_MAX_S = 0.005
 #: The optional columns each metric needs (a metric is NaN without them).
 METRIC_NEEDS: dict[str, tuple[str, ...]] = {
@@ -355,7 +356,7 @@ def driveoff_metrics(
     # already holds the driveline's rise keeps the levels from 0: at 0.1 s sampling a flat
     # drive-off's response time moved from 90 to 175 ms; diff review)
     base, j0 = 0.0, 0
-    if jpk >= 2 and aw[1] >= 0.15 * amax and tw[1] - tw[0] <= BASELINE_MAX_S:
+    if jpk >= 2 and aw[1] >= 0.15 * amax and tw[1] - tw[0] <= BASELINE_MAX_S * (1.0 + 1e-6):
         base, j0 = float(aw[1]), 1
     lo, hi = base + 0.15 * (amax - base), base + 0.85 * (amax - base)
     t15, i15 = _crossing(tw[j0 : jpk + 1], aw[j0 : jpk + 1], lo)

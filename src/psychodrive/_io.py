@@ -185,6 +185,7 @@ def check_out_file(
     expect_columns: tuple[str, ...] = (),
     command: str = "",
     forbid_columns: tuple[str, ...] = (),
+    exact_columns: bool = False,
 ) -> None:
     """Fail before any work if ``path`` cannot be written as a file (a folder is there, or
     a file stands where one of its folders should be), or is an input of the command or a
@@ -196,7 +197,9 @@ def check_out_file(
     repository's README, ``score --out`` a questionnaire export, README review).
     ``command`` names the command in the message. ``forbid_columns``: columns the
     command's output never has (a ``score`` output holds the metrics' columns too, and
-    ``metrics --out`` replaced it, diff review).
+    ``metrics --out`` replaced it, diff review). ``exact_columns``: the file has exactly
+    ``expect_columns`` (a measured table with every metric plus ``subject, trial`` was
+    replaced by one metrics row, quick review).
 
     ``model``: the command writes a model file (``fit``). It replaces only a model file
     (or an empty one); other commands never replace a model file (``score --out
@@ -246,6 +249,8 @@ def check_out_file(
             have = _first_columns(p)
             missing = [c for c in expect_columns if c not in have]
             extra = [c for c in forbid_columns if c in have]
+            if exact_columns and not missing:
+                extra = extra or sorted(have - set(expect_columns))
             if extra and not missing:
                 raise InputError(
                     f"{option} {p}: exists and is not an output of `{command or 'this command'}` "

@@ -185,7 +185,13 @@ def transform_scores(Y: np.ndarray, M: np.ndarray) -> np.ndarray:
     flat = flat - flat.mean(axis=-1, keepdims=True)
     # a contrast of a pattern that is exactly flat along it is 0, not 1e-16: rounding noise
     # divided by rounding noise gave "significant" F tests (stats review)
-    scale = np.abs(flat).max(axis=(-2, -1), keepdims=True)
+    # noise relative to the ratings themselves too (as manova_effects): a criterion every
+    # subject rates alike up to the last bit has centred values of noise only (quick review)
+    raw = Y.reshape(flat.shape)
+    scale = np.maximum(
+        np.abs(flat).max(axis=(-2, -1), keepdims=True),
+        np.abs(raw).max(axis=(-2, -1), keepdims=True),
+    )
     return _drop_noise(np.einsum("...k,qk->...q", flat, M), scale)
 
 
