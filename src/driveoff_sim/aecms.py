@@ -20,12 +20,11 @@ Maps and parameters are the flat arrays of :mod:`driveoff_sim.maps` and
 
 from __future__ import annotations
 
-import math
-
 import numba as nb
 import numpy as np
 
 from driveoff_sim.battery import battery_current
+from driveoff_sim.controller import soc_penalty
 from driveoff_sim.maps import (
     M_DRAG,
     M_EM_LOSS,
@@ -74,19 +73,10 @@ __all__ = [
 INFEASIBLE_COST = 1.0e12
 
 
-@nb.njit(cache=True)
-def penalty(soc: float, soc_target: float, soc_min: float, soc_max: float, a_p: float) -> float:
-    """SOC penalty p(SOC) = 1 − ((SOC − SOC_target)/((SOC_max − SOC_min)/2))^a_p (Eq. 4.43).
-
-    ``a_p`` should be an odd integer so that p < 1 above the target (discharging cheap)
-    and p > 1 below it (electric energy expensive). p is floored at 0: with a target below
-    the window's middle (the A-ECMS reference lowered for the recuperation expected ahead)
-    it turned negative inside the window, so a charge cost more than none and on a long
-    descent the friction brake took the energy the motor could have recuperated (at 62.7 %
-    SOC with a 70 % maximum, 3.9 MJ on 5 km at -8 %; physics review).
-    """
-    z = (soc - soc_target) / (0.5 * (soc_max - soc_min))
-    return max(1.0 - math.copysign(abs(z) ** a_p, z), 0.0)
+#: SOC penalty p(SOC) of Eq. 4.43: the drive-off controller's function
+#: (:func:`driveoff_sim.controller.soc_penalty`), not a copy of it (the two copies were
+#: floored at 0 one at a time).
+penalty = soc_penalty
 
 
 @nb.njit(cache=True)

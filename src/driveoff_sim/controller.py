@@ -131,9 +131,16 @@ def clutch_torque_p_law(
 
 @nb.njit(cache=True)
 def soc_penalty(soc: float, soc_target: float, soc_min: float, soc_max: float, a_p: float) -> float:
-    """SOC penalty p(SOC), Eq. (4.43): 1 - ((SOC - SOC_t) / ((SOC_max - SOC_min)/2))^a_p [-],
-    floored at 0 as the cycle EMS's (:func:`driveoff_sim.aecms.penalty`): with a target
-    below the window's middle it turned negative inside the window (review)."""
+    """SOC penalty p(SOC), Eq. (4.43): 1 - ((SOC - SOC_t) / ((SOC_max - SOC_min)/2))^a_p [-].
+
+    ``a_p`` should be an odd integer so that p < 1 above the target (discharging cheap)
+    and p > 1 below it (electric energy expensive). p is floored at 0: with a target below
+    the window's middle (the A-ECMS reference lowered for the recuperation expected ahead,
+    or a ``[controller] target_soc_pct`` of 35 %) it turned negative inside the window, so
+    a charge cost more than none and on a long descent the friction brake took the energy
+    the motor could have recuperated (at 62.7 % SOC with a 70 % maximum, 3.9 MJ on 5 km at
+    -8 %; physics review). The cycle EMS uses it as :data:`driveoff_sim.aecms.penalty`.
+    """
     x = (soc - soc_target) / (0.5 * (soc_max - soc_min))
     s = 1.0 if x >= 0.0 else -1.0
     return max(1.0 - s * abs(x) ** a_p, 0.0)

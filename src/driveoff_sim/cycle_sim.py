@@ -224,6 +224,7 @@ def _purge_stale_kernel_cache() -> None:
             "battery",
             "engine",
             "blocks",
+            "controller",
         )
     )
     for f in (_maps.interp1, _maps.interp2, _maps._locate, _maps.locate_x, _maps.interp2_at):
@@ -452,6 +453,30 @@ STANDSTILL_CHARGE_BAND = 0.02
 #: (``driveoffs.from_standstill``; the rest are re-accelerations and creeps while rolling).
 STANDSTILL_MPS = 0.01
 N_DO = len(DO_COLUMNS)
+#: The energy losses of the ledger (``energy`` keys) and their accumulators: one list for
+#: the whole cycle's balance and each drive-off row's.
+LOSS_NAMES = (
+    "engine_J",
+    "clutch_C1_J",
+    "clutch_C2_J",
+    "transmission_J",
+    "motor_inverter_J",
+    "battery_J",
+    "friction_brake_J",
+    "rolling_J",
+    "aero_J",
+)
+LOSS_ACCUMULATORS = (
+    A_L_ICE,
+    A_L_CL1,
+    A_L_CL2,
+    A_L_TR,
+    A_L_EM,
+    A_L_BATT,
+    A_L_BRAKE,
+    A_L_ROLL,
+    A_L_AERO,
+)
 
 #: Longest drive-off (clutch slipping in first gear) of a cycle before it is cut [s];
 #: creeping below first-gear idle speed keeps the clutch slipping until then (ours).
@@ -559,14 +584,19 @@ def _em_gear(gear: int, v: float, p: np.ndarray) -> int:
     """
     if gear % 2 == 0:
         return gear
-    w_wh = v / p[P_R_DYN]
     lo = gear - 1 if gear > 1 else 2
-    if w_wh * _ratio(p, lo) * p[P_I_EM] <= 0.95 * p[P_W_EM_MAX]:
+    if _em_fits(lo, v, p):
         return lo
     hi = gear + 1 if gear < 7 else 6
-    if w_wh * _ratio(p, hi) * p[P_I_EM] <= 0.95 * p[P_W_EM_MAX]:
+    if _em_fits(hi, v, p):
         return hi
     return 0
+
+
+@nb.njit(cache=True)
+def _em_fits(g: int, v: float, p: np.ndarray) -> bool:
+    """The motor turns below 95 % of its maximum speed through even gear ``g`` at ``v``."""
+    return v / p[P_R_DYN] * _ratio(p, g) * p[P_I_EM] <= 0.95 * p[P_W_EM_MAX]
 
 
 @nb.njit(cache=True)
@@ -600,9 +630,8 @@ def _em_gear_open(v: float, p: np.ndarray) -> int:
     """Even gear of the EM with both clutches open: 2nd, or the lowest even gear that keeps
     the motor below 95 % of its maximum speed (rolling fast without traction), or neutral
     (0) where none does."""
-    w_wh = v / p[P_R_DYN]
     for g in (2, 4, 6):
-        if w_wh * _ratio(p, g) * p[P_I_EM] <= 0.95 * p[P_W_EM_MAX]:
+        if _em_fits(g, v, p):
             return g
     return 0  # neutral: the motor stands (:func:`_em_gear`)
 
@@ -1404,7 +1433,7 @@ def _launch(
     m_v = _m_vehicle(p)
     i1 = _ratio(p, 1)
     emg = 2
-    i_em = _ratio(p, emg) * p[P_I_EM]
+    i_em = _em_ratio(emg, p)
     eta = p[P_ETA_DCT]
     j_e = p[P_J_E]
     w_idle = p[P_W_IDLE]
@@ -1759,8 +1788,8 @@ def _launch(
         DO[ndo, 21] = A[A_E_GRADE] - a0[A_E_GRADE]
         DO[ndo, 22] = A[A_L_BRAKE] - a0[A_L_BRAKE]
         e_in = (A[A_E_FUEL] - a0[A_E_FUEL]) + DO[ndo, 7]
-        e_out = DO[ndo, 8] + DO[ndo, 20] + DO[ndo, 21] + DO[ndo, 22]
-        for q in (A_L_ICE, A_L_CL1, A_L_CL2, A_L_TR, A_L_EM, A_L_BATT, A_L_ROLL, A_L_AERO):
+        e_out = DO[ndo, 8] + DO[ndo, 20] + DO[ndo, 21]
+        for q in LOSS_ACCUMULATORS:  # the friction brake's included
             e_out += A[q] - a0[q]
         DO[ndo, 23] = e_in - e_out
         ndo += 1
@@ -1786,7 +1815,7 @@ def _upshift(S, A, TR, ntr, SH, nsh, g_to, ct, cv, cg, cp, p, maps, moff, pa, pb
     # shaft is re-synchronised from the EM's gear to the target gear in the preparation
     # phase: the EM is unloaded there and drives through the target gear afterwards.
     resync = g_to % 2 == 0 and emg != g_to
-    i_em_to = _ratio(p, g_to) * p[P_I_EM] if g_to % 2 == 0 else i_em_from
+    i_em_to = _em_ratio(g_to, p) if g_to % 2 == 0 else i_em_from
     t_em_hold = S[S_TEM] if em_on else 0.0
     if em_on:
         t_em_hold = _soc_window_torque(t_em_hold, S[S_SOC], p, maps, moff, S[S_V] * i_em_from / r)
@@ -2774,17 +2803,7 @@ def _collect(
     driveoffs = pd.DataFrame(do)
     _event_temperatures(trace, shifts, driveoffs)
     ke_end = 0.5 * float(_m_vehicle(p)) * S[S_V] ** 2 + 0.5 * p[P_J_E] * S[S_WE] ** 2
-    losses = {
-        "engine_J": A[A_L_ICE],
-        "clutch_C1_J": A[A_L_CL1],
-        "clutch_C2_J": A[A_L_CL2],
-        "transmission_J": A[A_L_TR],
-        "motor_inverter_J": A[A_L_EM],
-        "battery_J": A[A_L_BATT],
-        "friction_brake_J": A[A_L_BRAKE],
-        "rolling_J": A[A_L_ROLL],
-        "aero_J": A[A_L_AERO],
-    }
+    losses = {name: A[q] for name, q in zip(LOSS_NAMES, LOSS_ACCUMULATORS, strict=True)}
     e_in = A[A_E_FUEL] + A[A_E_CHEM]
     e_out = (ke_end - ke0) + sum(losses.values()) + A[A_E_GRADE]
     # the engine's kinetic energy at idle in the open state is part of ke

@@ -509,8 +509,8 @@ def mean_heat_reduction_pct(scores: pd.DataFrame) -> float:
     return 100.0 * (tot0 - float(hr["heat_with_em_J"].sum())) / tot0
 
 
-def _fmt_pct(x: float) -> str:
-    return f"{100 * x:.1f} %"
+def _fmt_pct(x: float, digits: int = 1) -> str:
+    return f"{100 * x:.{digits}f} %"
 
 
 def _distinct_digits(values: np.ndarray, lo: int = 1, hi: int = 4) -> int:
@@ -560,7 +560,7 @@ def findings(scores: pd.DataFrame) -> list[Finding]:
         # fall of 0.009 pp; pages review)
         digits = _distinct_digits(100.0 * v)
         detail = ", ".join(
-            f"{a:g} %: {100 * p:.{digits}f} %" for a, p in zip(without["app_pct"], v, strict=True)
+            f"{a:g} %: {_fmt_pct(p, digits)}" for a, p in zip(without["app_pct"], v, strict=True)
         )
         out.append(Finding(f"{crit}_{verb}_with_app", st, holds, detail))
     p = _pair(scores)

@@ -224,6 +224,12 @@ def header_row(table: pd.DataFrame) -> int:
     return int(table.attrs.get("header_line", 1))
 
 
+def row_label(table: pd.DataFrame, i: int) -> str:
+    """``row N (header = row H)`` of data row ``i`` for a message (:func:`file_row`,
+    :func:`header_row`)."""
+    return f"row {file_row(table, i)} (header = row {header_row(table)})"
+
+
 def file_row(table: pd.DataFrame, i: int) -> int:
     """File row (header = row 1) of data row ``i`` of a table.
 

@@ -173,7 +173,7 @@ def _check_same_study(out: Path, name: str, option: str, folder: Path | None = N
             f"{name!r} there would mix the two studies' files: choose another folder "
             f"(default reports/{name})"
         )
-    theirs = meta.get("study_folder") if isinstance(meta, dict) else None
+    theirs = meta.get("study_folder")
     if folder is None or not isinstance(theirs, str):
         return
     here = Path(folder).resolve()
@@ -183,6 +183,10 @@ def _check_same_study(out: Path, name: str, option: str, folder: Path | None = N
             f"has the same [study] name, and its report would replace that one: give it a "
             "name of its own in its study.toml ([study] name) or choose another folder (--out)"
         )
+
+
+#: The summary page, linked from every study report of the pipeline (one level down).
+UP_LINK = ("../index.html", "↑ All studies")
 
 
 def _pipeline_up_link(out: Path, name: str) -> list[tuple[str, str]]:
@@ -197,7 +201,7 @@ def _pipeline_up_link(out: Path, name: str) -> list[tuple[str, str]]:
     except (OSError, ValueError, AttributeError, TypeError):
         return []
     if name in names and (out.parent / "index.html").is_file():
-        return [("../index.html", "↑ All studies")]
+        return [UP_LINK]
     return []
 
 

@@ -23,7 +23,7 @@ instead of printing ``nan``.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 from markupsafe import Markup, escape
@@ -325,6 +325,11 @@ def manova_sentence(row: Mapping[str, Any], *, html: bool = False) -> str:
     return _out(parts, html)
 
 
+def _ci(lo: Any, hi: Any, fmt: Callable[[Any], str], level: str = "95%") -> str:
+    """``95% CI [lo, hi]`` with the bounds formatted by ``fmt``."""
+    return f"{level} CI [{fmt(lo)}, {fmt(hi)}]"
+
+
 def ci_label(alpha: float) -> str:
     """The confidence level of ``1 − alpha`` intervals as a percentage (``95%``, ``99.9%``)."""
     return f"{100.0 * (1.0 - float(alpha)):.10g}%"
@@ -358,10 +363,7 @@ def pairwise_sentence(
         _sym("M", html),
         _t("diff", html) if not html else "<sub>diff</sub>",
         f" = {fmt_num(row.get('mean_diff'))}, ",
-        _t(
-            f"{ci_label(alpha)} CI [{fmt_num(row.get('ci_low'))}, {fmt_num(row.get('ci_high'))}], ",
-            html,
-        ),
+        _t(_ci(row.get("ci_low"), row.get("ci_high"), fmt_num, ci_label(alpha)) + ", ", html),
     ]
     if is_finite(row.get("t")):
         parts += [_sym("t", html), f"({fmt_df(row.get('df'))}) = {fmt_num(row['t'])}, "]
@@ -430,7 +432,7 @@ def logistic_sentence(row: Mapping[str, Any], *, html: bool = False) -> str:
         _t(f"{row.get('term')}: ", html),
         _sym("b", html),
         f" = {fmt_sig(b)}, ",
-        _t(f"95% CI [{fmt_sig(row.get('ci_low'))}, {fmt_sig(row.get('ci_high'))}], ", html),
+        _t(_ci(row.get("ci_low"), row.get("ci_high"), fmt_sig) + ", ", html),
         _sym("SE", html),
         _t(f" = {fmt_sig(se)}{se_kind}, ", html),
         _sym("z", html),
@@ -444,7 +446,7 @@ def logistic_sentence(row: Mapping[str, Any], *, html: bool = False) -> str:
             lo, hi = row.get("ci_low"), row.get("ci_high")
             lo = math.exp(float(lo)) if is_finite(lo) else lo
             hi = math.exp(float(hi)) if is_finite(hi) else hi
-        parts.append(_t(f", 95% CI [{fmt_sig(lo)}, {fmt_sig(hi)}]", html))
+        parts.append(_t(", " + _ci(lo, hi, fmt_sig), html))
     return _out(parts, html)
 
 

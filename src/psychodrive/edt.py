@@ -185,7 +185,7 @@ def edt_table(pairwise: pd.DataFrame, alpha: float = 0.05) -> pd.DataFrame:
         raise InputError(
             f"pairwise table: missing column(s) {missing}; expected at least {REQUIRED}"
         )
-    from psychodrive._read import file_row, header_row  # rows as the CSV readers count them
+    from psychodrive._read import row_label  # rows as the CSV readers count them
 
     df = pairwise[REQUIRED].copy()
     for col in ("level_a", "level_b"):
@@ -193,7 +193,7 @@ def edt_table(pairwise: pd.DataFrame, alpha: float = 0.05) -> pd.DataFrame:
         if vals.isna().any():
             i = int(np.flatnonzero(vals.isna().to_numpy())[0])
             raise InputError(
-                f"pairwise table row {file_row(pairwise, i)} (header = row {header_row(pairwise)}): column {col!r} = "
+                f"pairwise table {row_label(pairwise, i)}: column {col!r} = "
                 f"{shown(df[col].iloc[i])} is not a numeric level"
             )
         df[col] = vals.astype(float)
@@ -205,7 +205,7 @@ def edt_table(pairwise: pd.DataFrame, alpha: float = 0.05) -> pd.DataFrame:
             )
         except ValueError as exc:
             raise InputError(
-                f"pairwise table row {file_row(pairwise, i)} (header = row {header_row(pairwise)}): column 'p_bonf' = {shown(v)} is not "
+                f"pairwise table {row_label(pairwise, i)}: column 'p_bonf' = {shown(v)} is not "
                 "a p-value (a number in [0, 1] or '<0.001')"
             ) from exc
         # a bound "<x" (read by parse_p) says p < alpha only when x <= alpha ("<0.05" at
@@ -213,7 +213,7 @@ def edt_table(pairwise: pd.DataFrame, alpha: float = 0.05) -> pd.DataFrame:
         t = str(v).strip().replace(" ", "") if isinstance(v, str) else ""
         if t.startswith("<") and float(t[1:]) > alpha:
             raise InputError(
-                f"pairwise table row {file_row(pairwise, i)} (header = row {header_row(pairwise)}): column 'p_bonf' = "
+                f"pairwise table {row_label(pairwise, i)}: column 'p_bonf' = "
                 f"{shown(v)} does not say whether p < alpha = {alpha:g}; give the exact p-value"
             )
     df["p_bonf"] = ps
@@ -226,7 +226,7 @@ def edt_table(pairwise: pd.DataFrame, alpha: float = 0.05) -> pd.DataFrame:
     if same.any():  # "3 vs 3" displaced the real pair and changed the EDT (review finding)
         i = int(np.flatnonzero(same)[0])
         raise InputError(
-            f"pairwise table row {file_row(pairwise, i)} (header = row {header_row(pairwise)}): level_a = level_b = "
+            f"pairwise table {row_label(pairwise, i)}: level_a = level_b = "
             f"{df['level_a'].iloc[i]:g}; a pairwise comparison needs two different levels"
         )
     key = pd.DataFrame({"f": df["factor"], "c": df["criterion"], "lo": lo, "hi": hi})
@@ -234,7 +234,7 @@ def edt_table(pairwise: pd.DataFrame, alpha: float = 0.05) -> pd.DataFrame:
     if dup.any():
         i = int(np.flatnonzero(dup)[0])
         raise InputError(
-            f"pairwise table row {file_row(pairwise, i)} (header = row {header_row(pairwise)}): the pair {df['level_a'].iloc[i]:g} / "
+            f"pairwise table {row_label(pairwise, i)}: the pair {df['level_a'].iloc[i]:g} / "
             f"{df['level_b'].iloc[i]:g} of {df['factor'].iloc[i]!r}, {df['criterion'].iloc[i]!r} "
             "is listed twice"
         )

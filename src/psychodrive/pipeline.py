@@ -431,15 +431,11 @@ def _fit_step(study: Any, out: Path) -> tuple[Path, Any]:
 
 
 def _analyze_step(study_dir: Path, out: Path, fit: Any = None) -> Any:
-    from psychodrive.analysis import run_analyze
+    from psychodrive.analysis import UP_LINK, run_analyze
     from psychodrive.study import load_study
 
     study = load_study(study_dir)
     return run_analyze(study_dir, out / study.name, fit=fit, links=[UP_LINK])
-
-
-#: The summary page, linked from every study report of the pipeline (one level down).
-UP_LINK = ("../index.html", "↑ All studies")
 
 
 def _scoring_step(res: PipelineResult, out: Path, record: Callable) -> dict[str, Any]:

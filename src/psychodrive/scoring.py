@@ -18,10 +18,10 @@ import numpy as np
 import pandas as pd
 
 from psychodrive._io import atomic_write_csv
-from psychodrive._read import file_row, header_row
+from psychodrive._read import row_label
 from psychodrive.errors import InputError
 from psychodrive.errors import shown as shown_value
-from psychodrive.models import ModelSet, load_model
+from psychodrive.models import ModelSet, Predictor, load_model
 from psychodrive.regions import classify
 
 __all__ = ["SCORE_COLUMNS", "predictor_values", "score_table", "score_file"]
@@ -30,6 +30,11 @@ SCORE_COLUMNS = ("region", "extrapolated")
 #: Largest predictor magnitude a table may give (a drive-off's acceleration in m/s^2 or
 #: jerk in m/s^3 is far below; larger values overflow the linear predictor).
 MAX_PREDICTOR_ABS = 1.0e6
+
+
+def _columns_of(predictor: Predictor) -> tuple[str, ...]:
+    """The columns a predictor is read from: its metric column, then its name."""
+    return tuple(dict.fromkeys((predictor.column, predictor.name)))
 
 
 def predictor_values(
@@ -53,7 +58,7 @@ def predictor_values(
     """
     out = {}
     for p in model.predictors:
-        cands = [c for c in dict.fromkeys((p.column, p.name)) if c in df.columns]
+        cands = [c for c in _columns_of(p) if c in df.columns]
         if not cands:
             raise InputError(
                 f"{where}: no column {p.column!r} (or {p.name!r}) for predictor {p.name!r} "
@@ -72,7 +77,7 @@ def predictor_values(
                     else shown_value(cell.item() if hasattr(cell, "item") else cell)
                 )
                 raise InputError(
-                    f"{where}: row {file_row(df, i)} (header = row {header_row(df)}), column {c!r}: expected a "
+                    f"{where}: {row_label(df, i)}, column {c!r}: expected a "
                     f"finite number [{p.unit}], got {shown}"
                 )
             huge = np.abs(v) > MAX_PREDICTOR_ABS
@@ -81,7 +86,7 @@ def predictor_values(
                 # inf - inf NaN for slopes of both signs; review)
                 i = int(np.flatnonzero(huge)[0])
                 raise InputError(
-                    f"{where}: row {file_row(df, i)} (header = row {header_row(df)}), column {c!r}: "
+                    f"{where}: {row_label(df, i)}, column {c!r}: "
                     f"{v[i]:g} [{p.unit}] is beyond any drive-off (|value| at most "
                     f"{MAX_PREDICTOR_ABS:g})"
                 )
@@ -90,7 +95,7 @@ def predictor_values(
             i = int(np.flatnonzero(~np.isclose(vals[0], vals[1], rtol=1e-9, atol=1e-12))[0])
             raise InputError(
                 f"{where}: columns {cands[0]!r} and {cands[1]!r} both give predictor {p.name!r} "
-                f"but disagree in row {file_row(df, i)} (header = row {header_row(df)}); keep one of them"
+                f"but disagree in {row_label(df, i)}; keep one of them"
             )
         out[p.name] = vals[0]
     return pd.DataFrame(out, index=df.index)
@@ -156,7 +161,7 @@ def score_file(
     # literal "nan"/"NA" cells are kept as text, so that errors quote them (they read as
     # "an empty cell"); pd.to_numeric below still parses every number
     model = load_model(model)
-    numbers = [c for p in model.predictors for c in (p.column, p.name)]
+    numbers = [c for p in model.predictors for c in _columns_of(p)]
     df = read_csv_table(path, "metrics file", number_columns=numbers, keep_default_na=False)
     if df.empty:
         raise InputError(f"{path}: no drive-offs (the table has no data rows)")

@@ -66,6 +66,13 @@ _RTOL_SCORE = 1e-12
 _RTOL_SS = 1e-20
 
 
+def _noise_scale(centred: np.ndarray, raw: np.ndarray, axis: tuple[int, ...]) -> np.ndarray:
+    """What contrast scores are rounding noise of: the larger of the centred and the raw
+    ratings' magnitudes over ``axis`` (a criterion every subject rates alike up to the last
+    bit has centred values of noise only, and noise against noise passed; review)."""
+    return np.maximum(np.abs(centred).max(axis=axis), np.abs(raw).max(axis=axis))
+
+
 def _drop_noise(Z: np.ndarray, scale: np.ndarray) -> np.ndarray:
     """``Z`` with the entries at rounding-noise level of ``scale`` set to exactly 0."""
     return np.where(np.abs(Z) <= _RTOL_SCORE * scale, 0.0, Z)
@@ -185,13 +192,7 @@ def transform_scores(Y: np.ndarray, M: np.ndarray) -> np.ndarray:
     flat = flat - flat.mean(axis=-1, keepdims=True)
     # a contrast of a pattern that is exactly flat along it is 0, not 1e-16: rounding noise
     # divided by rounding noise gave "significant" F tests (stats review)
-    # noise relative to the ratings themselves too (as manova_effects): a criterion every
-    # subject rates alike up to the last bit has centred values of noise only (quick review)
-    raw = Y.reshape(flat.shape)
-    scale = np.maximum(
-        np.abs(flat).max(axis=(-2, -1), keepdims=True),
-        np.abs(raw).max(axis=(-2, -1), keepdims=True),
-    )
+    scale = _noise_scale(flat, Y.reshape(flat.shape), (-2, -1))[..., None, None]
     return _drop_noise(np.einsum("...k,qk->...q", flat, M), scale)
 
 
@@ -483,11 +484,7 @@ def manova_effects(Y: np.ndarray, kind: str = "polynomial") -> dict[str, dict[st
         # (..., n, a, b, c) -> (..., n, q, c) -> (..., n, q*c)
         Yc = Y - Y.mean(axis=(-3, -2), keepdims=True)  # see transform_scores
         Z = np.einsum("...ijc,qij->...qc", Yc, M.reshape(M.shape[0], a, b))
-        # noise relative to the ratings themselves, not to their centred values: a
-        # criterion every subject rates alike in every cell (up to the last bit) has
-        # centred values of rounding noise only, and noise against noise passed (the
-        # correlation-scaled rank test then blew it up to F = 0.58, p finite; review)
-        scale = np.maximum(np.abs(Yc).max(axis=(-4, -3, -2)), np.abs(Y).max(axis=(-4, -3, -2)))
+        scale = _noise_scale(Yc, Y, (-4, -3, -2))  # per criterion
         Z = _drop_noise(Z, scale[..., None, None, :])
         Z = Z.reshape(*Z.shape[:-2], Z.shape[-2] * Z.shape[-1])
         out[key] = hotelling_one_sample(Z)
