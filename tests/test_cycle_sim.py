@@ -341,6 +341,21 @@ def test_cycle_drive_off_at_20_pct_app_is_electric_like_the_drive_off_simulator(
     assert d.electric_energy_J > 0.8 * k.metrics["electric_energy_J"]
 
 
+def _cli_cycle_summary(tmp_path, name: str, t, v_kmh) -> dict:
+    """Write the trace ``t, v_kmh`` as ``name.csv``, run ``driveoff-sim cycle`` on it and
+    return its summary.json."""
+    import json
+
+    from driveoff_sim.cli import main
+
+    f = tmp_path / f"{name}.csv"
+    f.write_text(
+        "time_s,speed_kmh\n" + "\n".join(f"{a},{b}" for a, b in zip(t, v_kmh, strict=True))
+    )
+    main(["cycle", str(f), "--no-compare", "--out", str(tmp_path / name)])
+    return json.loads((tmp_path / name / "summary.json").read_text())
+
+
 def _graded_wltc(grade_pct: float):
     w = cycles.wltc3b()
     return cycles.cycle_from_arrays(
@@ -425,9 +440,7 @@ def test_at_200_kmh_the_motor_stands_in_neutral_and_an_even_gear_overspeed_is_fl
     shaft is in neutral and the motor stands; where it must turn with an even driving gear
     (the upshift through 6th at 200 km/h) the overspeed is in the summary, on stderr and on
     the page."""
-    import json
 
-    from driveoff_sim.cli import main
     from driveoff_sim.params import default_vehicle, pack_params
 
     p = pack_params(default_vehicle())
@@ -444,10 +457,7 @@ def test_at_200_kmh_the_motor_stands_in_neutral_and_an_even_gear_overspeed_is_fl
     assert abs(s["energy_balance_residual_pct"]) < 1e-6
     tt = np.arange(0.0, 201.0)
     vv = np.interp(tt, [0.0, 5.0, 60.0, 150.0, 190.0, 200.0], [0, 0, 200, 200, 0, 0])
-    f = tmp_path / "hw.csv"
-    f.write_text("time_s,speed_kmh\n" + "\n".join(f"{a},{b}" for a, b in zip(tt, vv, strict=True)))
-    main(["cycle", str(f), "--no-compare", "--out", str(tmp_path / "h")])
-    s = json.loads((tmp_path / "h" / "summary.json").read_text())
+    s = _cli_cycle_summary(tmp_path, "h", tt, vv)
     assert s["em_overspeed_s"] > 0.0 and s["max_em_speed_rpm"] > 13000.0
     assert s["em_max_speed_rpm"] == pytest.approx(12000.0)
     assert 30.0 <= s["soc_min_pct"] and s["soc_max_pct"] <= 70.0
@@ -1294,10 +1304,7 @@ def test_a_short_lag_and_an_engine_overspeed_are_flagged(tmp_path, capsys):
 
     t = np.arange(0.0, 1021.0)
     v = np.interp(t, [0.0, 5, 25, 500, 503, 1020], [0.0, 0, 50, 50, 120, 120])
-    f = tmp_path / "spike.csv"
-    f.write_text("time_s,speed_kmh\n" + "\n".join(f"{a},{b}" for a, b in zip(t, v, strict=True)))
-    main(["cycle", str(f), "--no-compare", "--out", str(tmp_path / "s")])
-    s = json.loads((tmp_path / "s" / "summary.json").read_text())
+    s = _cli_cycle_summary(tmp_path, "s", t, v)
     assert s["dv_aca_mps"] < 0.5 and s["time_outside_2kmh_s"] > 5.0
     assert s["max_speed_error_mps"] > 5.0
     err = " ".join(capsys.readouterr().err.split())
