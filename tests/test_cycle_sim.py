@@ -2080,3 +2080,65 @@ def test_a_freed_vehicle_s_cached_maps_never_serve_another_vehicle():
     b = with_overrides(default_vehicle(), vehicle={"mass_kg": 1001.0})
     cache[(id(b),)] = (a, "stale")  # as if b had got a's freed id
     assert cycle_sim._cached(cache, b, (), lambda: "b") == "b"
+
+
+def test_soc_tolerance_is_tighter_for_a_large_battery():
+    """Closed form of :func:`fuel.soc_tolerance_pp`: the shipped 0.48 kWh battery keeps the
+    ±0.05 pp (0.05 pp = 864 J, below 0.5 % of any bundled cycle's fuel energy), 200 kWh
+    with 3.2 MJ of fuel allows the 16 kJ of 0.5 % = 0.00222 pp, and a run without fuel the
+    500 J floor."""
+    from driveoff_sim import fuel
+
+    assert fuel.soc_tolerance_pp(0.48, 1.6e6) == 0.05
+    assert fuel.soc_tolerance_pp(200.0, 3.2e6) == pytest.approx(100 * 16e3 / 720e6, rel=1e-12)
+    assert fuel.soc_tolerance_pp(200.0, 0.0) == pytest.approx(100 * 500 / 720e6, rel=1e-12)
+    assert fuel.soc_tolerance_pp(0.48, 3.2e6, tol_pp=0.01) == 0.01
+
+
+def test_a_large_battery_is_made_neutral_in_energy_and_said_when_not(tmp_path, capsys):
+    """A 200 kWh battery: 0.05 pp is 360 kJ, so the shooting accepted the urban slice's
+    A-ECMS run 0.009 pp high, 66 kJ = 2.1 % of its 3.2 MJ of fuel energy (and the ECMS
+    comparison 189 kJ, ~16 g of fuel of 82.5 g). The SOC-neutral run now keeps the battery
+    within 0.5 % of the fuel's energy; a plain run that ends off is flagged on stderr and
+    on the page although it ends within 0.5 pp (review)."""
+    import json
+
+    from driveoff_sim.cli import main
+
+    veh = tmp_path / "big.toml"
+    veh.write_text("[battery]\ncapacity_kWh = 200.0\n")
+    out = tmp_path / "n"
+    main(
+        [
+            "cycle",
+            "urban",
+            "--vehicle",
+            str(veh),
+            "--soc-neutral",
+            "--no-compare",
+            "--out",
+            str(out),
+        ]
+    )
+    s = json.loads((out / "summary.json").read_text())
+    cap_J = 200.0 * 3.6e6
+    stored = (s["soc_end_pct"] - s["soc_start_pct"]) / 100.0 * cap_J
+    assert abs(stored) <= 0.005 * s["energy"]["fuel_chemical_J"]
+    assert s["soc_tolerance_pp"] < 0.003
+    # the ledger's chemical energy tells the same story (OCV vs nominal voltage aside)
+    assert abs(s["battery_energy_share_of_fuel_pct"]) < 0.6
+    assert "not at equal charge" not in capsys.readouterr().err
+    out = tmp_path / "p"
+    main(["cycle", "urban", "--vehicle", str(veh), "--no-compare", "--out", str(out)])
+    s = json.loads((out / "summary.json").read_text())
+    assert abs(s["soc_end_pct"] - s["soc_start_pct"]) < 0.5  # within the page's pp rule
+    share = 100.0 * s["energy"]["battery_chemical_J"] / s["energy"]["fuel_chemical_J"]
+    assert s["battery_energy_share_of_fuel_pct"] == pytest.approx(share, rel=1e-12)
+    assert share > 1.0
+    err = " ".join(capsys.readouterr().err.split())
+    assert "warning: fuel_g is not at equal charge" in err and "200 kWh battery" in err
+    assert "Fuel at unequal battery charge" in (out / "index.html").read_text()
+    # the shipped battery on WLTC 3b ends 49.99 % and is not flagged
+    main(["cycle", "wltc3b", "--no-compare", "--out", str(tmp_path / "w")])
+    assert "not at equal charge" not in capsys.readouterr().err
+    assert "Fuel at unequal battery charge" not in (tmp_path / "w" / "index.html").read_text()

@@ -816,7 +816,7 @@ def cycle_cmd(
     from pathlib import Path
 
     from driveoff_sim import cycle_sim
-    from driveoff_sim.cycle_report import build_cycle_page
+    from driveoff_sim.cycle_report import build_cycle_page, soc_off
     from driveoff_sim.cycles import get_cycle
     from driveoff_sim.fuel import soc_neutral as shoot
     from psychodrive._io import atomic_write_csv, atomic_write_json, atomic_write_text
@@ -977,6 +977,19 @@ def cycle_cmd(
             f"{s['soc_min_pct']:.2f}–{s['soc_max_pct']:.2f} %): the EMS keeps the motor "
             "within the window over each coarse step and 10 ms upshift block, but a small "
             "\\[battery] capacity_kWh or a narrow window moves across an edge within one",
+            highlight=False,
+            soft_wrap=True,
+        )
+    if soc_off(s):
+        # the page marks such a run; a 200 kWh battery ended urban 0.009 pp high with
+        # 66 kJ, 2.1 % of the fuel's energy, and nothing said so (review)
+        d_pp = s["soc_end_pct"] - s["soc_start_pct"]
+        err_console.print(
+            f"warning: fuel_g is not at equal charge: the SOC ended {d_pp:+.3f} pp off its "
+            f"start, {d_pp / 100.0 * veh.battery.capacity_kWh * 3.6e3:+.1f} kJ in the "
+            f"{veh.battery.capacity_kWh:g} kWh battery "
+            f"({-s['battery_energy_share_of_fuel_pct']:+.2f} % of the fuel's energy); "
+            "--soc-neutral runs the shooting method",
             highlight=False,
             soft_wrap=True,
         )

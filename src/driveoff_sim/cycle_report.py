@@ -9,6 +9,7 @@ upshifts per gear of the cycle, and Figs. 4.20–4.24 embedded.
 from __future__ import annotations
 
 import base64
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -50,6 +51,7 @@ _ROWS: tuple[tuple[str, str, int, float], ...] = (
     ("soc_end_pct", "SOC end [%]", 2, 1.0),
     ("soc_max_deviation_pct", "max SOC deviation [pp]", 1, 1.0),
     ("soc_rms_deviation_pct", "RMS SOC deviation [pp]", 1, 1.0),
+    ("battery_energy_share_of_fuel_pct", "battery energy drawn, share of fuel energy [%]", 2, 1.0),
     ("ice_mean_efficiency_pct", "ICE mean efficiency, positive torque [%]", 1, 1.0),
     ("em_mean_efficiency_pct", "EM mean efficiency [%]", 1, 1.0),
     ("shifts", "shifts", 0, 1.0),
@@ -75,11 +77,14 @@ _HYBRID_ROWS = (
     "soc_end_pct",
     "soc_max_deviation_pct",
     "soc_rms_deviation_pct",
+    "battery_energy_share_of_fuel_pct",
     "em_mean_efficiency_pct",
     "lambda0",
 )
 #: |SOC end - SOC start| above which a run's fuel is not comparable [percentage points]
 SOC_COMPARABLE_PP = 0.5
+#: ... or whose battery's net energy exceeds this share of its fuel's energy [%]
+SOC_COMPARABLE_SHARE_PCT = 1.0
 #: WLTC class 3b phases (name, start, end) [s] (package data README)
 WLTC3B_PHASES = (
     ("Low", 0.0, 589.0),
@@ -163,7 +168,7 @@ def _key_table(runs: Sequence[tuple[str, dict]], thesis: dict | None) -> Any:
 
     cols = [Column("quantity", "")]
     cols += [
-        Column(f"run{i}", escape(label + (" †" if _soc_off(s) else "")), "num")
+        Column(f"run{i}", escape(label + (" †" if soc_off(s) else "")), "num")
         for i, (label, s) in enumerate(runs)
     ]
     rows = []
@@ -194,12 +199,28 @@ def _key_table(runs: Sequence[tuple[str, dict]], thesis: dict | None) -> Any:
     return Table("key_figures", "Key figures of the runs", cols, rows, note)
 
 
-def _soc_off(s: dict) -> bool:
-    """The run ends more than :data:`SOC_COMPARABLE_PP` from its start SOC (hybrid)."""
+def soc_off(s: dict) -> bool:
+    """A hybrid run's fuel is not at equal charge: it ends more than
+    :data:`SOC_COMPARABLE_PP` from its start SOC, or its battery gave or took more than
+    :data:`SOC_COMPARABLE_SHARE_PCT` of its fuel's energy (a large battery: 0.009 pp of
+    200 kWh was 2.1 % on the urban slice).
+
+    Parameters
+    ----------
+    s : dict
+        A cycle run's summary.
+
+    Returns
+    -------
+    bool
+        True if the run's fuel is not comparable at equal charge.
+    """
     if s.get("mode") == "conventional":
         return False
     d = float(s.get("soc_end_pct", 0.0)) - float(s.get("soc_start_pct", 0.0))
-    return abs(d) > SOC_COMPARABLE_PP
+    share = s.get("battery_energy_share_of_fuel_pct", 0.0)
+    share = 0.0 if share is None or not math.isfinite(share) else abs(float(share))
+    return abs(d) > SOC_COMPARABLE_PP or share > SOC_COMPARABLE_SHARE_PCT
 
 
 def _settings_table(s: dict, soc_neutral: bool) -> Any:
@@ -608,13 +629,15 @@ def build_cycle_page(
         )
     for n in notes:
         notices.append({"title": "Comparison", "body": n})
-    off = [label for label, r in runs if _soc_off(r)]
+    off = [label for label, r in runs if soc_off(r)]
     if off:
         notices.append(
             {
                 "title": "Fuel at unequal battery charge",
                 "body": f"{', '.join(off)} (marked †) end{'s' if len(off) == 1 else ''} more "
-                f"than {SOC_COMPARABLE_PP:g} percentage points from the start SOC: their fuel is "
+                f"than {SOC_COMPARABLE_PP:g} percentage points from the start SOC, or their "
+                f"battery gave or took more than {SOC_COMPARABLE_SHARE_PCT:g} % of their fuel's "
+                "energy: their fuel is "
                 "not comparable with the other runs' (the battery did part of the work, or "
                 "stored fuel energy). Run with --soc-neutral to compare fuel at equal charge.",
             }

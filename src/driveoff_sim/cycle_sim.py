@@ -2282,6 +2282,7 @@ SUMMARY_KEYS = (
 #: Further summary keys a comparison run carries in ``summary.json`` (the page shows them).
 COMPARISON_EXTRA_KEYS = (
     "soc_rms_deviation_pct",
+    "battery_energy_share_of_fuel_pct",
     "clutch_heat_per_km_kJ",
     "overrun_charging",
     "drive_offs",
@@ -2856,6 +2857,11 @@ def _collect(
         "soc_end_pct": 100.0 * S[S_SOC],
         # deviation from the start SOC, over the logged samples (coarse steps, 20 ms in fine phases)
         "soc_max_deviation_pct": float(np.max(np.abs(soc_dev))) if len(trace) else 0.0,
+        # the battery's net chemical energy against the fuel's (positive: discharged; a
+        # SOC-neutral run keeps it within 0.5 %, see driveoff_sim.fuel.soc_tolerance_pp)
+        "battery_energy_share_of_fuel_pct": 100.0 * A[A_E_CHEM] / A[A_E_FUEL]
+        if A[A_E_FUEL] > 0
+        else float("nan"),
         "soc_rms_deviation_pct": float(
             np.sqrt(np.sum(dts * soc_dev**2) / max(float(dts.sum()), 1e-9))
         )

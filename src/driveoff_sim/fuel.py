@@ -3,7 +3,9 @@
 Shooting
 --------
 :func:`soc_neutral` repeats a cycle run and adjusts one controller parameter until the
-final SOC equals the initial SOC within ±0.05 percentage points: the constant
+final SOC equals the initial SOC within ±0.05 percentage points, and the battery energy
+that difference stands for is at most 0.5 % of the run's fuel energy (which binds only for
+a large battery: 0.05 pp of the shipped 0.48 kWh is 0.86 kJ, of 200 kWh 360 kJ): the constant
 equivalence factor λ0 for plain ECMS, the SOC target of Eqs. 4.43/4.45 for the A-ECMS
 (its PI makes λ0 nearly irrelevant for the end value). The update is the secant method
 with a bracketing fallback (regula falsi / bisection once the root is bracketed).
@@ -54,6 +56,9 @@ from psychodrive.errors import PsychodriveError
 
 __all__ = [
     "SOC_TOL_PP",
+    "SOC_ENERGY_TOL_PCT",
+    "SOC_ENERGY_TOL_MIN_J",
+    "soc_tolerance_pp",
     "RESTART_ACCEL_RAD_S2",
     "RESTART_EFFICIENCY",
     "soc_neutral",
@@ -68,6 +73,14 @@ __all__ = [
 
 #: Tolerance of the SOC neutrality [percentage points].
 SOC_TOL_PP = 0.05
+#: Largest battery energy a SOC-neutral run may leave unbalanced, as a share of the chemical
+#: energy of the fuel it burns [%] (ours: 0.05 pp of a 200 kWh battery is 360 kJ; on the
+#: urban slice the "neutral" A-ECMS run kept 66 kJ = 2.1 % of its fuel energy and the ECMS
+#: run 189 kJ ≈ 16 g of fuel against 82.5 g burnt).
+SOC_ENERGY_TOL_PCT = 0.5
+#: Floor of that energy tolerance [J], for a run that burns almost no fuel (below the
+#: 864 J of 0.05 pp of the shipped battery, so it never widens the pp tolerance there).
+SOC_ENERGY_TOL_MIN_J = 500.0
 #: Crankshaft acceleration of an engine restart [rad/s^2] (thesis 5.1.2).
 RESTART_ACCEL_RAD_S2 = 300.0
 #: Fuel-to-crankshaft efficiency assumed for the restart energy [-] (our assumption).
@@ -83,6 +96,33 @@ FUEL_COLUMNS = (
     "effective_fuel_saving_g",
     "conversion_g_per_kJ",
 )
+
+
+def soc_tolerance_pp(
+    capacity_kWh: float, fuel_chemical_J: float, tol_pp: float = SOC_TOL_PP
+) -> float:
+    """SOC tolerance of a charge-neutral run [percentage points].
+
+    The smaller of ``tol_pp`` and the SOC change that stores
+    :data:`SOC_ENERGY_TOL_PCT` of the run's fuel energy (at least
+    :data:`SOC_ENERGY_TOL_MIN_J`) in the battery's nominal capacity.
+
+    Parameters
+    ----------
+    capacity_kWh : float
+        Battery capacity [kWh].
+    fuel_chemical_J : float
+        Chemical energy of the fuel the run burns [J].
+    tol_pp : float
+        SOC tolerance [percentage points].
+
+    Returns
+    -------
+    float
+        Tolerance [percentage points].
+    """
+    e_tol = max(SOC_ENERGY_TOL_PCT / 100.0 * abs(fuel_chemical_J), SOC_ENERGY_TOL_MIN_J)
+    return min(tol_pp, 100.0 * e_tol / (capacity_kWh * 3.6e6))
 
 
 def soc_neutral(
@@ -107,7 +147,8 @@ def soc_neutral(
     start_state : dict, optional
         See :func:`driveoff_sim.cycle_sim.simulate`.
     tol_pp : float
-        |SOC_end − SOC_start| tolerance [percentage points].
+        |SOC_end − SOC_start| tolerance [percentage points]; a run is accepted within
+        :func:`soc_tolerance_pp` of it (tighter for a large battery).
     max_iter : int
         Maximum number of cycle runs.
     soc_reference_pct : float, optional
@@ -117,8 +158,9 @@ def soc_neutral(
     Returns
     -------
     CycleResult
-        The SOC-neutral run; ``summary["shooting_iterations"]`` is the number of runs
-        and ``summary["shooting_parameter"]``/``["shooting_value"]`` the tuned parameter.
+        The SOC-neutral run; ``summary["shooting_iterations"]`` is the number of runs,
+        ``summary["shooting_parameter"]``/``["shooting_value"]`` the tuned parameter and
+        ``summary["soc_tolerance_pp"]`` the tolerance it met.
 
     Raises
     ------
@@ -136,9 +178,13 @@ def soc_neutral(
         base = 50.0 if opt.soc_target_pct is None else opt.soc_target_pct
         name, x0, step, lo_b, hi_b = "soc_target_pct", base, 1.0, 32.0, 68.0
 
+    capacity_kWh = (vehicle or default_vehicle()).battery.capacity_kWh
+    tols: list[float] = []
+
     def run(x: float) -> tuple[float, CycleResult]:
         r = simulate(cycle, vehicle, replace(opt, **{name: float(x)}), start_state)
         ref = r.summary["soc_start_pct"] if soc_reference_pct is None else soc_reference_pct
+        tols.append(soc_tolerance_pp(capacity_kWh, r.energy["fuel_chemical_J"], tol_pp))
         return r.summary["soc_end_pct"] - ref, r
 
     # for ECMS a larger λ0 charges (f rises); for A-ECMS a higher target charges too
@@ -154,6 +200,7 @@ def soc_neutral(
         r.summary["compute_time_s"] = float(sum(times))
         r.summary["shooting_parameter"] = name
         r.summary["shooting_value"] = x
+        r.summary["soc_tolerance_pp"] = tols[-1]
         r.extra["shooting_runs"] = pd.DataFrame({name: xs, "soc_error_pp": fs, "fuel_g": fuels})
         return r
 
@@ -174,7 +221,7 @@ def soc_neutral(
     a = b = None  # bracket ends with f(a) < 0 < f(b)
     while it < max_iter:
         f, r = evaluate(x)
-        if abs(f) <= tol_pp:
+        if abs(f) <= tols[-1]:
             return done(it, x, r)
         if f < 0:
             a = x if a is None or fs[xs.index(a)] < f else a
@@ -195,7 +242,7 @@ def soc_neutral(
         x = a - fa * (b - a) / (fb - fa) if k % 2 == 0 else 0.5 * (a + b)
         k += 1
         f, r = evaluate(x)
-        if abs(f) <= tol_pp:
+        if abs(f) <= tols[-1]:
             return done(it, x, r)
         if f < 0:
             a = x
@@ -217,13 +264,24 @@ def soc_neutral(
         n += 1
         x = float(min(max(centre + (q - 0.5) * 2.0 * width, lo_b), hi_b))
         f, r = evaluate(x)
-        if abs(f) <= tol_pp:
+        if abs(f) <= tols[-1]:
             return done(it, x, r)
     best = int(np.argmin(np.abs(fs)))
     raise PsychodriveError(
         f"shooting did not reach SOC neutrality within {max_iter} runs on cycle {cycle.name!r}: "
         f"best {name} = {xs[best]:.4g} leaves SOC {fs[best]:+.3f} percentage points off "
-        f"(tolerance ±{tol_pp} pp){_jump_hint(name, xs, fs)}"
+        f"(tolerance ±{tols[best]:.3g} pp{_energy_note(tols[best], tol_pp, capacity_kWh)})"
+        f"{_jump_hint(name, xs, fs)}"
+    )
+
+
+def _energy_note(tol: float, tol_pp: float, capacity_kWh: float) -> str:
+    """Why the tolerance is below ``tol_pp``: the battery energy it stands for."""
+    if tol >= tol_pp:
+        return ""
+    return (
+        f": {tol / 100.0 * capacity_kWh * 3.6e3:.3g} kJ of the {capacity_kWh:g} kWh battery, "
+        f"{SOC_ENERGY_TOL_PCT:g} % of the fuel's energy"
     )
 
 
