@@ -302,6 +302,17 @@ def test_an_effect_without_error_variance_is_undefined_and_warned(tmp_path, caps
     assert an[an.criterion != "jerkiness"]["F"].notna().all()
     meta = json.loads((out / "results.json").read_text())["metadata"]
     assert sum("RM ANOVA undefined" in w for w in meta["warnings"]) == 3
+    # the pairwise tests of jerkiness have no error either: every subject's difference is
+    # 0 or exactly 1 (the pairs with 3.5 were t = -inf, p = 0, significant EDTs beside the
+    # undefined F; stats review)
+    pw = pd.read_csv(out / "tables" / "pairwise.csv")
+    jp = pw[pw.criterion == "jerkiness"]
+    assert len(jp) == 6 and jp["t"].isna().all() and jp["p_bonf"].isna().all()
+    assert (jp["se"] == 0).all() and set(jp["mean_diff"].abs()) == {0.0, 1.0}
+    assert pw[pw.criterion != "jerkiness"]["p_bonf"].notna().all()
+    assert "pairwise comparison undefined for 6 pair(s)" in " ".join(err.split())
+    edt = pd.read_csv(out / "tables" / "edt.csv")
+    assert (edt[edt.criterion == "jerkiness"]["text"] == "no significant difference").all()
 
 
 def test_bad_responses_exit_2_and_write_nothing(tmp_path, capsys):

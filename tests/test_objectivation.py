@@ -246,7 +246,7 @@ def test_clustered_se_exceed_ordinary_with_subject_effects():
     assert c @ cm.covariance_cluster @ c > 2.0 * (c @ cm.covariance @ c)
 
 
-def test_separation_is_detected_and_warned(tmp_path):
+def test_separation_is_detected_and_warned(tmp_path, capsys):
     rows = [
         (f"s{s}", pid, "sportiness", 5 if j >= 7 else 2, a, j)
         for s in range(10)
@@ -265,6 +265,23 @@ def test_separation_is_detected_and_warned(tmp_path):
     hl = res.statistics[["hosmer_lemeshow_chi2", "hosmer_lemeshow_df", "hosmer_lemeshow_p"]]
     assert hl.isna().all().all()  # it showed p = 1.000 beside the blank SEs
     save_model(res.model, tmp_path / "sep.json")  # still a valid model file
+    # a tool that uses the file says what its numbers are (score printed P = 0.56 at a
+    # boundary that any value between the groups fits as well, without a word; review)
+    from psychodrive.models import load_model
+    from psychodrive.scoring import score_table
+
+    m = load_model(tmp_path / "sep.json")
+    (msg,) = m.unestimated_warnings()
+    assert "criterion 'sportiness'" in msg and "(quasi-)separated" in msg
+    x = pd.DataFrame({"max_acceleration_mps2": [3.0], "mean_jerk_mps3": [6.5]})
+    assert score_table(x, m).attrs["model_warnings"] == [msg]
+    assert load_model("published").unestimated_warnings() == []
+    from _clirun import run_cli
+
+    x.to_csv(tmp_path / "m.csv", index=False)
+    capsys.readouterr()
+    assert run_cli(["score", str(tmp_path / "m.csv"), "--model", str(tmp_path / "sep.json")]) == 0
+    assert f"warning: {msg}" in " ".join(capsys.readouterr().err.split())
     assert any("separated" in w for w in res.warnings)
     # non-convergence is said once, in our words (not statsmodels' "Check mle_retvals")
     assert not any("mle_retvals" in w for w in res.warnings)

@@ -506,3 +506,35 @@ def test_a_real_effect_beside_no_error_elsewhere_is_unchanged():
     F = (ss_a / 2) / (ss_as / 22)
     np.testing.assert_allclose(r["anova_F"][0, 0], F, rtol=1e-12)
     assert np.isnan(r["anova_F"][1]).all()  # criterion 1: no error in any effect
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.integers(2, 20),
+    st.lists(st.integers(1, 5), min_size=40, max_size=40),
+    st.integers(-3, 3),
+    st.lists(st.integers(-1, 1), min_size=20, max_size=20),
+    st.booleans(),
+)
+def test_pairwise_of_a_two_level_factor_is_its_anova(n, base, shift, noise, exact):
+    """Two levels: the Bonferroni pairwise t is the RM ANOVA's test (t² = F, the same p),
+    and both are undefined together where every subject's difference is the same (it was
+    t = -inf, p = 0, a significant EDT, beside an undefined F; stats review)."""
+    b = np.asarray(base[: 2 * n], float).reshape(n, 2)
+    d = shift + (0.0 if exact else np.asarray(noise[:n], float))
+    Y = np.stack([b, b + np.asarray(d, float)[..., None] * np.ones((n, 2))], axis=1)[..., None]
+    df = tidy(Y)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        pw = pairwise_tests(df, within=("A", "B"))
+        an = rm_anova(df, within=("A", "B"))
+    row = pw[pw["factor"] == "A"].iloc[0]
+    f = an[an["effect"] == "A"].iloc[0]
+    diffs = Y[:, 1, :, 0].mean(axis=1) - Y[:, 0, :, 0].mean(axis=1)
+    if np.ptp(diffs) == 0.0:
+        assert np.isnan(row["t"]) and np.isnan(row["p_unc"]) and np.isnan(row["p_bonf"])
+        assert np.isnan(f["F"]) and row["se"] == 0.0
+        assert row["ci_low"] == row["ci_high"] == row["mean_diff"]
+    else:
+        assert row["t"] ** 2 == pytest.approx(f["F"], rel=1e-9)
+        assert row["p_unc"] == pytest.approx(f["p"], rel=1e-9, abs=1e-300)

@@ -1492,6 +1492,8 @@ def score_cmd(
     apps = _score_apps(app_pct, list(ctx.args))
     check_run_options(apps, dt, names=_RUN_OPTION_NAMES)
     m = load_model(model)
+    for w in m.unestimated_warnings():
+        err_console.print(f"warning: {w}", highlight=False, soft_wrap=True)
     # not reports/scoring/: that is the pipeline's, whose index links it (a standalone run
     # there replaced the pipeline's page with one for other APPs or another vehicle)
     out_dir = Path(out) if out is not None else Path("reports") / "driveoff-score" / m.name

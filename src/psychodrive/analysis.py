@@ -356,6 +356,19 @@ def analyze_study(study: Any) -> AnalysisResult:
                     "every subject rated the same pattern over its levels (error sum of "
                     "squares 0); F, p and epsilon = NaN"
                 )
+        undefined = tabs["pairwise"][tabs["pairwise"]["t"].isna()]
+        if n >= 2 and len(undefined):
+            # the two-level ANOVA's F and the pairwise t are one test: both undefined
+            pairs = [
+                f"{r.criterion!r}, {r.factor} {r.level_a:g} vs {r.level_b:g}"
+                for r in undefined.itertuples()
+            ]
+            warn_msgs.append(
+                f"pairwise comparison undefined for {len(pairs)} pair(s) ({'; '.join(pairs[:5])}"
+                + (", …" if len(pairs) > 5 else "")
+                + "): every subject's difference is the same (standard error 0); t and p = NaN, "
+                "not significant for the EDTs"
+            )
         # too few subjects for the effect's contrasts: the covariance is rank deficient
         # and Mauchly's W is 0 by construction (it was a silent blank p; stats review)
         short: dict[str, list[str]] = {}

@@ -345,8 +345,8 @@ def validate(
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         table = validate_study(m, load_study(validation_study_dir))
-    for w in caught:
-        err_console.print(f"warning: {escape(str(w.message))}", highlight=False, soft_wrap=True)
+    for w in [*m.unestimated_warnings(), *(str(c.message) for c in caught)]:
+        err_console.print(f"warning: {escape(w)}", highlight=False, soft_wrap=True)
     show = table.copy()
     for c in ("p_observed", "ci_low", "ci_high", "p_model"):
         show[c] = (100 * show[c]).round(1)
@@ -379,6 +379,8 @@ def score(
     from psychodrive.scoring import score_file
 
     scored = score_file(metrics_csv, model, out)
+    for w in scored.attrs.get("model_warnings", []):
+        err_console.print(f"warning: {escape(w)}", highlight=False, soft_wrap=True)
     # an input scored before carries the columns this run writes: say they are replaced
     replaced = scored.attrs.get("replaced", [])
     if replaced:

@@ -211,6 +211,35 @@ class ModelSet:
         """Criterion names in file order."""
         return tuple(c.criterion for c in self.criteria)
 
+    def unestimated_warnings(self) -> list[str]:
+        """What to say of criteria whose fit has no maximum-likelihood estimate.
+
+        A model file written by ``psychodrive fit`` from (quasi-)separated ratings, or
+        whose Newton iterations did not converge, holds the last Newton iterate: any
+        boundary between the separated groups fits as well, so the probabilities it
+        gives there are arbitrary (``score`` and ``validate`` used them without a word;
+        stats review).
+
+        Returns
+        -------
+        list of str
+            One message per such criterion (empty for published or regular fits).
+        """
+        out = []
+        for c in self.criteria:
+            if c.fit.get("separation") is True:
+                why = "its ratings are (quasi-)separated by the predictors"
+            elif c.fit.get("converged") is False:
+                why = "its Newton iterations did not converge"
+            else:
+                continue
+            out.append(
+                f"model {self.name!r}, criterion {c.criterion!r}: {why}, so the fit has no "
+                "maximum-likelihood estimate; its coefficients are the last Newton iterate "
+                f"and its p_{c.criterion} between the separated groups is arbitrary"
+            )
+        return out
+
     def criterion(self, name: str) -> CriterionModel:
         """The model of criterion ``name``."""
         for c in self.criteria:

@@ -122,7 +122,8 @@ def score_table(
     DataFrame
         ``df`` with ``p_<criterion>`` (0-1) per criterion, ``region`` and
         ``extrapolated`` appended (existing columns of those names are replaced and
-        listed in ``attrs["replaced"]``).
+        listed in ``attrs["replaced"]``); ``attrs["model_warnings"]`` holds
+        :meth:`~psychodrive.models.ModelSet.unestimated_warnings`.
     """
     model = load_model(model)
     x = predictor_values(df, model, where=where)
@@ -134,6 +135,7 @@ def score_table(
     out["region"] = classify(probs, model.criterion_names).to_numpy()
     out["extrapolated"] = model.outside_range(x.to_numpy())
     out.attrs["replaced"] = drop
+    out.attrs["model_warnings"] = model.unestimated_warnings()
     return out
 
 

@@ -513,7 +513,9 @@ def pairwise_marginal(M: np.ndarray, alpha: float = 0.05) -> dict[str, np.ndarra
         ``pairs`` ``(m, 2)`` level indices and, each of shape ``(..., m)``:
         ``mean_diff`` (level i minus level j), ``se``, ``t``, ``df`` (``n−1``),
         ``p_unc``, ``p_bonf`` (``min(1, m·p)``), ``ci_low``, ``ci_high``
-        (Bonferroni-adjusted: ``± t_{1−α/(2m), n−1}·se``).
+        (Bonferroni-adjusted: ``± t_{1−α/(2m), n−1}·se``). Where every subject's
+        difference is the same (``se`` 0) ``t`` and the p-values are NaN, as the RM
+        ANOVA's ``F`` is where its error sum of squares is 0.
     """
     M = np.asarray(M, dtype=float)
     n, k = M.shape[-2], M.shape[-1]
@@ -521,10 +523,15 @@ def pairwise_marginal(M: np.ndarray, alpha: float = 0.05) -> dict[str, np.ndarra
     m = len(pairs)
     D = M[..., pairs[:, 0]] - M[..., pairs[:, 1]]
     mean = D.mean(axis=-2)
-    sd = D.std(axis=-2, ddof=1)
+    # every subject's difference the same (up to rounding noise, the rule of rm_anova's
+    # error sum of squares): no error variance, t and p undefined as the two-level ANOVA's
+    # F is (it was t = -inf, p = 0 beside an undefined F; stats review)
+    ss_err = ((D - mean[..., None, :]) ** 2).sum(axis=-2)
+    no_error = ss_err <= _RTOL_SS * (D**2).sum(axis=-2)
+    sd = np.where(no_error, 0.0, D.std(axis=-2, ddof=1))
     se = sd / np.sqrt(n)
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = mean / se
+        t = np.where(no_error, np.nan, mean / se)
     df = float(n - 1)
     p = _t_sf2(t, df)
     tcrit = -special.stdtrit(df, alpha / (2.0 * m)) if df > 0 else np.nan
