@@ -473,6 +473,44 @@ def test_absent_design_columns_are_reported_and_recorded(tmp_path):
     assert "WARNING: 1 subject(s)" in " ".join(ingest_files(d, [lng]).messages)
 
 
+def test_missing_answers_are_named_and_the_design_decides_the_wording(tmp_path):
+    """A subject whose gap is a missing-answer code was only counted at ingest ("1 missing
+    answers") and then excluded listwise by analyze; a profiles design was told "the
+    analyses exclude them listwise" although it keeps them (stats review)."""
+    d = tmp_path / "s"
+    d.mkdir()
+    toml = (STUDIES / "study1_acc_jerk" / "study.toml").read_text()
+    (d / "study.toml").write_text(toml)
+    cols = [f"{ALIASES[c]}_{p}" for p in range(1, 10) for c in CRITS]
+    f = tmp_path / "e.csv"
+    f.write_text(
+        "subject,"
+        + ",".join(cols)
+        + "\n"
+        + "S1,"
+        + ",".join(["3"] * 27)
+        + "\n"
+        + "S2,-9,"
+        + ",".join(["3"] * 26)
+        + "\n"
+    )
+    text = " ".join(ingest_files(d, [f]).messages)
+    first = CRITS[0]
+    assert (
+        f"WARNING: 1 subject(s) of this ingest have missing answers (S2: 1 cell(s), e.g. "
+        f"{first} × profile 1); the RM analyses exclude them listwise" in text
+    )
+    assert "S1" not in text.split("missing answers")[1]
+    # the same file in a profiles design: kept, and said so
+    p = tmp_path / "p"
+    p.mkdir()
+    assert 'design = "factorial"' in toml
+    (p / "study.toml").write_text(toml.replace('design = "factorial"', 'design = "profiles"'))
+    text = " ".join(ingest_files(p, [f]).messages)
+    assert "have missing answers (S2" in text
+    assert "a profiles design keeps them" in text and "listwise" not in text
+
+
 def test_absent_columns_with_a_pattern_of_further_placeholders(tmp_path):
     """`pattern = "{criterion}_{profile}_{wave}"`: naming an absent column raised KeyError
     'wave' (review)."""

@@ -221,7 +221,12 @@ def test_natural_sort():
         (
             ",sportiness,3,",
             ",sportiness,7,",
-            r"row \d+, column 'rating': '?7'? is not an integer in 1..5",
+            r"row \d+, column 'rating': 7 is outside the scale 1..5",
+        ),
+        (
+            ",sportiness,3,",
+            ",sportiness,2.5,",
+            r"row \d+, column 'rating': '2.5' is not an integer in 1..5",
         ),
         (
             ",sportiness,3,",

@@ -589,6 +589,29 @@ def _incomplete_subjects(
     return list(absent_cells(merged, study, subjects).items())
 
 
+def _unanswered_cells(
+    merged: pd.DataFrame, parsed: list[ParsedFile]
+) -> list[tuple[str, list[tuple[int, str]]]]:
+    """Subjects of ``parsed`` with missing answers (a row without a rating) in the merged
+    data, with those (profile, criterion) cells, in natural subject order."""
+    from psychodrive.study import natural_key
+
+    subjects = {str(s) for pf in parsed for s in pd.unique(pf.data["subject"])}
+    gaps = merged[merged["rating"].isna() & merged["subject"].astype(str).isin(subjects)]
+    out: dict[str, list[tuple[int, str]]] = {}
+    for s_, p_, c_ in gaps[["subject", "profile", "criterion"]].itertuples(index=False, name=None):
+        out.setdefault(str(s_), []).append((int(p_), str(c_)))
+    return [(k, out[k]) for k in sorted(out, key=natural_key)]
+
+
+def _exclusion_note(study: Study) -> str:
+    """What the analyses do with a subject lacking ratings (listwise in factorial designs;
+    a profiles design describes each profile with the ratings there are)."""
+    if study.design == "factorial":
+        return "the RM analyses exclude them listwise"
+    return "a profiles design keeps them: each profile's descriptives use the ratings it has"
+
+
 def _merge(
     study: Study,
     existing: pd.DataFrame,
@@ -844,8 +867,21 @@ def _ingest_parsed(
         ) + (f"; … ({len(incomplete)} subjects in all)" if len(incomplete) > 5 else "")
         report.messages.append(
             f"WARNING: {len(incomplete)} subject(s) of this ingest lack cells of the design "
-            f"that no ingested file supplies ({shown}); the analyses exclude them listwise "
-            "until another file supplies the cells"
+            f"that no ingested file supplies ({shown}); "
+            + _exclusion_note(study)
+            + (" until another file supplies the cells" if study.design == "factorial" else "")
+        )
+    # a missing answer leaves a cell as empty as a missing row: the RM analyses exclude
+    # the subject too, which only analyze said (stats review)
+    unanswered = _unanswered_cells(merged, fresh)
+    if unanswered:
+        shown = "; ".join(
+            f"{subj}: {len(cells)} cell(s), e.g. {cells[0][1]} × profile {cells[0][0]}"
+            for subj, cells in unanswered[:5]
+        ) + (f"; … ({len(unanswered)} subjects in all)" if len(unanswered) > 5 else "")
+        report.messages.append(
+            f"WARNING: {len(unanswered)} subject(s) of this ingest have missing answers "
+            f"({shown}); " + _exclusion_note(study)
         )
     old_text = (
         study.responses_path.read_text(encoding="utf-8") if study.responses_path.exists() else None

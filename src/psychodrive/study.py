@@ -360,10 +360,17 @@ def _check_stored(raw: pd.DataFrame, study: Study) -> None:
         | ~rating.between(study.scale.min, study.scale.max)
     )
     for i in np.flatnonzero(bad.to_numpy())[:10]:
-        problems.append(
-            f"row {row(i)}, column 'rating': '{raw['rating'].iat[i]}' is not an integer in "
-            f"{study.scale.min}..{study.scale.max}"
-        )
+        v, cell = rating.iat[i], raw["rating"].iat[i]
+        if v == v and v == round(v):  # an integer, outside the scale (ingest's words)
+            problems.append(
+                f"row {row(i)}, column 'rating': {int(v)} is outside the scale "
+                f"{study.scale.min}..{study.scale.max}"
+            )
+        else:
+            problems.append(
+                f"row {row(i)}, column 'rating': '{cell}' is not an integer in "
+                f"{study.scale.min}..{study.scale.max}"
+            )
     profile = pd.to_numeric(raw["profile"], errors="coerce")
     for i in np.flatnonzero(~profile.isin(study.profile_ids).to_numpy())[:10]:
         problems.append(
