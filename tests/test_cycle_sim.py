@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from driveoff_sim import cycle_sim, cycles
+from driveoff_sim.params import default_vehicle
 from psychodrive.errors import PsychodriveError
 
 
@@ -2142,3 +2143,45 @@ def test_a_large_battery_is_made_neutral_in_energy_and_said_when_not(tmp_path, c
     main(["cycle", "wltc3b", "--no-compare", "--out", str(tmp_path / "w")])
     assert "not at equal charge" not in capsys.readouterr().err
     assert "Fuel at unequal battery charge" not in (tmp_path / "w" / "index.html").read_text()
+
+
+def _hill_block(grade_pct: float):
+    """Stand 6 s, 3 km/h per s to 30 km/h, 10 s at 30 km/h, 30 -> 0 km/h in 7 s, stand 5 s."""
+    v = [0.0] * 6 + [3.0 * k for k in range(1, 11)] + [30.0] * 10
+    v += [30.0 - 30.0 * k / 7 for k in range(1, 8)] + [0.0] * 5
+    t = np.arange(len(v), dtype=float)
+    return cycles.cycle_from_arrays("hill", t, np.asarray(v) / 3.6, np.full(len(v), grade_pct))
+
+
+@pytest.mark.parametrize("mode", ["conventional", "hybrid"])
+def test_slowing_uphill_under_traction_opens_first_gear_before_the_engine_lugs(mode):
+    """Slowing to a stop on a 15 % hill the wheels still ask traction; only braking steps
+    looked at the step's end, so a 0.5 s step ended at 512 rpm (0.64 x idle) coupled in
+    first gear (review). Now under traction too the clutch opens at the step whose end,
+    the cycle's, is too slow for first gear: every coupled first-gear row ends above
+    0.9 x idle (the car ends a little behind the cycle)."""
+    veh = default_vehicle()
+    r = cycle_sim.simulate(_hill_block(15.0), veh, cycle_sim.CycleOptions(mode=mode))
+    tr = r.trace
+    i1 = veh.transmission.ratios_incl_final_drive[0]
+    rpm_per_mps = i1 / veh.vehicle.dynamic_radius_m * 60.0 / (2.0 * np.pi)
+    first = tr[(tr.phase == cycle_sim.PH_COARSE) & (tr.gear == 1)]
+    assert len(first) > 0
+    idle = veh.ice.idle_speed_rpm
+    assert (first.v_mps * rpm_per_mps).min() > 0.9 * idle
+    # the stop under traction still happens: the car stands at the end
+    assert tr.v_mps.iloc[-1] < 0.05
+
+
+@pytest.mark.parametrize("mode", ["conventional", "hybrid"])
+def test_a_cycle_starting_in_motion_starts_in_a_gear_the_motor_can_turn_in(mode):
+    """At a constant 50 km/h the start gear was the lowest below 0.6 x the engine's maximum
+    speed, 2nd: the motor on it ran at 12 099 rpm against 12 000 for 3.4 s, and the 2-3
+    upshift at 1.5 s heated the clutch by 2.1 kJ while cruising (review). Even gears are
+    now checked against the motor's speed as in the cycle's gear choice: 3rd."""
+    t = np.arange(31, dtype=float)
+    cyc = cycles.cycle_from_arrays("c50", t, np.full(31, 50.0 / 3.6))
+    r = cycle_sim.simulate(cyc, None, cycle_sim.CycleOptions(mode=mode))
+    assert r.summary["em_overspeed_s"] == 0.0
+    assert int(r.trace.gear.iloc[0]) == 3
+    assert r.summary["max_em_speed_rpm"] < r.summary["em_max_speed_rpm"]

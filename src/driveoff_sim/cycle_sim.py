@@ -1158,8 +1158,9 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
             # ended at 560-750 rpm, coupled with the fuel cut (cycle review: 5 such steps in
             # the conventional WLTC 3b); the clutch opens at the step whose end speed, the
             # cycle's, is too slow for first gear
-            if t_req <= 0.0:
-                w_e1 = min(w_e1, max(v_des_next, 0.0) * _ratio(p, 1) / r)
+            # under traction too: a car slowing uphill ended a 0.5 s step at 512 rpm in
+            # first gear, coupled (engine 0.64 x idle; review)
+            w_e1 = min(w_e1, max(v_des_next, 0.0) * _ratio(p, 1) / r)
             # the engine below idle in a locked higher gear (a firm stop outran the one-gear
             # downshifts: 0-300 rpm locked in 2nd-4th, review finding): under traction the
             # downshift skips gears, braking the clutch opens. Checked at the step's start
@@ -2558,9 +2559,14 @@ def simulate(
     ntr = nsh = ndo = 0
     pa, pb, pc = clutch_life.P_A, clutch_life.P_B, clutch_life.P_C
     if cv[0] > 0.0:
-        # a cycle starting in motion starts locked in the gear the engine can run in
+        # a cycle starting in motion starts locked in the gear the engine can run in, and
+        # not in an even gear that would overspeed the motor riding on it (at 50 km/h 2nd
+        # ran it at 12 099 rpm for 3.4 s against 12 000; review)
         g = 1
-        while g < 7 and cv[0] * p[P_I_1 + g - 1] / p[P_R_DYN] > 0.6 * p[P_W_ICE_MAX]:
+        while g < 7 and (
+            cv[0] * p[P_I_1 + g - 1] / p[P_R_DYN] > 0.6 * p[P_W_ICE_MAX]
+            or (g % 2 == 0 and not _em_fits(g, cv[0], p))
+        ):
             g += 1
         S[S_GEAR] = g
         S[S_MODE] = (
