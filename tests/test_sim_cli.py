@@ -387,6 +387,32 @@ def test_a_lock_up_with_the_car_standing_is_warned(tmp_path, capsys):
     assert "the clutch locked up with the car at 0.000 m/s: it did not drive off" in err
 
 
+def test_a_wheel_spin_launch_is_warned(tmp_path, capsys):
+    """The README's example vehicle file (1750 kg, 4 % grade, 1200 rpm plateaus) at 50 % APP
+    without EM spins the wheels: tyre slip 193 % at lock-up, a_max 4.74 m/s², no warning
+    (review). Now the slip beyond the tyre's friction peak is said; 30 % APP stays below
+    it, and so does every shipped drive-off (<= 5.6 %)."""
+    from driveoff_sim.cli import main
+
+    f = tmp_path / "readme.toml"
+    f.write_text(
+        "[vehicle]\nmass_kg = 1750.0\nroad_grade_pct = 4.0\n[clutch]\noil_flow_l_per_min = 2.0\n"
+        "[controller]\nplateau_rpm = [800.0, 1000.0, 1200.0, 1200.0, 1200.0, 1200.0, 1200.0, "
+        "1200.0, 1200.0]\n"
+    )
+    main(_off_argv("driveoff", ["30", "50"], f, tmp_path / "o"))
+    err = " ".join(capsys.readouterr().err.split())
+    assert "APP 50 % without EM: the wheels spin, tyre slip up to" in err
+    assert "(the friction peak is at 10 %, [tire] slip_at_mu_max)" in err
+    assert "APP 30 %" not in err
+    import pandas as pd
+
+    tr = pd.read_csv(tmp_path / "o" / "traces" / "app50_without_em.csv")
+    assert tr.tire_slip.max() > 1.0
+    main(["driveoff", "--app", "50", "--out", str(tmp_path / "s")])
+    assert "wheels spin" not in capsys.readouterr().err
+
+
 def test_simulator_figures_and_json_say_the_maps_are_reconstructed(tmp_path):
     """Cycle review: only the HTML pages said the maps are reconstructed; the figures that
     cite the thesis (Figs. 5.2/5.3, 5.7, 5.8) and the JSON summaries did not."""

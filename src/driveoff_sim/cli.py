@@ -318,6 +318,8 @@ def _unfinished_driveoffs(results, veh) -> list[str]:
     12 % grade at 20 % APP: the table showed '–' and 51 kJ of heat without comment)."""
     import math
 
+    import numpy as np
+
     notes = []
     for r in results:
         dur = r.metrics.get("duration_s", math.nan)
@@ -333,6 +335,20 @@ def _unfinished_driveoffs(results, veh) -> list[str]:
             )
             continue
         if not math.isnan(dur):
+            # the car moves, but the wheels spin beyond the tyre's friction peak (the
+            # README's example vehicle at 50 % APP: slip 193 % at lock-up, a_max 4.74 m/s²,
+            # without a word; review)
+            slip = r.trace.tire_slip.to_numpy()
+            k = int(np.argmax(slip)) if len(slip) else 0
+            if len(slip) and slip[k] > veh.tire.slip_at_mu_max:
+                notes.append(
+                    f"APP {r.app_pct:g} % {'with' if r.em else 'without'} EM: the wheels spin, "
+                    f"tyre slip up to {100.0 * slip[k]:.0f} % at "
+                    f"{float(r.trace.time_s.iloc[k]):.2f} s (the friction peak is at "
+                    f"{100.0 * veh.tire.slip_at_mu_max:g} %, \\[tire] slip_at_mu_max): the drive "
+                    "torque exceeds what the tyres transmit; its metrics describe a wheel-spin "
+                    "launch"
+                )
             continue
         v = r.trace.speed_mps.to_numpy()
         back = max(-float(v.min()), 0.0)
