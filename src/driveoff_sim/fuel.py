@@ -20,7 +20,8 @@ the trace where the trace reaches the lock-up speed, :func:`speed_aligned_time`)
 made SOC-neutral by shooting. Then, per APP:
 
 - ``driveoff_fuel_saving_g`` = fuel of the drive-off without EM − with EM,
-- ``electric_energy_J`` = battery (DC) energy the EM drive-off used more than the other,
+- ``electric_energy_J`` = battery chemical energy (open-circuit voltage × current) the EM
+  drive-off used more than the other, up to the metrics' lock-up,
 - ``recharge_fuel_g`` = the fuel the subsequent driving spends to put back the charge the
   EM drive-off took: the drive-off's SOC drop [pp] times the marginal charge cost of the
   subsequent driving [g/pp]. The marginal cost is the common slope of a joint charge
