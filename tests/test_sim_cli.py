@@ -433,3 +433,23 @@ def test_simulator_figures_and_json_say_the_maps_are_reconstructed(tmp_path):
     params.stamp_reconstructed(fig)
     assert [t.get_text() for t in fig.texts] == [params.MAPS_LABEL]
     plt.close(fig)
+
+
+def test_terminal_tables_show_apps_flows_and_tiny_distances_as_given(tmp_path, capsys):
+    """Review: APP 12.5 and 12.4 % both showed "12", a 0.02 l/min oil flow "0.0", a 1 ms cycle
+    of 0.3 µm printed 43703.75 l/100 km, a 100 km lifetime "0.0 years"."""
+    from driveoff_sim.cli import main
+
+    main(["driveoff", "--app", "12.5", "12.4", "--em", "off", "--out", str(tmp_path / "d")])
+    out = capsys.readouterr().out
+    assert " 12.5 " in out and " 12.4 " in out
+    main(["cooling", "--flow", "0.02", "--out", str(tmp_path / "c")])
+    assert " 0.02 " in capsys.readouterr().out
+    f = tmp_path / "ms.csv"
+    f.write_text("time_s,speed_kmh\n0,0\n0.001,10\n")
+    main(["cycle", str(f), "--no-compare", "--out", str(tmp_path / "m")])
+    out = " ".join(capsys.readouterr().out.split())
+    assert "n/a per km (the car moved" in out and "l/100 km" not in out
+    main(["clutch-life", "--lifetime-km", "100", "--out", str(tmp_path / "l")])
+    out = capsys.readouterr().out
+    assert "0.0 years" not in out and "0.00667 years" in out

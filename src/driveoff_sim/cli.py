@@ -42,6 +42,9 @@ def _terminal_table(
     def cell(c: str, v: Any) -> str:
         if c == "em":
             return "with" if str(v) in ("with_em", "True", "1") else "w/o"
+        if c in ("app_pct", "oil_flow_l_per_min"):
+            # as given: APP 12.5 and 12.4 % both showed "12", a 0.02 l/min flow "0.0" (review)
+            return number_cell(v, 0) if number_cell(v, 0) == "–" else f"{float(v):g}"
         return number_cell(v, digits[c])
 
     return terminal_table(df, [(c, h) for c, h, _ in columns], title, cell, group=group)
@@ -614,7 +617,7 @@ def clutch_life_cmd(
     console.print(f"drive-offs per km        {share.drive_offs_per_km:.4f}")
     console.print(f"drive-off share of heat  {share.driveoff_share_pct:.2f} %")
     console.print(
-        f"lifetime                 {share.lifetime_years:.1f} years, {share.lifetime_drive_offs:.0f} drive-offs, {share.lifetime_energy_J / 1e9:.3f} GJ"
+        f"lifetime                 {share.lifetime_years:.3g} years, {share.lifetime_drive_offs:.0f} drive-offs, {share.lifetime_energy_J / 1e9:.3f} GJ"
     )
     console.print(
         f"heat saved by the EM     {share.heat_share_saved_pct:.2f} % -> lifetime +{share.life_extension_pct:.2f} %"
@@ -1041,8 +1044,11 @@ def cycle_cmd(
 
     per_km = (
         f"{s['fuel_l_per_100km']:.2f} l/100 km ({s['co2_g_per_km']:.0f} g CO₂/km)"
-        if finite(s["fuel_l_per_100km"]) and finite(s["co2_g_per_km"])
+        if finite(s["fuel_l_per_100km"]) and finite(s["co2_g_per_km"]) and s["distance_m"] >= 1.0
+        # 1.4 mm driven printed 43703.75 l/100 km (review); summary.json keeps the numbers
         else "n/a per km (the car did not move)"
+        if s["distance_m"] <= 0.0
+        else f"n/a per km (the car moved {s['distance_m']:.3g} m)"
     )
     console.print(
         f"{cyc.name}: {s['distance_m'] / 1e3:.3f} km, Δv_ACA {s['dv_aca_mps']:.3f} m/s, "

@@ -1523,8 +1523,7 @@ def score_driveoffs(
     if with_fuel:
         if modes != EM_MODES["both"]:
             raise PsychodriveError(
-                "--with-fuel (with_fuel=True) compares each APP with and without EM: use "
-                "--em both (em='both')"
+                "--with-fuel compares each APP with and without EM: use --em both"
             )
         fuel = fuel_savings(apps, vehicle, progress=progress)
     if driveoffs is None:
