@@ -604,6 +604,14 @@ def _unanswered_cells(
     return [(k, out[k]) for k in sorted(out, key=natural_key)]
 
 
+def _cells_shown(subjects: list[tuple[str, list[tuple[int, str]]]]) -> str:
+    """``"S2: 1 cell(s), e.g. comfort × profile 9; …"`` for up to five subjects."""
+    return "; ".join(
+        f"{subj}: {len(cells)} cell(s), e.g. {cells[0][1]} × profile {cells[0][0]}"
+        for subj, cells in subjects[:5]
+    ) + (f"; … ({len(subjects)} subjects in all)" if len(subjects) > 5 else "")
+
+
 def _exclusion_note(study: Study) -> str:
     """What the analyses do with a subject lacking ratings (listwise in factorial designs;
     a profiles design describes each profile with the ratings there are)."""
@@ -861,13 +869,9 @@ def _ingest_parsed(
     report.messages.extend(_subject_id_warnings(existing, fresh))
     incomplete = _incomplete_subjects(study, merged, fresh)
     if incomplete:
-        shown = "; ".join(
-            f"{subj}: {len(cells)} cell(s), e.g. {cells[0][1]} × profile {cells[0][0]}"
-            for subj, cells in incomplete[:5]
-        ) + (f"; … ({len(incomplete)} subjects in all)" if len(incomplete) > 5 else "")
         report.messages.append(
             f"WARNING: {len(incomplete)} subject(s) of this ingest lack cells of the design "
-            f"that no ingested file supplies ({shown}); "
+            f"that no ingested file supplies ({_cells_shown(incomplete)}); "
             + _exclusion_note(study)
             + (" until another file supplies the cells" if study.design == "factorial" else "")
         )
@@ -875,13 +879,9 @@ def _ingest_parsed(
     # the subject too, which only analyze said (stats review)
     unanswered = _unanswered_cells(merged, fresh)
     if unanswered:
-        shown = "; ".join(
-            f"{subj}: {len(cells)} cell(s), e.g. {cells[0][1]} × profile {cells[0][0]}"
-            for subj, cells in unanswered[:5]
-        ) + (f"; … ({len(unanswered)} subjects in all)" if len(unanswered) > 5 else "")
         report.messages.append(
             f"WARNING: {len(unanswered)} subject(s) of this ingest have missing answers "
-            f"({shown}); " + _exclusion_note(study)
+            f"({_cells_shown(unanswered)}); " + _exclusion_note(study)
         )
     old_text = (
         study.responses_path.read_text(encoding="utf-8") if study.responses_path.exists() else None
