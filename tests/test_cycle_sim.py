@@ -2094,6 +2094,15 @@ def test_soc_tolerance_is_tighter_for_a_large_battery():
     assert fuel.soc_tolerance_pp(200.0, 3.2e6) == pytest.approx(100 * 16e3 / 720e6, rel=1e-12)
     assert fuel.soc_tolerance_pp(200.0, 0.0) == pytest.approx(100 * 500 / 720e6, rel=1e-12)
     assert fuel.soc_tolerance_pp(0.48, 3.2e6, tol_pp=0.01) == 0.01
+    # a short run tightens the shipped battery too (below 173 kJ of fuel), and the message
+    # names what set the limit: the 500 J floor, not 0.5 % of 40 kJ = 200 J (diff review)
+    tol = fuel.soc_tolerance_pp(0.48, 40e3)
+    assert tol == pytest.approx(100 * 500 / 1.728e6, rel=1e-12)
+    assert fuel._energy_note(tol, 0.05, 0.48) == ": 0.5 kJ of the 0.48 kWh battery, the 500 J floor"
+    tol = fuel.soc_tolerance_pp(0.48, 120e3)
+    assert fuel._energy_note(tol, 0.05, 0.48) == (
+        ": 0.6 kJ of the 0.48 kWh battery, 0.5 % of the fuel's energy"
+    )
 
 
 def test_a_large_battery_is_made_neutral_in_energy_and_said_when_not(tmp_path, capsys):

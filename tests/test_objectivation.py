@@ -276,6 +276,15 @@ def test_separation_is_detected_and_warned(tmp_path, capsys):
     x = pd.DataFrame({"max_acceleration_mps2": [3.0], "mean_jerk_mps3": [6.5]})
     assert score_table(x, m).attrs["model_warnings"] == [msg]
     assert load_model("published").unestimated_warnings() == []
+    # a fit that did not converge (e.g. an ordinal one) is not called separated (diff review)
+    from dataclasses import replace as dc_replace
+
+    cm = m.criteria[0]
+    nc = dc_replace(
+        m, criteria=(dc_replace(cm, fit={**cm.fit, "separation": None, "converged": False}),)
+    )
+    (msg_nc,) = nc.unestimated_warnings()
+    assert "did not converge" in msg_nc and "separated" not in msg_nc
     from _clirun import run_cli
 
     x.to_csv(tmp_path / "m.csv", index=False)

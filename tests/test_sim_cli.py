@@ -453,3 +453,5 @@ def test_terminal_tables_show_apps_flows_and_tiny_distances_as_given(tmp_path, c
     main(["clutch-life", "--lifetime-km", "100", "--out", str(tmp_path / "l")])
     out = capsys.readouterr().out
     assert "0.0 years" not in out and "0.00667 years" in out
+    main(["clutch-life", "--lifetime-km", "30000000", "--out", str(tmp_path / "l2")])
+    assert "lifetime                 2000.0 years" in capsys.readouterr().out

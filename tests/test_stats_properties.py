@@ -538,3 +538,32 @@ def test_pairwise_of_a_two_level_factor_is_its_anova(n, base, shift, noise, exac
     else:
         assert row["t"] ** 2 == pytest.approx(f["F"], rel=1e-9)
         assert row["p_unc"] == pytest.approx(f["p"], rel=1e-9, abs=1e-300)
+
+
+def test_pairwise_difference_at_rounding_noise_is_no_difference():
+    """Each subject's level-2 cells are its level-1 cells in reverse order, so the marginal
+    means are equal up to rounding: the difference 7.8e-16 gave t = 7.0, p_bonf = .0002
+    beside the ANOVA's undefined F (diff review). It is 0 now, and undefined."""
+    # seven subjects whose reversal leaves the same noise difference, one with none
+    rng = np.random.default_rng(2)
+    noisy: list[np.ndarray] = []
+    exact: list[np.ndarray] = []
+    d0 = None
+    while len(noisy) < 7 or not exact:
+        v = np.round(rng.uniform(1, 5, size=3), 1)
+        d = v.mean() - v[::-1].mean()
+        if d == 0.0 and not exact:
+            exact.append(v)
+        elif d != 0.0 and len(noisy) < 7 and (d0 is None or d == d0):
+            d0 = d
+            noisy.append(v)
+    cells = np.array(noisy + exact)
+    Y = np.stack([cells, cells[:, ::-1]], axis=1)[..., None]  # (n, 2 levels of A, 3 of B, 1)
+    df = tidy(Y)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        pw = pairwise_tests(df, within=("A", "B"))
+        an = rm_anova(df, within=("A", "B"))
+    row = pw[pw["factor"] == "A"].iloc[0]
+    assert row["mean_diff"] == 0.0 and np.isnan(row["p_bonf"])
+    assert np.isnan(an[an["effect"] == "A"].iloc[0]["F"])

@@ -228,6 +228,9 @@ def test_natural_sort():
             ",sportiness,2.5,",
             r"row \d+, column 'rating': '2.5' is not an integer in 1..5",
         ),
+        # inf crashed with OverflowError (round(inf); diff review), 1e300 printed 301 digits
+        (",sportiness,3,", ",sportiness,inf,", r"'inf' is not an integer in 1..5"),
+        (",sportiness,3,", ",sportiness,1e300,", r"1e\+300 is outside the scale 1..5"),
         (
             ",sportiness,3,",
             ",sportiness,gut,",

@@ -311,6 +311,12 @@ def driveoff_cmd(
     console.print(written_summary(root, staged.written), highlight=False)
 
 
+def _years(y: float) -> str:
+    """A lifetime in years: one decimal, three significant digits below a year (100 km
+    showed "0.0 years", 30 million km "2e+03")."""
+    return f"{y:.1f}" if y >= 1.0 else f"{y:.3g}"
+
+
 #: Speed after a lock-up below which the car did not drive off (wheels spinning) [m/s];
 #: `driveoff` and `score` warn about such drive-offs.
 _STANDING_MPS = 0.05
@@ -617,7 +623,7 @@ def clutch_life_cmd(
     console.print(f"drive-offs per km        {share.drive_offs_per_km:.4f}")
     console.print(f"drive-off share of heat  {share.driveoff_share_pct:.2f} %")
     console.print(
-        f"lifetime                 {share.lifetime_years:.3g} years, {share.lifetime_drive_offs:.0f} drive-offs, {share.lifetime_energy_J / 1e9:.3f} GJ"
+        f"lifetime                 {_years(share.lifetime_years)} years, {share.lifetime_drive_offs:.0f} drive-offs, {share.lifetime_energy_J / 1e9:.3f} GJ"
     )
     console.print(
         f"heat saved by the EM     {share.heat_share_saved_pct:.2f} % -> lifetime +{share.life_extension_pct:.2f} %"
@@ -1006,9 +1012,13 @@ def cycle_cmd(
         err_console.print(
             f"warning: fuel_g is not at equal charge: the SOC ended {d_pp:+.3f} pp off its "
             f"start, {d_pp / 100.0 * veh.battery.capacity_kWh * 3.6e3:+.1f} kJ in the "
-            f"{veh.battery.capacity_kWh:g} kWh battery "
-            f"({-s['battery_energy_share_of_fuel_pct']:+.2f} % of the fuel's energy); "
-            "--soc-neutral runs the shooting method",
+            f"{veh.battery.capacity_kWh:g} kWh battery"
+            + (
+                f" ({-share:+.2f} % of the fuel's energy)"
+                if math.isfinite(share := s["battery_energy_share_of_fuel_pct"])
+                else " (no fuel burnt)"
+            )
+            + "; --soc-neutral runs the shooting method",
             highlight=False,
             soft_wrap=True,
         )
@@ -1515,7 +1525,7 @@ def score_cmd(
     check_run_options(apps, dt, names=_RUN_OPTION_NAMES)
     m = load_model(model)
     for w in m.unestimated_warnings():
-        err_console.print(f"warning: {w}", highlight=False, soft_wrap=True)
+        err_console.print(f"warning: {w}", markup=False, highlight=False, soft_wrap=True)
     # not reports/scoring/: that is the pipeline's, whose index links it (a standalone run
     # there replaced the pipeline's page with one for other APPs or another vehicle)
     out_dir = Path(out) if out is not None else Path("reports") / "driveoff-score" / m.name

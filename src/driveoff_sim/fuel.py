@@ -4,8 +4,9 @@ Shooting
 --------
 :func:`soc_neutral` repeats a cycle run and adjusts one controller parameter until the
 final SOC equals the initial SOC within ±0.05 percentage points, and the battery energy
-that difference stands for is at most 0.5 % of the run's fuel energy (which binds only for
-a large battery: 0.05 pp of the shipped 0.48 kWh is 0.86 kJ, of 200 kWh 360 kJ): the constant
+that difference stands for is at most 0.5 % of the run's fuel energy, at least 500 J (which
+binds for a large battery — 0.05 pp of the shipped 0.48 kWh is 0.86 kJ, of 200 kWh 360 kJ —
+or a short run: with the shipped battery below 173 kJ of fuel, ≈ 4 g): the constant
 equivalence factor λ0 for plain ECMS, the SOC target of Eqs. 4.43/4.45 for the A-ECMS
 (its PI makes λ0 nearly irrelevant for the end value). The update is the secant method
 with a bracketing fallback (regula falsi / bisection once the root is bracketed).
@@ -280,10 +281,13 @@ def _energy_note(tol: float, tol_pp: float, capacity_kWh: float) -> str:
     """Why the tolerance is below ``tol_pp``: the battery energy it stands for."""
     if tol >= tol_pp:
         return ""
-    return (
-        f": {tol / 100.0 * capacity_kWh * 3.6e3:.3g} kJ of the {capacity_kWh:g} kWh battery, "
-        f"{SOC_ENERGY_TOL_PCT:g} % of the fuel's energy"
+    e_J = tol / 100.0 * capacity_kWh * 3.6e6
+    why = (
+        f"the {SOC_ENERGY_TOL_MIN_J:g} J floor"
+        if math.isclose(e_J, SOC_ENERGY_TOL_MIN_J, rel_tol=1e-9)
+        else f"{SOC_ENERGY_TOL_PCT:g} % of the fuel's energy"
     )
+    return f": {e_J / 1e3:.3g} kJ of the {capacity_kWh:g} kWh battery, {why}"
 
 
 def _jump_hint(name: str, xs: list[float], fs: list[float]) -> str:

@@ -227,17 +227,19 @@ class ModelSet:
         """
         out = []
         for c in self.criteria:
+            head = f"model {self.name!r}, criterion {c.criterion!r}"
             if c.fit.get("separation") is True:
-                why = "its ratings are (quasi-)separated by the predictors"
+                out.append(
+                    f"{head}: its ratings are (quasi-)separated by the predictors, so the fit "
+                    "has no maximum-likelihood estimate; its coefficients are the last Newton "
+                    f"iterate and its p_{c.criterion} between the separated groups is arbitrary"
+                )
             elif c.fit.get("converged") is False:
-                why = "its Newton iterations did not converge"
-            else:
-                continue
-            out.append(
-                f"model {self.name!r}, criterion {c.criterion!r}: {why}, so the fit has no "
-                "maximum-likelihood estimate; its coefficients are the last Newton iterate "
-                f"and its p_{c.criterion} between the separated groups is arbitrary"
-            )
+                out.append(
+                    f"{head}: the fit's iterations did not converge; its coefficients are the "
+                    f"last iterate, not the maximum-likelihood estimate, so its p_{c.criterion} "
+                    "may be off"
+                )
         return out
 
     def criterion(self, name: str) -> CriterionModel:

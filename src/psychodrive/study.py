@@ -361,9 +361,9 @@ def _check_stored(raw: pd.DataFrame, study: Study) -> None:
     )
     for i in np.flatnonzero(bad.to_numpy())[:10]:
         v, cell = rating.iat[i], raw["rating"].iat[i]
-        if v == v and v == round(v):  # an integer, outside the scale (ingest's words)
+        if math.isfinite(v) and v == round(v):  # an integer, outside the scale (ingest's words)
             problems.append(
-                f"row {row(i)}, column 'rating': {int(v)} is outside the scale "
+                f"row {row(i)}, column 'rating': {v:.15g} is outside the scale "
                 f"{study.scale.min}..{study.scale.max}"
             )
         else:

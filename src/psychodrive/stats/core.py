@@ -522,6 +522,9 @@ def pairwise_marginal(M: np.ndarray, alpha: float = 0.05) -> dict[str, np.ndarra
     pairs = level_pairs(k)
     m = len(pairs)
     D = M[..., pairs[:, 0]] - M[..., pairs[:, 1]]
+    # differences at rounding noise of the means themselves are 0, as the ANOVA's contrast
+    # scores are (7.8e-16 gave t = 7.0, p_bonf = .0002 beside an undefined F; review)
+    D = _drop_noise(D, np.abs(M).max(axis=(-2, -1))[..., None, None])
     mean = D.mean(axis=-2)
     # every subject's difference the same (up to rounding noise, the rule of rm_anova's
     # error sum of squares): no error variance, t and p undefined as the two-level ANOVA's
