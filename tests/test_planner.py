@@ -305,7 +305,14 @@ def test_cli_plan_writes_outputs(tmp_path, capsys):
     assert set(edt["reference"]) >= {"<= 0.5", "> 0.5 and <= 1", "no significant difference"}
     for png in ("power.png", "edt.png"):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert "power.csv" in capsys.readouterr().out
+    printed = " ".join(capsys.readouterr().out.split())
+    assert "power.csv" in printed
+    # the plan of reconstructed ratings says so (review: only plan.json did)
+    assert "study1_acc_jerk holds synthetic (reconstructed) ratings" in printed
+    assert (
+        "# The planned study holds synthetic (reconstructed) ratings."
+        in (out / "effects.toml").read_text()
+    )
     eff = load_spec(out / "effects.toml")
     assert eff.criterion_names == ("sportiness", "jerkiness", "comfort")
     meta = json.loads((out / "plan.json").read_text())
@@ -597,3 +604,19 @@ def test_parse_subjects_names_what_is_wrong_with_a_range(bad, needle):
     """Study CLI review: 10:5:5 got the generic format message."""
     with pytest.raises(PsychodriveError, match=needle):
         parse_subjects(bad)
+
+
+def test_plan_warns_of_a_constant_criterion(tmp_path, capsys):
+    """A criterion every subject rates alike was planned at power 0 without a word, where
+    synth warns (review)."""
+    d = tmp_path / "s"
+    shutil.copytree(STUDIES / "study1_acc_jerk", d)
+    r = pd.read_csv(d / "responses.csv", dtype=str, keep_default_na=False)
+    r.loc[r["criterion"] == "sportiness", "rating"] = "3"
+    r.to_csv(d / "responses.csv", index=False)
+    (d / "manifest.json").unlink(missing_ok=True)
+    code = _run(["plan", str(d), "--subjects", "10", "--sims", "20", "--out", str(tmp_path / "p")])
+    err = " ".join(capsys.readouterr().err.split())
+    assert code == 0
+    assert "warning: criterion 'sportiness' of" in err and "every rating is 3" in err
+    assert "'jerkiness'" not in err

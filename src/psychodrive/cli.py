@@ -486,6 +486,19 @@ def plan(
         for name in ("effects.toml", "power.csv", "plan.json", "power.png", "edt.png"):
             check_not_input(plan_dir / name, (effects,), "--out")
     spec, source = load_effects(study, effects)
+    if effects in (None, "fitted"):
+        # a criterion every subject rates alike was planned at power 0 without a word,
+        # where synth had warned (review)
+        resp = study.load_responses()
+        for crit, g in resp.dropna(subset=["rating"]).groupby("criterion", sort=False):
+            if g["rating"].nunique() == 1:
+                err_console.print(
+                    f"warning: criterion {crit!r} of {study.name}: every rating is "
+                    f"{g['rating'].iloc[0]:g}; the fitted effects of a constant criterion are "
+                    "none, so its power is 0 (give --effects FILE to plan it)",
+                    highlight=False,
+                    soft_wrap=True,
+                )
     # the spec against the design before the progress bar starts, naming the spec file
     # (README review: the criteria mismatch came after "simulating ... 0/11000", unnamed)
     from psychodrive.synth import check_spec_against_design, design_arrays
@@ -525,6 +538,12 @@ def plan(
         f"{study.name}: {len(counts)} subject counts x {sims} simulated studies in "
         f"{result.meta['elapsed_s']:.1f} s (effects: {escape(source)})"
     )
+    if study.synthetic:  # every output built from reconstructed data says so (review)
+        console.print(
+            f"  {study.name} holds synthetic (reconstructed) ratings, not the original "
+            "responses; this plan is built on them",
+            soft_wrap=True,
+        )
     for line in summary_lines(result.power):
         console.print(f"  {escape(line)}", soft_wrap=True)
     console.print(f"wrote {escape(str(dest))}/{{{', '.join(paths)}}}")

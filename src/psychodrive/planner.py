@@ -958,19 +958,25 @@ def write_plan(
     owned = ("power.csv", "power.png", "edt.png", "effects.toml", "plan.json")
     with StagedOutputs(out, owned, last=("plan.json",)) as stage:
         atomic_write_csv(stage / "power.csv", result.power)
+        # a plan of a study of reconstructed ratings says so on its figures (review)
+        syn = (
+            "\n(study of synthetic, reconstructed ratings)"
+            if result.meta.get("synthetic_study")
+            else ""
+        )
         power_figure(
             result.power,
             stage / "power.png",
             alpha=result.meta.get("alpha", 0.05),
             title=f"{result.meta.get('study', '')}: power of the Bonferroni pairwise "
-            f"comparisons ({result.meta.get('sims')} simulated studies per point)",
+            f"comparisons ({result.meta.get('sims')} simulated studies per point){syn}",
         )
         if "edt.png" in names:
             power_figure(
                 result.power,
                 stage / "edt.png",
                 title=f"{result.meta.get('study', '')}: probability that the EDT bounds come "
-                "out as in the reference study",
+                f"out as in the reference study{syn}",
                 kind="edt",
             )
         base = result.spec if spec is None else spec
@@ -985,7 +991,12 @@ def write_plan(
             spec_to_toml(
                 base,
                 header=f"Effects simulated by 'psychodrive plan' ({effects_source or 'spec'}).{at}\n"
-                "Usable as --effects FILE (its subjects/seed are checked, not used by the planner).",
+                + (
+                    "The planned study holds synthetic (reconstructed) ratings.\n"
+                    if result.meta.get("synthetic_study")
+                    else ""
+                )
+                + "Usable as --effects FILE (its subjects/seed are checked, not used by the planner).",
             ),
         )
         meta = dict(result.meta)
