@@ -383,6 +383,14 @@ def test_cli_compare_writes_the_tables_and_the_figure(tmp_path, capsys):
     q = pd.read_csv(out / "comparison_pairs.csv")
     assert list(q.columns) == list(compare.PAIR_COLUMNS)
     assert q.saving_g.to_numpy() == pytest.approx(r.fuel_g[:2].to_numpy() - r.fuel_g[2:].to_numpy())
+    # each pair's end charges, from the runs' table (review: the leftover charge of two
+    # SOC-neutral runs, up to 0.1 pp, was not shown)
+    assert q.reference_soc_end_pct.to_numpy() == pytest.approx(r.soc_end_pct[:2].to_numpy())
+    assert q.soc_end_pct.to_numpy() == pytest.approx(r.soc_end_pct[2:].to_numpy())
+    assert q.soc_end_difference_pp.to_numpy() == pytest.approx(
+        r.soc_end_pct[2:].to_numpy() - r.soc_end_pct[:2].to_numpy()
+    )
+    assert (q.soc_end_difference_pp.abs() <= 0.1 + 1e-9).all()
     j = json.loads((out / "comparison.json").read_text())
     assert j["weights"] == [0.9, 0.92] and j["reference"] == "ss" and "synthetic" in j["maps"]
     assert j["variants"][1]["saving_mean_g"] == pytest.approx(t.saving_mean_g[1])

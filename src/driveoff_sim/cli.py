@@ -1235,6 +1235,14 @@ def compare_cmd(
             left=("variant", "verdict"),
         )
     )
+    if (res.table.runs.iloc[1:] != res.table.pairs.iloc[1:]).any():
+        # 69.07 - 68.42 g of the fuel column is not the +0.49 g saving of 4 pairs (review)
+        console.print(
+            "(fuel: the mean of each variant's own SOC-neutral runs; saving: the mean of its "
+            "paired differences, which leave out the runs without a partner)",
+            highlight=False,
+            soft_wrap=True,
+        )
     console.print(f"({MAPS_LABEL})", highlight=False)
     for r in res.runs[res.runs.note != ""].itertuples():
         at = "" if math.isnan(r.anticipation) else f" at w = {r.anticipation:g}"

@@ -79,7 +79,16 @@ RUN_COLUMNS = (
 )
 
 #: Columns of ``comparison_pairs.csv`` (one row per paired saving of a variant).
-PAIR_COLUMNS = ("variant", "anticipation", "reference_fuel_g", "fuel_g", "saving_g")
+PAIR_COLUMNS = (
+    "variant",
+    "anticipation",
+    "reference_fuel_g",
+    "fuel_g",
+    "saving_g",
+    "reference_soc_end_pct",
+    "soc_end_pct",
+    "soc_end_difference_pp",
+)
 
 #: Columns of ``comparison.csv`` (one row per variant; savings against the first variant).
 COMPARISON_COLUMNS = (
@@ -502,6 +511,9 @@ def _pairs(ref: pd.DataFrame, mine: pd.DataFrame) -> list[dict]:
     out = []
     rw, rf = ref.anticipation.to_numpy(), ref.fuel_g.to_numpy()
     mw, mf = mine.anticipation.to_numpy(), mine.fuel_g.to_numpy()
+    # each run is SOC-neutral within the shooting's tolerance, so a pair may differ by up to
+    # twice it: said per pair (on the urban slice 0.07 pp ≈ 0.1 g beside a 0.3 g saving)
+    rs, ms = ref.soc_end_pct.to_numpy(), mine.soc_end_pct.to_numpy()
     for i in range(len(rw)):
         for j in range(len(mw)):
             if math.isnan(rw[i]) or math.isnan(mw[j]) or rw[i] == mw[j]:
@@ -512,6 +524,9 @@ def _pairs(ref: pd.DataFrame, mine: pd.DataFrame) -> list[dict]:
                         "reference_fuel_g": float(rf[i]),
                         "fuel_g": float(mf[j]),
                         "saving_g": float(rf[i] - mf[j]),
+                        "reference_soc_end_pct": float(rs[i]),
+                        "soc_end_pct": float(ms[j]),
+                        "soc_end_difference_pp": float(ms[j] - rs[i]),
                     }
                 )
     return out
