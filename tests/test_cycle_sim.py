@@ -2147,7 +2147,11 @@ def test_a_large_battery_is_made_neutral_in_energy_and_said_when_not(tmp_path, c
     assert share > 1.0
     err = " ".join(capsys.readouterr().err.split())
     assert "warning: fuel_g is not at equal charge" in err and "200 kWh battery" in err
-    assert "Fuel at unequal battery charge" in (out / "index.html").read_text()
+    page = " ".join((out / "index.html").read_text().split())
+    assert "Fuel at unequal battery charge" in page
+    # one item per run with what put it off (the labels' commas made "hybrid, A-ECMS,
+    # hybrid, ECMS" read as four runs; pages review)
+    assert "Marked †: hybrid, A-ECMS (SOC -0.07 pp, its battery gave 31.1" in page
     # the shipped battery on WLTC 3b ends 49.99 % and is not flagged
     main(["cycle", "wltc3b", "--no-compare", "--out", str(tmp_path / "w")])
     assert "not at equal charge" not in capsys.readouterr().err

@@ -391,3 +391,8 @@ def test_summary_page_marks_wilks_p_at_each_study_s_alpha(tmp_path):
     assert ((p >= 0.0001) & (p < 0.05)).any()  # a p the old .05 marked
     for x in p[np.isfinite(p)]:
         assert any(abs(x - m) <= 1e-9 * max(abs(x), 1e-300) for m in marked) == (x < 0.0001)
+    # its df cells carry their values too, as every other number of the page (pages review)
+    dfs = re.findall(r'data-col="df([12])" data-v="([^"]*)"', table)
+    assert len(dfs) == 2 * len(w)
+    got = [float(v) for k, v in dfs if k == "1"]
+    assert got == pytest.approx(w["df1"].to_numpy(dtype=float))

@@ -274,6 +274,8 @@ def test_with_fuel_takes_the_saving_from_the_fuel_experiment(tmp_path, monkeypat
     assert "ref." not in cells[1::2]
     # the page no longer tells a user who ran --with-fuel to run it
     assert "(driveoff-sim score --with-fuel)" not in html
+    # an APP cell's data-v is the APP, a number, in every table (it was "10 %"; pages review)
+    assert 'data-v="10 %"' not in html and f'data-v="{APPS[0]:g}"' in html
 
 
 def _study3_like_model(tmp_path) -> object:

@@ -49,8 +49,8 @@ _ROWS: tuple[tuple[str, str, int, float], ...] = (
     ("co2_g_per_km", "CO₂, tank-to-wheel [g/km]", 1, 1.0),
     ("soc_start_pct", "SOC start [%]", 2, 1.0),
     ("soc_end_pct", "SOC end [%]", 2, 1.0),
-    ("soc_max_deviation_pct", "max SOC deviation [pp]", 1, 1.0),
-    ("soc_rms_deviation_pct", "RMS SOC deviation [pp]", 1, 1.0),
+    ("soc_max_deviation_pct", "max SOC deviation [pp]", 2, 1.0),
+    ("soc_rms_deviation_pct", "RMS SOC deviation [pp]", 2, 1.0),
     ("battery_energy_share_of_fuel_pct", "battery energy drawn, share of fuel energy [%]", 2, 1.0),
     ("ice_mean_efficiency_pct", "ICE mean efficiency, positive torque [%]", 1, 1.0),
     ("em_mean_efficiency_pct", "EM mean efficiency [%]", 1, 1.0),
@@ -629,17 +629,31 @@ def build_cycle_page(
         )
     for n in notes:
         notices.append({"title": "Comparison", "body": n})
-    off = [label for label, r in runs if soc_off(r)]
+    off = [(label, r) for label, r in runs if soc_off(r)]
     if off:
+
+        def why(r: dict) -> str:
+            d = float(r.get("soc_end_pct", 0.0)) - float(r.get("soc_start_pct", 0.0))
+            share = r.get("battery_energy_share_of_fuel_pct")
+            e = (
+                f", its battery {'gave' if share > 0 else 'took'} {abs(float(share)):.2f} % of "
+                "its fuel's energy"
+                if share is not None and math.isfinite(share)
+                else ""
+            )
+            return f"SOC {d:+.2f} pp{e}"
+
+        # one item per run with what put it off (the labels hold commas: "hybrid, A-ECMS,
+        # hybrid, ECMS" read as four runs; pages review)
+        listed = "; ".join(f"{label} ({why(r)})" for label, r in off)  # escaped by the page
         notices.append(
             {
                 "title": "Fuel at unequal battery charge",
-                "body": f"{', '.join(off)} (marked †) end{'s' if len(off) == 1 else ''} more "
-                f"than {SOC_COMPARABLE_PP:g} percentage points from the start SOC, or their "
-                f"battery gave or took more than {SOC_COMPARABLE_SHARE_PCT:g} % of their fuel's "
-                "energy: their fuel is "
-                "not comparable with the other runs' (the battery did part of the work, or "
-                "stored fuel energy). Run with --soc-neutral to compare fuel at equal charge.",
+                "body": f"Marked †: {listed}. A run more than {SOC_COMPARABLE_PP:g} percentage "
+                f"points off its start SOC, or whose battery gave or took more than "
+                f"{SOC_COMPARABLE_SHARE_PCT:g} % of its fuel's energy, has fuel that is not "
+                "comparable with the other runs' (the battery did part of the work, or stored "
+                "fuel energy). Run with --soc-neutral to compare fuel at equal charge.",
             }
         )
     if s.get("dv_aca_mps", 0.0) > 0.5 or s.get("time_outside_2kmh_s", 0.0) > 1.0:

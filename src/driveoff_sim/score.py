@@ -1043,7 +1043,7 @@ def _summary_table(scores: pd.DataFrame, model: Any, part: str = "subjective") -
 
 
 def _em_effect_table(scores: pd.DataFrame, model: Any) -> Any | None:
-    from psychodrive.report import Column, Row, Table, num, text
+    from psychodrive.report import Cell, Column, Row, Table, num
 
     p = _pair(scores)
     if p is None:
@@ -1065,7 +1065,7 @@ def _em_effect_table(scores: pd.DataFrame, model: Any) -> Any | None:
     rows = []
     for a in sorted({i[0] for i in p.index}):
         w0, w1 = p.loc[(a, "without_em")], p.loc[(a, "with_em")]
-        cells = [text(f"{a:g} %", "num")]
+        cells = [Cell(f"{a:g} %", f"{a:g}", "num")]  # data-v the APP itself, as elsewhere
         cells += [num(100 * (float(w1[f"p_{c}"]) - float(w0[f"p_{c}"])), 1) for c in crits]
         cells += [
             num(hr.loc[a, "heat_reduction_pct"], 1),
@@ -1244,7 +1244,7 @@ def _comparison_table(scores: pd.DataFrame, reference: pd.DataFrame, ref_name: s
     rows = []
     for (_, r), (_, q) in zip(scores.iterrows(), reference.iterrows(), strict=True):
         cells = [
-            text(f"{r['app_pct']:g} %", "num"),
+            Cell(f"{r['app_pct']:g} %", f"{r['app_pct']:g}", "num"),
             text("with" if r["em"] == "with_em" else "without"),
         ]
         for c in crits:

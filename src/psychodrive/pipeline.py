@@ -600,6 +600,7 @@ def _index_report(res: PipelineResult, out: Path, tables: dict[str, pd.DataFrame
         Section,
         Table,
         badge,
+        dfcell,
         edt_rows,
         effect_label,
         equation_list,
@@ -681,8 +682,8 @@ def _index_report(res: PipelineResult, out: Path, tables: dict[str, pd.DataFrame
                         text(effect_label(r["effect"])),
                         num(r["value"], 3),
                         num(r["F"], 2),
-                        Cell(apa.fmt_df(r["df1"]), None, "num"),
-                        Cell(apa.fmt_df(r["df2"]), None, "num"),
+                        dfcell(r["df1"]),  # with data-v, as every other number here
+                        dfcell(r["df2"]),
                         pcell(r["p"], alphas.get(r["study"], 0.05)),
                         # a sentence: keeps a readable width (the table scrolls on a phone)
                         Cell(apa.manova_sentence(r, html=True), None, "prose"),
