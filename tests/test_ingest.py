@@ -19,7 +19,7 @@ from _paths import STUDIES
 from psychodrive import ingest as ingest_mod
 from psychodrive.cli import main
 from psychodrive.errors import InputError
-from psychodrive.ingest import ingest_dataframe, ingest_files
+from psychodrive.ingest import IngestError, ingest_dataframe, ingest_files
 from psychodrive.study import load_study
 
 CRITS = ("sportiness", "jerkiness", "comfort")
@@ -142,7 +142,8 @@ def test_every_layout_ingests_to_the_same_canonical_table(
     assert (dut_dir / "responses.csv").read_bytes() == (ref_dir / "responses.csv").read_bytes()
     n_missing = int(df["rating"].isna().sum())
     if n_missing:
-        assert any(f"{n_missing} missing answers" in m for m in report.messages)
+        word = "answer" if n_missing == 1 else "answers"
+        assert any(f"{n_missing} missing {word}" in m for m in report.messages)
     # missing answers are not counted as ratings (review: "36 ratings ..., 2 missing")
     n_rated = len(df) - n_missing
     assert any(f"layout, {n_rated} ratings from" in m for m in report.messages)
@@ -955,3 +956,34 @@ def test_a_headerless_file_is_named_as_missing_its_header(study_dir, tmp_path, t
     else:
         assert "r.csv, row 1: the first row holds only numbers" in msg
         assert "a missing header row?" in msg
+
+
+def test_problems_are_listed_in_file_and_row_order(tmp_path):
+    """The checks run column by column: the problems of rows 2-5 were listed as rows 3, 4,
+    2, 5 (README review). Now by file (in the order given), then row; and "1 missing
+    answer" is singular."""
+    d = tmp_path / "s"
+    d.mkdir()
+    (d / "study.toml").write_text((STUDIES / "study1_acc_jerk" / "study.toml").read_text())
+    bad = tmp_path / "z_bad.csv"
+    bad.write_text(
+        "subject,profile,criterion,rating\nS20,1,sportiness,7\nS20,10,comfort,3\n"
+        "S20,2,Fahrspass,3\nS20,3,comfort,2.5\n"
+    )
+    other = tmp_path / "a_bad.csv"
+    other.write_text("subject,profile,criterion,rating\nS21,1,sportiness,9\n")
+    with pytest.raises(IngestError) as err:
+        ingest_files(d, [bad, other])
+    rows = [p.split(":", 1)[0] for p in err.value.problems]
+    assert rows == [
+        "z_bad.csv, row 2, column 'rating'",
+        "z_bad.csv, row 3, column 'profile'",
+        "z_bad.csv, row 4, column 'criterion'",
+        "z_bad.csv, row 5, column 'rating'",
+        "a_bad.csv, row 2, column 'rating'",
+    ]
+    one = tmp_path / "one.csv"
+    one.write_text("subject,profile,criterion,rating\nS22,1,sportiness,-9\n")
+    assert any(
+        "1 missing answer" in m and "answers" not in m for m in ingest_files(d, [one]).messages
+    )

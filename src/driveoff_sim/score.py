@@ -1309,11 +1309,17 @@ def build_scores_report(
     -------
     ScoresPage
     """
+    from driveoff_sim.params import MAPS_LABEL
     from psychodrive import __version__
     from psychodrive.report import Block, Section, _env, _FigureSink
 
     m = _model(model)
-    figs = _FigureSink(make_figures, "figures")
+    # the figures plot simulated drive-offs (and a model fitted to synthetic ratings): each
+    # says so on its own, as the simulator's figures do (README review)
+    stamp = MAPS_LABEL + (
+        "; model fitted to synthetic ratings" if getattr(m, "synthetic_data", False) else ""
+    )
+    figs = _FigureSink(make_figures, "figures", stamp=stamp)
     sections = []
     shown = scores
     if driveoffs is not None:

@@ -123,7 +123,20 @@ class _Errors:
 
     def raise_if_any(self) -> None:
         if self.items:
-            raise IngestError(self.items)
+            # in file and row order (the checks run column by column: rows 3, 4, 2, 5 were
+            # listed in that order; README review); the sort is stable within a row
+            keys = [self._where(i) for i in self.items]
+            rank = {f: k for k, f in reversed(list(enumerate(f for f, _ in keys)))}
+            order = sorted(range(len(keys)), key=lambda i: (rank[keys[i][0]], keys[i][1]))
+            raise IngestError([self.items[i] for i in order])
+
+    @staticmethod
+    def _where(item: str) -> tuple[str, int]:
+        """(file, row) of an item (row -1 for a file-wide one)."""
+        m = re.match(r"(.*?), row (\d+)", item)
+        return (
+            (m.group(1), int(m.group(2))) if m else (item.split(":", 1)[0].split(", column")[0], -1)
+        )
 
 
 class IngestError(InputError):
@@ -847,7 +860,7 @@ def _ingest_parsed(
             f"{_count(len(subjects), 'subject')}"
         )
         if pf.n_missing:
-            msg += f", {pf.n_missing} missing answers"
+            msg += f", {_count(pf.n_missing, 'missing answer')}"
         if pf.ignored_columns:
             msg += f"; ignored columns {pf.ignored_columns}"
         if pf.absent_columns:

@@ -235,7 +235,10 @@ def run_pipeline(
     out = Path(out_dir)
     if not studies_dir.is_dir():
         what = "is a file, not a folder" if studies_dir.exists() else "does not exist"
-        raise PsychodriveError(f"studies folder {studies_dir} {what}")
+        raise PsychodriveError(
+            f"studies folder {studies_dir} {what}; give the folder of your study folders "
+            "with --studies DIR (the default 'studies' is relative to where you run it)"
+        )
     dirs = find_studies(studies_dir)
     if not dirs:
         raise PsychodriveError(

@@ -312,12 +312,21 @@ def _figure_block(fig: RenderedFigure, number: int, href_dir: str | None) -> Fig
     return FigureBlock(fig.name, fig.title, fig.caption, number, uri, width, height, hs, hp)
 
 
+#: The stamp of a figure built from a synthetic (reconstructed) study's ratings.
+SYNTHETIC_FIGURE_STAMP = "synthetic (reconstructed) ratings, not the original responses"
+
+
 class FigureSink:
     """Collects rendered figures of a report and numbers them in page order."""
 
-    def __init__(self, make_figures: bool, href_dir: str | None = "figures") -> None:
+    def __init__(
+        self, make_figures: bool, href_dir: str | None = "figures", stamp: str = ""
+    ) -> None:
         self.make = make_figures
         self.href_dir = href_dir
+        #: written small in each figure's lower right corner (a figure of synthetic data
+        #: says so on its own, pasted into slides without its page; README review)
+        self.stamp = stamp
         self.figures: list[RenderedFigure] = []
 
     def add(self, build: Callable[[], Any], name: str, title: str, caption: str) -> Block | None:
@@ -326,7 +335,12 @@ class FigureSink:
             return None
         from psychodrive.figures import render
 
-        rendered = render(build(), name, title, caption)
+        fig = build()
+        if self.stamp:
+            fig.text(
+                0.995, 0.003, self.stamp, ha="right", va="bottom", fontsize=6.5, color="#777777"
+            )
+        rendered = render(fig, name, title, caption)
         self.figures.append(rendered)
         return Block("figure", _figure_block(rendered, len(self.figures), self.href_dir))
 
@@ -1610,7 +1624,7 @@ def build_study_report(
     Report
     """
     ex = _extra(result)
-    figs = FigureSink(figures)
+    figs = FigureSink(figures, stamp=SYNTHETIC_FIGURE_STAMP if study.synthetic else "")
     sections = [_design_section(study, result)]
     if not _empty(_get(result, "descriptives")):
         sections.append(_descriptives_section(study, result, figs))
