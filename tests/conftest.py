@@ -5,6 +5,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import os
 
+import pytest
 from hypothesis import settings
 
 # CI runs the property tests with a fixed example sequence, so that a green commit stays
@@ -13,3 +14,20 @@ from hypothesis import settings
 settings.register_profile("ci", derandomize=True, print_blob=True)
 if os.environ.get("HYPOTHESIS_PROFILE"):
     settings.load_profile(os.environ["HYPOTHESIS_PROFILE"])
+
+
+@pytest.fixture
+def figure_texts(monkeypatch):
+    """The texts of every figure psychodrive renders while the test runs (one list per
+    figure), e.g. to check a stamp."""
+    from psychodrive import figures as pf
+
+    seen: list[list[str]] = []
+    real_render = pf.render
+
+    def spy(fig, *args, **kwargs):
+        seen.append([t.get_text() for t in fig.texts])
+        return real_render(fig, *args, **kwargs)
+
+    monkeypatch.setattr(pf, "render", spy)
+    return seen

@@ -349,21 +349,12 @@ def test_synthetic_notice_only_for_synthetic_studies(study1):
     )
 
 
-def test_figures_of_a_synthetic_study_say_so_on_their_own(study1, monkeypatch):
+def test_figures_of_a_synthetic_study_say_so_on_their_own(study1, figure_texts):
     """The pages were labelled, the figure files linked from them (pasted into slides on
     their own) were not (README review): each figure of a synthetic study is stamped, a
     measured study's are not."""
-    from psychodrive import figures as pf
-
     study, result, *_ = study1
-    seen: list[list[str]] = []
-    real_render = pf.render
-
-    def spy(fig, *args, **kwargs):
-        seen.append([t.get_text() for t in fig.texts])
-        return real_render(fig, *args, **kwargs)
-
-    monkeypatch.setattr(pf, "render", spy)
+    seen = figure_texts
     report.build_study_report(result, study)
     assert seen and all(report.SYNTHETIC_FIGURE_STAMP in texts for texts in seen)
     seen.clear()

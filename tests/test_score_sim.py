@@ -808,19 +808,11 @@ def test_a_label_moved_off_its_marker_has_a_leader_to_it(tmp_path):
     plt.close(fig)
 
 
-def test_scoring_figures_say_the_maps_are_reconstructed(monkeypatch):
+def test_scoring_figures_say_the_maps_are_reconstructed(figure_texts):
     """The scoring page's figures plot simulated drive-offs but, unlike the simulator's own
     figures, carried no 'reconstructed simulator maps' stamp (README review)."""
     from driveoff_sim.params import MAPS_LABEL
-    from psychodrive import figures as pf
 
-    seen: list[list[str]] = []
-    real_render = pf.render
-
-    def spy(fig, *args, **kwargs):
-        seen.append([t.get_text() for t in fig.texts])
-        return real_render(fig, *args, **kwargs)
-
-    monkeypatch.setattr(pf, "render", spy)
+    seen = figure_texts
     S.build_scores_report(S.join_scores(thesis_driveoffs(), "published"), "published")
     assert seen and all(MAPS_LABEL in texts for texts in seen)

@@ -508,6 +508,16 @@ def test_a_real_effect_beside_no_error_elsewhere_is_unchanged():
     assert np.isnan(r["anova_F"][1]).all()  # criterion 1: no error in any effect
 
 
+def _pair_and_effect_A(Y: np.ndarray):
+    """The pairwise row of factor A's two levels and the RM ANOVA row of effect A."""
+    df = tidy(Y)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        pw = pairwise_tests(df, within=("A", "B"))
+        an = rm_anova(df, within=("A", "B"))
+    return pw[pw["factor"] == "A"].iloc[0], an[an["effect"] == "A"].iloc[0]
+
+
 @settings(max_examples=60, deadline=None)
 @given(
     st.integers(2, 20),
@@ -523,13 +533,7 @@ def test_pairwise_of_a_two_level_factor_is_its_anova(n, base, shift, noise, exac
     b = np.asarray(base[: 2 * n], float).reshape(n, 2)
     d = shift + (0.0 if exact else np.asarray(noise[:n], float))
     Y = np.stack([b, b + np.asarray(d, float)[..., None] * np.ones((n, 2))], axis=1)[..., None]
-    df = tidy(Y)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        pw = pairwise_tests(df, within=("A", "B"))
-        an = rm_anova(df, within=("A", "B"))
-    row = pw[pw["factor"] == "A"].iloc[0]
-    f = an[an["effect"] == "A"].iloc[0]
+    row, f = _pair_and_effect_A(Y)
     diffs = Y[:, 1, :, 0].mean(axis=1) - Y[:, 0, :, 0].mean(axis=1)
     if np.ptp(diffs) == 0.0:
         assert np.isnan(row["t"]) and np.isnan(row["p_unc"]) and np.isnan(row["p_bonf"])
@@ -559,11 +563,6 @@ def test_pairwise_difference_at_rounding_noise_is_no_difference():
             noisy.append(v)
     cells = np.array(noisy + exact)
     Y = np.stack([cells, cells[:, ::-1]], axis=1)[..., None]  # (n, 2 levels of A, 3 of B, 1)
-    df = tidy(Y)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        pw = pairwise_tests(df, within=("A", "B"))
-        an = rm_anova(df, within=("A", "B"))
-    row = pw[pw["factor"] == "A"].iloc[0]
+    row, f = _pair_and_effect_A(Y)
     assert row["mean_diff"] == 0.0 and np.isnan(row["p_bonf"])
-    assert np.isnan(an[an["effect"] == "A"].iloc[0]["F"])
+    assert np.isnan(f["F"])
