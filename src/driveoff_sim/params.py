@@ -55,7 +55,9 @@ MAPS_LABEL = "reconstructed simulator maps (synthetic; see the vehicle file)"
 
 def stamp_reconstructed(fig: Any) -> None:
     """Write :data:`MAPS_LABEL` small in the lower right corner of a figure."""
-    fig.text(0.995, 0.003, MAPS_LABEL, ha="right", va="bottom", fontsize=6.5, color="#777777")
+    from psychodrive._stamp import stamp
+
+    stamp(fig, MAPS_LABEL)
 
 
 def stamped_png(fig: Any, dpi: int) -> bytes:

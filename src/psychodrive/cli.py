@@ -489,12 +489,13 @@ def plan(
     if effects in (None, "fitted"):
         # a criterion every subject rates alike was planned at power 0 without a word,
         # where synth had warned (review)
-        resp = study.load_responses()
-        for crit, g in resp.dropna(subset=["rating"]).groupby("criterion", sort=False):
-            if g["rating"].nunique() == 1:
+        from psychodrive.synth import rated_values
+
+        for crit, values in rated_values(study.load_responses()).items():
+            if len(values) == 1:
                 err_console.print(
                     f"warning: criterion {crit!r} of {study.name}: every rating is "
-                    f"{g['rating'].iloc[0]:g}; the fitted effects of a constant criterion are "
+                    f"{values[0]:g}; the fitted effects of a constant criterion are "
                     "none, so its power is 0 (give --effects FILE to plan it)",
                     highlight=False,
                     soft_wrap=True,

@@ -959,11 +959,8 @@ def write_plan(
     with StagedOutputs(out, owned, last=("plan.json",)) as stage:
         atomic_write_csv(stage / "power.csv", result.power)
         # a plan of a study of reconstructed ratings says so on its figures (review)
-        syn = (
-            "\n(study of synthetic, reconstructed ratings)"
-            if result.meta.get("synthetic_study")
-            else ""
-        )
+        synthetic = bool(result.meta.get("synthetic_study"))
+        syn = "\n(study of synthetic, reconstructed ratings)" if synthetic else ""
         power_figure(
             result.power,
             stage / "power.png",
@@ -993,7 +990,7 @@ def write_plan(
                 header=f"Effects simulated by 'psychodrive plan' ({effects_source or 'spec'}).{at}\n"
                 + (
                     "The planned study holds synthetic (reconstructed) ratings.\n"
-                    if result.meta.get("synthetic_study")
+                    if synthetic
                     else ""
                 )
                 + "Usable as --effects FILE (its subjects/seed are checked, not used by the planner).",

@@ -337,9 +337,9 @@ class FigureSink:
 
         fig = build()
         if self.stamp:
-            fig.text(
-                0.995, 0.003, self.stamp, ha="right", va="bottom", fontsize=6.5, color="#777777"
-            )
+            from psychodrive._stamp import stamp
+
+            stamp(fig, self.stamp)
         rendered = render(fig, name, title, caption)
         self.figures.append(rendered)
         return Block("figure", _figure_block(rendered, len(self.figures), self.href_dir))

@@ -217,6 +217,26 @@ class SynthSpec:
 # --------------------------------------------------------------------------- parsing
 
 
+def rated_values(responses: pd.DataFrame) -> dict[str, np.ndarray]:
+    """The distinct ratings of each criterion, missing answers left out.
+
+    Parameters
+    ----------
+    responses : pandas.DataFrame
+        At least ``criterion, rating`` (canonical responses or generated ratings).
+
+    Returns
+    -------
+    dict
+        Criterion (in order of first appearance) → its distinct ratings; one value means
+        a constant criterion, which the statistics cannot test.
+    """
+    return {
+        str(c): pd.unique(r.dropna())
+        for c, r in responses.groupby("criterion", sort=False)["rating"]
+    }
+
+
 def _err(source: str, key: str, expected: str, got: Any = None) -> InputError:
     got_txt = "" if got is None else f", got {got!r}"
     return InputError(f"{source}: key '{key}': expected {expected}{got_txt}")
@@ -930,8 +950,7 @@ def synth_study(
     # a spec whose effects and noise leave a criterion constant generated silently; its
     # analyses then fail on zero variance (study-CLI review)
     high = set(study.scale.high)
-    for crit, ratings in df.groupby("criterion", sort=False)["rating"]:
-        values = pd.unique(ratings.dropna())
+    for crit, values in rated_values(df).items():
         if len(values) == 1:
             report.messages.append(
                 f"WARNING: {spec_path}: every generated {crit!r} rating is {int(values[0])}; "
