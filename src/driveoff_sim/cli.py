@@ -42,10 +42,11 @@ def _terminal_table(
     def cell(c: str, v: Any) -> str:
         if c == "em":
             return "with" if str(v) in ("with_em", "True", "1") else "w/o"
-        if c in ("app_pct", "oil_flow_l_per_min"):
+        text = number_cell(v, digits[c])
+        if c in ("app_pct", "oil_flow_l_per_min") and text != "–":
             # as given: APP 12.5 and 12.4 % both showed "12", a 0.02 l/min flow "0.0" (review)
-            return number_cell(v, 0) if number_cell(v, 0) == "–" else f"{float(v):g}"
-        return number_cell(v, digits[c])
+            return f"{float(v):g}"
+        return text
 
     return terminal_table(df, [(c, h) for c, h, _ in columns], title, cell, group=group)
 
@@ -348,8 +349,8 @@ def _unfinished_driveoffs(results, veh) -> list[str]:
             # README's example vehicle at 50 % APP: slip 193 % at lock-up, a_max 4.74 m/s²,
             # without a word; review)
             slip = r.trace.tire_slip.to_numpy()
-            k = int(np.argmax(slip)) if len(slip) else 0
-            if len(slip) and slip[k] > veh.tire.slip_at_mu_max:
+            if len(slip) and slip.max() > veh.tire.slip_at_mu_max:
+                k = int(np.argmax(slip))
                 notes.append(
                     f"APP {r.app_pct:g} % {'with' if r.em else 'without'} EM: the wheels spin, "
                     f"tyre slip up to {100.0 * slip[k]:.0f} % at "
@@ -841,8 +842,9 @@ def cycle_cmd(
     from pathlib import Path
 
     from driveoff_sim import cycle_sim
-    from driveoff_sim.cycle_report import build_cycle_page, soc_off
+    from driveoff_sim.cycle_report import build_cycle_page, charge_offset, soc_off
     from driveoff_sim.cycles import get_cycle
+    from driveoff_sim.fuel import soc_energy_J
     from driveoff_sim.fuel import soc_neutral as shoot
     from psychodrive._io import atomic_write_csv, atomic_write_json, atomic_write_text
 
@@ -1008,14 +1010,14 @@ def cycle_cmd(
     if soc_off(s):
         # the page marks such a run; a 200 kWh battery ended urban 0.009 pp high with
         # 66 kJ, 2.1 % of the fuel's energy, and nothing said so (review)
-        d_pp = s["soc_end_pct"] - s["soc_start_pct"]
+        d_pp, share = charge_offset(s)
         err_console.print(
             f"warning: fuel_g is not at equal charge: the SOC ended {d_pp:+.3f} pp off its "
-            f"start, {d_pp / 100.0 * veh.battery.capacity_kWh * 3.6e3:+.1f} kJ in the "
+            f"start, {soc_energy_J(d_pp, veh.battery.capacity_kWh) / 1e3:+.1f} kJ in the "
             f"{veh.battery.capacity_kWh:g} kWh battery"
             + (
                 f" ({-share:+.2f} % of the fuel's energy)"
-                if math.isfinite(share := s["battery_energy_share_of_fuel_pct"])
+                if math.isfinite(share)
                 else " (no fuel burnt)"
             )
             + "; --soc-neutral runs the shooting method",
@@ -1052,14 +1054,13 @@ def cycle_cmd(
     def finite(x) -> bool:
         return x is not None and math.isfinite(x)
 
-    per_km = (
-        f"{s['fuel_l_per_100km']:.2f} l/100 km ({s['co2_g_per_km']:.0f} g CO₂/km)"
-        if finite(s["fuel_l_per_100km"]) and finite(s["co2_g_per_km"]) and s["distance_m"] >= 1.0
+    if finite(s["fuel_l_per_100km"]) and finite(s["co2_g_per_km"]) and s["distance_m"] >= 1.0:
+        per_km = f"{s['fuel_l_per_100km']:.2f} l/100 km ({s['co2_g_per_km']:.0f} g CO₂/km)"
+    elif s["distance_m"] <= 0.0:
+        per_km = "n/a per km (the car did not move)"
+    else:
         # 1.4 mm driven printed 43703.75 l/100 km (review); summary.json keeps the numbers
-        else "n/a per km (the car did not move)"
-        if s["distance_m"] <= 0.0
-        else f"n/a per km (the car moved {s['distance_m']:.3g} m)"
-    )
+        per_km = f"n/a per km (the car moved {s['distance_m']:.3g} m)"
     console.print(
         f"{cyc.name}: {s['distance_m'] / 1e3:.3f} km, Δv_ACA {s['dv_aca_mps']:.3f} m/s, "
         f"fuel {s['fuel_g']:.1f} g = {per_km}, SOC {s['soc_start_pct']:.2f} → "

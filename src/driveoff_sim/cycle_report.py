@@ -217,10 +217,29 @@ def soc_off(s: dict) -> bool:
     """
     if s.get("mode") == "conventional":
         return False
-    d = float(s.get("soc_end_pct", 0.0)) - float(s.get("soc_start_pct", 0.0))
-    share = s.get("battery_energy_share_of_fuel_pct", 0.0)
-    share = 0.0 if share is None or not math.isfinite(share) else abs(float(share))
+    d, share = charge_offset(s)
+    share = 0.0 if not math.isfinite(share) else abs(share)
     return abs(d) > SOC_COMPARABLE_PP or share > SOC_COMPARABLE_SHARE_PCT
+
+
+def charge_offset(s: dict) -> tuple[float, float]:
+    """How far a run ends from equal charge.
+
+    Parameters
+    ----------
+    s : dict
+        A cycle run's summary.
+
+    Returns
+    -------
+    tuple of float
+        SOC end − start [percentage points] and ``battery_energy_share_of_fuel_pct`` [%]
+        (positive: the battery gave energy; NaN where the run burnt no fuel or the
+        summary lacks it).
+    """
+    d = float(s.get("soc_end_pct", 0.0)) - float(s.get("soc_start_pct", 0.0))
+    share = s.get("battery_energy_share_of_fuel_pct")
+    return d, float("nan") if share is None else float(share)
 
 
 def _settings_table(s: dict, soc_neutral: bool) -> Any:
@@ -633,12 +652,11 @@ def build_cycle_page(
     if off:
 
         def why(r: dict) -> str:
-            d = float(r.get("soc_end_pct", 0.0)) - float(r.get("soc_start_pct", 0.0))
-            share = r.get("battery_energy_share_of_fuel_pct")
+            d, share = charge_offset(r)
             e = (
-                f", its battery {'gave' if share > 0 else 'took'} {abs(float(share)):.2f} % of "
+                f", its battery {'gave' if share > 0 else 'took'} {abs(share):.2f} % of "
                 "its fuel's energy"
-                if share is not None and math.isfinite(share)
+                if math.isfinite(share)
                 else ""
             )
             return f"SOC {d:+.2f} pp{e}"

@@ -466,17 +466,8 @@ LOSS_NAMES = (
     "rolling_J",
     "aero_J",
 )
-LOSS_ACCUMULATORS = (
-    A_L_ICE,
-    A_L_CL1,
-    A_L_CL2,
-    A_L_TR,
-    A_L_EM,
-    A_L_BATT,
-    A_L_BRAKE,
-    A_L_ROLL,
-    A_L_AERO,
-)
+#: ... the accumulators A_L_ICE ... A_L_AERO, which stand in LOSS_NAMES' order
+LOSS_ACCUMULATORS = tuple(range(A_L_ICE, A_L_AERO + 1))
 
 #: Longest drive-off (clutch slipping in first gear) of a cycle before it is cut [s];
 #: creeping below first-gear idle speed keeps the clutch slipping until then (ours).
@@ -2564,16 +2555,15 @@ def simulate(
         # ran it at 12 099 rpm for 3.4 s against 12 000; review)
         g = 1
         while g < 7 and (
-            cv[0] * p[P_I_1 + g - 1] / p[P_R_DYN] > 0.6 * p[P_W_ICE_MAX]
+            cv[0] * _ratio(p, g) / p[P_R_DYN] > 0.6 * p[P_W_ICE_MAX]
             or (g % 2 == 0 and not _em_fits(g, cv[0], p))
         ):
             g += 1
         S[S_GEAR] = g
-        S[S_MODE] = (
-            MODE_LOCKED if cv[0] * p[P_I_1 + g - 1] / p[P_R_DYN] > p[P_W_IDLE] else MODE_OPEN
-        )
+        w_e = cv[0] * _ratio(p, g) / p[P_R_DYN]
+        S[S_MODE] = MODE_LOCKED if w_e > p[P_W_IDLE] else MODE_OPEN
         if S[S_MODE] == MODE_LOCKED:
-            S[S_WE] = cv[0] * p[P_I_1 + g - 1] / p[P_R_DYN]
+            S[S_WE] = w_e
     r = p[P_R_DYN]
     if start_state is not None:
         S[S_T] = float(start_state["time_s"])

@@ -61,6 +61,7 @@ __all__ = [
     "SOC_ENERGY_TOL_PCT",
     "SOC_ENERGY_TOL_MIN_J",
     "soc_tolerance_pp",
+    "soc_energy_J",
     "RESTART_ACCEL_RAD_S2",
     "RESTART_EFFICIENCY",
     "soc_neutral",
@@ -125,6 +126,19 @@ def soc_tolerance_pp(
     """
     e_tol = max(SOC_ENERGY_TOL_PCT / 100.0 * abs(fuel_chemical_J), SOC_ENERGY_TOL_MIN_J)
     return min(tol_pp, 100.0 * e_tol / (capacity_kWh * 3.6e6))
+
+
+def soc_energy_J(pp: float, capacity_kWh: float) -> float:
+    """The battery energy a SOC change stands for in the nominal capacity [J].
+
+    Parameters
+    ----------
+    pp : float
+        SOC change [percentage points].
+    capacity_kWh : float
+        Battery capacity [kWh].
+    """
+    return pp / 100.0 * capacity_kWh * 3.6e6
 
 
 def soc_neutral(
@@ -281,7 +295,7 @@ def _energy_note(tol: float, tol_pp: float, capacity_kWh: float) -> str:
     """Why the tolerance is below ``tol_pp``: the battery energy it stands for."""
     if tol >= tol_pp:
         return ""
-    e_J = tol / 100.0 * capacity_kWh * 3.6e6
+    e_J = soc_energy_J(tol, capacity_kWh)
     why = (
         f"the {SOC_ENERGY_TOL_MIN_J:g} J floor"
         if math.isclose(e_J, SOC_ENERGY_TOL_MIN_J, rel_tol=1e-9)
