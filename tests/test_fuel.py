@@ -35,6 +35,20 @@ def test_shooting_failure_is_reported():
         )
 
 
+def test_a_short_cycle_jump_is_one_coarse_step_and_the_advice_converges():
+    """One 40 s drive-off: whether the A-ECMS stops charging one 0.5 s step earlier moves the
+    end SOC across the band (no neutral run at 0.5 s); the message's advice, a finer coarse
+    step, makes the run neutral."""
+    t = np.arange(0.0, 41.0)
+    v = np.interp(t, [0, 2, 10, 25, 33, 41], [0, 0, 20, 20, 0, 0]) / 3.6
+    c = cycles.cycle_from_arrays("short", t, v)
+    with pytest.raises(PsychodriveError) as exc:
+        fuel.soc_neutral(c, options=cycle_sim.CycleOptions(), max_iter=40)
+    assert "--dt-coarse 0.2" in str(exc.value) and "the end SOC jumps" in str(exc.value)
+    r = fuel.soc_neutral(c, options=cycle_sim.CycleOptions(dt_coarse_s=0.2), max_iter=40)
+    assert abs(r.summary["soc_end_pct"] - r.summary["soc_start_pct"]) <= fuel.SOC_TOL_PP
+
+
 def test_a_shooting_failure_at_a_jump_says_where():
     """The urban slice at anticipation 0.94: the end SOC jumps across the ±0.05 pp band at
     a discrete decision; the message names the jump and the parameter step it lies in."""
