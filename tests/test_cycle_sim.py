@@ -2151,7 +2151,7 @@ def test_a_large_battery_is_made_neutral_in_energy_and_said_when_not(tmp_path, c
     assert "Fuel at unequal battery charge" in page
     # one item per run with what put it off (the labels' commas made "hybrid, A-ECMS,
     # hybrid, ECMS" read as four runs; pages review)
-    assert "Marked †: hybrid, A-ECMS (SOC -0.07 pp, its battery gave 31.1" in page
+    assert "Marked †: hybrid, A-ECMS (SOC -0.068" in page and "pp, its battery gave 31.1" in page
     # the shipped battery on WLTC 3b ends 49.99 % and is not flagged
     main(["cycle", "wltc3b", "--no-compare", "--out", str(tmp_path / "w")])
     assert "not at equal charge" not in capsys.readouterr().err

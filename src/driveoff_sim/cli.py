@@ -1201,7 +1201,7 @@ def compare_cmd(
     from driveoff_sim._terminal import number_cell, terminal_table
 
     def _signed(v: float) -> str:
-        return f"{v:+.2f}" if math.isfinite(v) else "–"
+        return f"{v:+z.2f}" if math.isfinite(v) else "–"
 
     t = res.table
     dash = ["—"]
@@ -1321,10 +1321,10 @@ def fuel_improvement_cmd(
         line = (
             f"APP {r.app_pct:4g} %: drive-off saving {r.driveoff_fuel_saving_g:6.2f} g, electric "
             f"{r.electric_energy_J / 1e3:6.2f} kJ, recharge {r.recharge_fuel_g:6.2f} g → effective "
-            f"{r.effective_fuel_saving_g:+6.2f} g ({r.conversion_g_per_kJ:.3f} g/kJ)"
+            f"{r.effective_fuel_saving_g:+z6.2f} g ({r.conversion_g_per_kJ:.3f} g/kJ)"
         )
         if start_stop:
-            line += f"; with start-stop {r.effective_fuel_saving_start_stop_g:+6.2f} g"
+            line += f"; with start-stop {r.effective_fuel_saving_start_stop_g:+z6.2f} g"
         console.print(line, highlight=False)
     console.print(written_summary(out_dir, staged.written), highlight=False)
 

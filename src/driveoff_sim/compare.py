@@ -574,7 +574,7 @@ def plot_comparison(cmp: Comparison, out_dir: str | Path) -> list[Path]:
     for k, row in t.iterrows():
         per = cmp.pairs.saving_g[cmp.pairs.variant == row.variant]
         ax[1].plot(np.full(len(per), float(k)), per, "o", color="k", ms=4, alpha=0.7)
-        label = "no pair" if math.isnan(row.saving_mean_g) else f"{row.saving_mean_g:+.2f} g"
+        label = "no pair" if math.isnan(row.saving_mean_g) else f"{row.saving_mean_g:+z.2f} g"
         ax[1].annotate(label, (k, mean[k]), textcoords="offset points", xytext=(8, 4), fontsize=8)
     ax[1].axhline(0.0, color="k", lw=0.8)
     ax[1].set_xticks(x, list(t.variant))

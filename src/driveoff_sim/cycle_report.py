@@ -659,7 +659,7 @@ def build_cycle_page(
                 if math.isfinite(share)
                 else ""
             )
-            return f"SOC {d:+.2f} pp{e}"
+            return f"SOC {d:+.3g} pp{e}"  # 3 digits: a large battery is off at 0.00x pp
 
         # one item per run with what put it off (the labels hold commas: "hybrid, A-ECMS,
         # hybrid, ECMS" read as four runs; pages review)

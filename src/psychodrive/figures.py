@@ -397,7 +397,7 @@ def significance_matrix(
                     ax.text(
                         j + 0.5,
                         i + 0.5,
-                        f"p {ptxt if ptxt[0] in '<>' else '= ' + ptxt}\nΔ {d:+.2f}".replace(
+                        f"p {ptxt if ptxt[0] in '<>' else '= ' + ptxt}\nΔ {d:+z.2f}".replace(
                             "-", "−"
                         ).replace("+0.00", "0.00"),
                         ha="center",
