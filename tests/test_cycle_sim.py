@@ -2198,3 +2198,24 @@ def test_a_cycle_starting_in_motion_starts_in_a_gear_the_motor_can_turn_in(mode)
     assert r.summary["em_overspeed_s"] == 0.0
     assert int(r.trace.gear.iloc[0]) == 3
     assert r.summary["max_em_speed_rpm"] < r.summary["em_max_speed_rpm"]
+
+
+@pytest.mark.parametrize("mode", ["hybrid", "conventional"])
+def test_every_gear_change_is_a_shift_a_decoupled_change_or_to_and_from_neutral(mode):
+    """``shifts`` counts the clutch shifts of shifts.csv; the gear the engine would take while
+    the motor drives alone changes without clutch work, counted as decoupled_gear_changes
+    (trace.csv shows all: WLTC 3b hybrid 280 changes = 150 shifts + 114 decoupled + 16 to or
+    from neutral at the drive-offs and stops)."""
+    r = cycle_sim.simulate(cycles.wltc3b(), None, cycle_sim.CycleOptions(mode=mode))
+    g = r.trace.gear.to_numpy()
+    k = np.flatnonzero(np.diff(g) != 0) + 1
+    neutral = int(np.sum((g[k] == 0) | (g[k - 1] == 0)))
+    # a coupling from neutral while rolling is a logged (impulsive) shift from gear 0
+    neutral -= int(np.sum(r.shifts.from_gear == 0))
+    s = r.summary
+    assert s["shifts"] == len(r.shifts)
+    assert len(k) == s["shifts"] + s["decoupled_gear_changes"] + neutral
+    if mode == "conventional":
+        assert s["decoupled_gear_changes"] == 0
+    else:
+        assert s["decoupled_gear_changes"] > 50  # the motor drives alone in low-load driving

@@ -354,8 +354,9 @@ RPM = math.pi / 30.0
     A_N_RESTART,
     A_FUEL_RESTART,
     A_T_ENGINE_OFF,
+    A_N_GEAR_DECOUPLED,
     N_A,
-) = range(33)
+) = range(34)
 
 #: Speeds of the expected-recuperation table appended to the cycle parameters (0..N_REC-1 m/s).
 N_REC = 71
@@ -1178,8 +1179,10 @@ def _coarse(S, A, TR, ntr, SH, nsh, ct, cv, cg, t_end, cp, p, maps, moff, gmap, 
                 new_gear = shift_command(gear, desired, S[S_TGEAR], wd, 6 if lugging else 1)
                 if new_gear != gear:
                     if mode == MODE_EMDRIVE:
-                        # engine decoupled: the gear changes without clutch work
+                        # engine decoupled: the gear changes without clutch work (not a
+                        # shift; counted apart)
                         S[S_GEAR] = new_gear
+                        A[A_N_GEAR_DECOUPLED] += 1.0
                         S[S_TGEAR] = 0.0
                     elif new_gear > gear and t_req > 0.0:
                         S[S_DVIR] = dvir0
@@ -2867,6 +2870,7 @@ def _collect(
         "ice_efficiency_incl_idle_pct": ice_eff_all,
         "em_mean_efficiency_pct": em_eff,
         "shifts": int(A[A_N_SHIFT]),
+        "decoupled_gear_changes": int(A[A_N_GEAR_DECOUPLED]),
         "clutch_heat_J": A[A_L_CL1] + A[A_L_CL2],
         "clutch_heat_per_km_kJ": (A[A_L_CL1] + A[A_L_CL2]) / max(dist - x0, 1.0),
         "clutch_heat_shifts_J": A[A_HEAT_SHIFT],
