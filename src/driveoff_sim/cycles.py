@@ -112,6 +112,26 @@ def cycle_from_arrays(
     lines skipped but counted); ``speed_column`` and ``speed_unit_factor`` name the speed
     column and convert m/s back to its unit in messages (3.6 for ``speed_kmh``).
 
+    Parameters
+    ----------
+    name : str
+        Cycle name (used in outputs and messages).
+    time_s : array of float
+        Sample times [s], strictly increasing, gaps at most :data:`MAX_GAP_S`.
+    speed_mps : array of float
+        Desired vehicle speed [m/s], non-negative.
+    grade_pct : array of float, optional
+        Road grade [%] (positive uphill); default level road.
+    source : str
+        What the arrays came from, named in messages (a file path for CSVs).
+    first_row, row_numbers, speed_column, speed_unit_factor
+        How messages name a sample (see above).
+
+    Returns
+    -------
+    Cycle
+        Time from 0 s, speed [m/s] and grade [%].
+
     Raises
     ------
     InputError
@@ -298,6 +318,17 @@ STANDSTILL_NOISE_MPS = 1e-9
 def load_cycle_csv(path: str | Path) -> Cycle:
     """Read a user cycle CSV: ``time_s`` and ``speed_kmh`` or ``speed_mps``, optional ``grade_pct``.
 
+    Parameters
+    ----------
+    path : str or Path
+        The CSV file; ``time_s`` [s], ``speed_kmh`` [km/h] or ``speed_mps`` [m/s],
+        ``grade_pct`` [%] (optional, default 0).
+
+    Returns
+    -------
+    Cycle
+        Named after the file's stem, time from 0 s, speed in m/s.
+
     Raises
     ------
     InputError
@@ -375,7 +406,23 @@ CYCLE_NAMES = ("wltc3b", "wltc", "wltc_class3b", "urban")
 
 
 def get_cycle(spec: str) -> Cycle:
-    """Resolve a CLI cycle argument: ``wltc3b``, ``urban``, or a CSV path."""
+    """Resolve a CLI cycle argument: ``wltc3b``, ``urban``, or a CSV path.
+
+    Parameters
+    ----------
+    spec : str
+        ``wltc3b`` (the shipped WLTC Class 3b trace), ``urban`` (its urban slice for the
+        fuel study) or the path of a cycle CSV (see :func:`load_cycle_csv`).
+
+    Returns
+    -------
+    Cycle
+
+    Raises
+    ------
+    InputError
+        An unknown name, or a CSV that :func:`load_cycle_csv` refuses.
+    """
     key = spec.strip().lower()
     if not key:
         raise InputError("cycle '': expected 'wltc3b', 'urban' or the path of a CSV file")

@@ -102,6 +102,22 @@ def energy_balance(
 
     ``fuel_J + electric_J = kinetic_J + potential_J + sum(losses)``; ``residual_pct`` is
     the mismatch relative to the energy input (Fig. 5.8).
+
+    Parameters
+    ----------
+    x, x0 : numpy.ndarray
+        Kernel state vectors at the end and at the start of the run.
+    p : numpy.ndarray
+        Kernel parameter vector of the vehicle.
+    i_odd, i_even : float
+        Gear ratios [-] engaged on the odd and even shaft (for the rotating masses'
+        kinetic energy).
+
+    Returns
+    -------
+    dict
+        ``fuel_J, electric_J, kinetic_J, potential_J``, ``loss_*_J`` per loss,
+        ``residual_J`` and ``residual_pct`` [%].
     """
     ke = float(K.kinetic_energy(x, p, i_odd, i_even) - K.kinetic_energy(x0, p, i_odd, i_even))
     out = {
@@ -412,6 +428,23 @@ def cooling_study(
     After lock-up the pedal eases to ``app_after_pct`` (0.5 s after synchronisation) and
     the car drives on in first gear until ``t_end``. ``names`` names the options in
     messages (see :func:`check_run_options`; key ``flow`` for the oil flows).
+
+    Parameters
+    ----------
+    app_pct : float
+        Accelerator pedal position of the drive-off [%].
+    flows_l_per_min : iterable of float
+        Clutch cooling-oil flows to compare [l/min].
+    vehicle : Vehicle, optional
+        Default: the shipped vehicle.
+    dt : float
+        Integration step [s].
+    t_end : float
+        Simulated time of each run [s].
+    app_after_pct : float
+        Pedal position after lock-up [%].
+    names : dict, optional
+        Option names for messages.
 
     Returns
     -------

@@ -363,6 +363,14 @@ def joint_charge_regression(
     scenarios at exactly equal battery charge and averages out the small jumps discrete
     gear and mode decisions put on single runs.
 
+    Parameters
+    ----------
+    samples : list of DataFrame
+        Per scenario, runs with ``soc_error_pp`` (end SOC minus the reference [pp]) and
+        ``fuel_g`` [g].
+    window_pp : float
+        Only runs within ± this SOC error [pp] enter the fit.
+
     Returns
     -------
     tuple
@@ -389,6 +397,20 @@ def restart_energy_J(
 
     Kinetic energy ½ J ω² plus the work against the engine's drag torque (motored torque
     curve of the vehicle file) during the spin-up of ω/α seconds.
+
+    Parameters
+    ----------
+    w_sync_rad_s : float
+        Engine speed to reach [rad/s].
+    vehicle : Vehicle
+        Gives the crankshaft inertia [kg m²] and the drag-torque curve.
+    accel_rad_s2 : float
+        Constant spin-up acceleration [rad/s²] (thesis 5.1.2: 300).
+
+    Returns
+    -------
+    float
+        Mechanical energy of the restart [J].
     """
     from driveoff_sim.maps import ice_drag_torque
 

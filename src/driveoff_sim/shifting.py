@@ -18,6 +18,8 @@ Odd gears run on clutch C1, even gears on C2 (Table 4.1).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numba as nb
 import numpy as np
 
@@ -42,6 +44,12 @@ from driveoff_sim.params import (
     P_ROLL_C,
     P_W_IDLE,
 )
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from driveoff_sim.cycle_sim import CycleOptions, CycleResult
+    from driveoff_sim.params import Vehicle
 
 __all__ = [
     "WATCHDOG_S",
@@ -190,16 +198,31 @@ def shift_command(
 def upshift_study(
     acc_mps2: float = 0.4,
     v_end_mps: float = 30.0,
-    vehicle=None,
+    vehicle: Vehicle | None = None,
     soc_start_pct: float | None = None,
-    options=None,
-):
+    options: CycleOptions | None = None,
+) -> tuple[pd.DataFrame, dict[bool, CycleResult]]:
     """Heat of the sequential upshifts of a constant-acceleration run with and without EM (5.2.2).
 
     The run (:func:`driveoff_sim.cycles.constant_acceleration`) is simulated in
     conventional operation (motor off) and in hybrid operation (A-ECMS); for each phased
     upshift into gears 2–7 the heat of the on-coming clutch (C1 for odd, C2 for even
     gears) is taken. If a gear is reached more than once, the first upshift into it counts.
+
+    Parameters
+    ----------
+    acc_mps2 : float
+        Constant acceleration of the run [m/s²] (0.4 ≈ 10 % APP; 0.7 for the
+        load-point-upshifting case).
+    v_end_mps : float
+        Speed at which the run ends [m/s].
+    vehicle : Vehicle, optional
+        Default: the shipped vehicle.
+    soc_start_pct : float, optional
+        Start SOC of both runs [%] (default the vehicle's; above the A-ECMS target the
+        motor drives, below it charges).
+    options : CycleOptions, optional
+        Base options of both runs (the mode is set per run).
 
     Returns
     -------

@@ -306,8 +306,19 @@ def edt_from_csv(
 ) -> pd.DataFrame:
     """:func:`edt_table` of a pairwise CSV file; errors name the file.
 
-    ``pairwise`` is the file's table when the caller has already read it
-    (:func:`read_pairwise_csv`).
+    Parameters
+    ----------
+    path : path
+        A pairwise-comparisons CSV as ``psychodrive analyze`` writes it.
+    alpha : float
+        Significance level of the Bonferroni-adjusted p values.
+    pairwise : DataFrame, optional
+        The file's table when the caller has already read it (:func:`read_pairwise_csv`).
+
+    Returns
+    -------
+    DataFrame
+        :data:`EDT_COLUMNS`, as :func:`edt_table`.
     """
     df = read_pairwise_csv(path) if pairwise is None else pairwise
     try:

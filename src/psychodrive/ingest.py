@@ -1012,6 +1012,30 @@ def ingest_dataframe(
     With ``supersede_prefix`` the manifest entries whose ``file`` starts with it are
     dropped when this table is added (a regenerated synthetic dataset replaces the
     previous one, so the manifest lists only the seed the stored ratings come from).
+
+    Parameters
+    ----------
+    study_dir : path
+        The study folder (with ``study.toml``).
+    df : DataFrame
+        ``subject, profile, criterion, rating`` (ratings on the study's scale, empty =
+        missing).
+    source_name : str
+        The file name the table is recorded under in the manifest.
+    replace : bool
+        Replace stored ratings of the same subjects (as ``ingest --replace``).
+    supersede_prefix : str, optional
+        Manifest entries to drop when this table is added.
+
+    Returns
+    -------
+    IngestReport
+        Messages for the user and the files added or skipped.
+
+    Raises
+    ------
+    InputError
+        What ``psychodrive ingest`` refuses, naming the table, row and column.
     """
     missing = [c for c in RESPONSE_COLUMNS if c not in df.columns]
     if missing:

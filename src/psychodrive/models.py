@@ -329,7 +329,17 @@ def _matrix_or_none(m: np.ndarray | None) -> list[list[float]] | None:
 
 
 def model_to_dict(model: ModelSet) -> dict[str, Any]:
-    """The JSON document of a model set (schema :data:`SCHEMA_VERSION`)."""
+    """The JSON document of a model set (schema :data:`SCHEMA_VERSION`).
+
+    Parameters
+    ----------
+    model : ModelSet
+
+    Returns
+    -------
+    dict
+        JSON-serialisable; :func:`model_from_dict` reads it back (a round trip).
+    """
     terms = ["intercept", *model.predictor_names]
     return {
         "format": MODEL_FORMAT,
@@ -481,6 +491,20 @@ _TOP_KEYS = frozenset(
 
 def model_from_dict(doc: Any, *, where: str = "model", source: str = "") -> ModelSet:
     """Validate a model document and build the :class:`ModelSet`.
+
+    Parameters
+    ----------
+    doc : dict
+        The parsed JSON document (``format``, ``schema_version``, ``predictors`` with
+        their units and ranges, ``criteria`` with coefficients per term, ...).
+    where : str
+        The file (or other source) named in error messages.
+    source : str
+        Where the model came from, kept on the model set.
+
+    Returns
+    -------
+    ModelSet
 
     Raises
     ------
@@ -717,6 +741,18 @@ def save_model(model: ModelSet, path: str | os.PathLike[str]) -> Path:
 
     The document is validated with the loader before writing, so a file written
     here always loads.
+
+    Parameters
+    ----------
+    model : ModelSet
+        The fitted (or published) models.
+    path : path
+        The JSON file to write (replaced atomically; refused if read-only).
+
+    Returns
+    -------
+    Path
+        The file written.
     """
     from psychodrive._io import check_replaceable
 

@@ -144,7 +144,32 @@ def score_file(
     model: ModelSet | str | os.PathLike[str] = "published",
     out: str | os.PathLike[str] | None = None,
 ) -> pd.DataFrame:
-    """Score a CSV table of drive-offs; write the result atomically to ``out`` if given."""
+    """Score a CSV table of drive-offs; write the result atomically to ``out`` if given.
+
+    Parameters
+    ----------
+    metrics_csv : path
+        One row per drive-off with the model's predictor columns (e.g.
+        ``max_acceleration_mps2`` [m/s²], ``mean_jerk_mps3`` [m/s³], as ``driveoff-sim
+        metrics`` writes them).
+    model : ModelSet, "published" or path
+        The objectivation models (a model JSON file or the thesis's published models).
+    out : path, optional
+        Where to write the scored table (CSV; refused if it is one of the inputs or a
+        file of another kind).
+
+    Returns
+    -------
+    DataFrame
+        As :func:`score_table`: the input columns, ``p_<criterion>`` (probability of a
+        high rating, 0-1) per criterion, ``region`` and ``extrapolated``.
+
+    Raises
+    ------
+    InputError
+        A missing file, a missing or non-numeric predictor cell (naming file, row and
+        column), a table without rows, or an unusable ``out``.
+    """
     from psychodrive._io import check_out_file
     from psychodrive._read import read_csv_table
 

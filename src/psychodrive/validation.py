@@ -162,7 +162,29 @@ def validate_model(
 
 
 def validate_study(model: ModelSet, study, *, level: float = 0.95) -> pd.DataFrame:
-    """:func:`validate_model` on a validation study's ingested responses."""
+    """:func:`validate_model` on a validation study's ingested responses.
+
+    Parameters
+    ----------
+    model : ModelSet
+        The objectivation models to check.
+    study : Study
+        A study whose profiles give the model's predictors (as factors or covariates, in
+        the model's units) and whose scale and high ratings are the model's.
+    level : float
+        Confidence level of the Wilson intervals of the observed shares, in (0, 1).
+
+    Returns
+    -------
+    DataFrame
+        As :func:`validate_model`: per profile × criterion the predicted and observed
+        share of high ratings.
+
+    Raises
+    ------
+    InputError
+        Predictors the profiles lack, a scale or high-rating mismatch, or no ratings.
+    """
     # the predictor values of the validation profiles come from study.toml, not from the
     # ratings file (README review: a missing predictor was blamed on responses.csv)
     given = {*study.factor_names, *study.covariate_names}

@@ -408,6 +408,15 @@ def normality(
     A cell with fewer than 3 ratings or with constant ratings gives ``W = p = NaN``
     and a :class:`UserWarning` (the test is undefined there).
 
+    Parameters
+    ----------
+    data : pandas.DataFrame
+        Tidy ratings, one row per subject × cell × criterion.
+    dv, profile, criterion : str
+        Rating, profile (cell) and criterion columns.
+    criteria : sequence of str, optional
+        Criterion order (default: natural sort of the names).
+
     Returns
     -------
     pandas.DataFrame
@@ -469,6 +478,24 @@ def sphericity(
 ) -> pd.DataFrame:
     """Mauchly's test of sphericity and ε estimates per criterion × within effect.
 
+    Parameters
+    ----------
+    data : pandas.DataFrame or RMData
+        Tidy ratings (one row per subject × cell × criterion, pivoted by
+        :func:`prepare_rm`) or an already prepared :class:`RMData`.
+    dv : str
+        Rating column (scale points, e.g. 1–5).
+    within : pair of str
+        The two within-subject factor columns (numeric levels in their units, e.g.
+        m/s² and m/s³).
+    subject, criterion : str
+        Subject and criterion columns.
+    kind : {"polynomial", "helmert"}
+        Orthonormal contrasts of the within effects (the tests do not depend on the
+        choice; SPSS's default is polynomial).
+    **prepare_kw
+        ``levels`` and ``criteria`` orders passed to :func:`prepare_rm`.
+
     Returns
     -------
     pandas.DataFrame
@@ -498,6 +525,24 @@ def rm_anova(
     Each effect is tested against its own effect × subject error term, as SPSS's
     *Tests of Within-Subjects Effects* and ``car::Anova(..., type = 3)``.
 
+    Parameters
+    ----------
+    data : pandas.DataFrame or RMData
+        Tidy ratings (one row per subject × cell × criterion, pivoted by
+        :func:`prepare_rm`) or an already prepared :class:`RMData`.
+    dv : str
+        Rating column (scale points, e.g. 1–5).
+    within : pair of str
+        The two within-subject factor columns (numeric levels in their units, e.g.
+        m/s² and m/s³).
+    subject, criterion : str
+        Subject and criterion columns.
+    kind : {"polynomial", "helmert"}
+        Orthonormal contrasts of the within effects (the tests do not depend on the
+        choice; SPSS's default is polynomial).
+    **prepare_kw
+        ``levels`` and ``criteria`` orders passed to :func:`prepare_rm`.
+
     Returns
     -------
     pandas.DataFrame
@@ -525,6 +570,24 @@ def rm_manova(
     contrasts; interaction: the product contrasts), the criteria are stacked and
     the mean vector is tested against zero (SPSS *Multivariate Tests* of a
     doubly-multivariate GLM; the thesis's Tables 3.3, 3.12, 3.17).
+
+    Parameters
+    ----------
+    data : pandas.DataFrame or RMData
+        Tidy ratings (one row per subject × cell × criterion, pivoted by
+        :func:`prepare_rm`) or an already prepared :class:`RMData`.
+    dv : str
+        Rating column (scale points, e.g. 1–5).
+    within : pair of str
+        The two within-subject factor columns (numeric levels in their units, e.g.
+        m/s² and m/s³).
+    subject, criterion : str
+        Subject and criterion columns.
+    kind : {"polynomial", "helmert"}
+        Orthonormal contrasts of the within effects (the tests do not depend on the
+        choice; SPSS's default is polynomial).
+    **prepare_kw
+        ``levels`` and ``criteria`` orders passed to :func:`prepare_rm`.
 
     Returns
     -------
@@ -582,6 +645,23 @@ def pairwise_tests(
     paired t-tests on each subject's marginal means (averaged over the other
     factor), ``df = n − 1``, ``p_bonf = min(1, p_unc × number of pairs)``,
     Bonferroni-adjusted ``1 − alpha`` confidence intervals of the difference.
+
+    Parameters
+    ----------
+    data : pandas.DataFrame or RMData
+        Tidy ratings (one row per subject × cell × criterion, pivoted by
+        :func:`prepare_rm`) or an already prepared :class:`RMData`.
+    dv : str
+        Rating column (scale points, e.g. 1–5).
+    within : pair of str
+        The two within-subject factor columns (numeric levels in their units, e.g.
+        m/s² and m/s³).
+    subject, criterion : str
+        Subject and criterion columns.
+    alpha : float
+        Family-wise level of the Bonferroni confidence intervals, in (0, 1).
+    **prepare_kw
+        ``levels`` and ``criteria`` orders passed to :func:`prepare_rm`.
 
     Returns
     -------
