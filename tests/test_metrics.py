@@ -250,3 +250,98 @@ def test_the_5_ms_downhill_rule_does_not_depend_on_float_rounding_of_the_step():
         m = driveoff_metrics(pd.DataFrame({"time_s": t, "acceleration_mps2": a, "app_pct": app}))
         got.add((round(m["response_time_ms"], 6), round(m["mean_jerk_mps3"], 6)))
     assert got == {(95.0, round(2.0 / 0.3, 6))}
+
+
+# ------------------------------------------------------------- measured (noisy) traces
+
+
+@pytest.fixture(scope="module")
+def driveoff_20_at_100hz():
+    """The simulator's 20 % APP drive-off without EM resampled to 100 Hz, and its
+    metrics at 1 ms (the clean reference)."""
+    from driveoff_sim.experiments import simulate_driveoff
+
+    do = simulate_driveoff(20.0, False)
+    return do.trace.iloc[::10].reset_index(drop=True), do.metrics
+
+
+def _noisy(trace: pd.DataFrame, sd: float, seed: int) -> pd.DataFrame:
+    out = trace.copy()
+    rng = np.random.default_rng(seed)
+    out["acceleration_mps2"] = out["acceleration_mps2"] + rng.normal(0.0, sd, len(out))
+    return out
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_accelerometer_noise_does_not_make_a_noise_peak_the_first_maximum(
+    driveoff_20_at_100hz, seed
+):
+    """0.05 m/s^2 of white noise at 100 Hz (an accelerometer's): a noise peak before the
+    rise had been the "first local maximum" (0.17 instead of 1.10 m/s^2, mean jerk NaN);
+    the prominence now also counts the noise. The raw maximum stays biased up by the noise
+    (about 2 sigma), and --lowpass-hz removes most of that."""
+    tr, clean = driveoff_20_at_100hz
+    noisy = _noisy(tr, 0.05, seed)
+    m = driveoff_metrics(noisy)
+    a0 = clean["max_acceleration_mps2"]
+    assert a0 - 0.02 < m["max_acceleration_mps2"] < a0 + 0.2
+    assert m["mean_jerk_mps3"] == pytest.approx(clean["mean_jerk_mps3"], rel=0.15)
+    f = driveoff_metrics(noisy, lowpass_hz=10.0)
+    assert f["max_acceleration_mps2"] == pytest.approx(a0, abs=0.07)
+    assert f["mean_jerk_mps3"] == pytest.approx(clean["mean_jerk_mps3"], rel=0.1)
+    assert f["response_time_ms"] == pytest.approx(clean["response_time_ms"], abs=60.0)
+
+
+def test_noise_estimate_and_the_filter():
+    """acceleration_noise recovers the σ of white noise on a ramp-and-plateau signal and is
+    ~0 on the clean signal; lowpass passes 1 Hz, stops 40 Hz, without phase shift."""
+    from driveoff_sim.metrics import acceleration_noise, lowpass
+
+    t = np.arange(0.0, 5.0, 0.01)
+    sig = np.clip(2.0 * (t - 0.5), 0.0, 3.0)
+    rng = np.random.default_rng(5)
+    for sd in (0.02, 0.1):
+        assert acceleration_noise(sig + rng.normal(0, sd, t.size), 5) == pytest.approx(sd, rel=0.12)
+    assert acceleration_noise(sig, 5) < 1e-9
+    assert acceleration_noise(sig + rng.normal(0, 0.1, t.size), 1) == 0.0  # too coarse to tell
+    t = np.arange(0.0, 4.0, 0.001)
+    slow = np.sin(2 * np.pi * 1.0 * t)
+    fast = np.sin(2 * np.pi * 40.0 * t)
+    y = lowpass(t, slow + fast, 10.0)
+    mid = slice(1000, 3000)
+    assert np.max(np.abs(y[mid] - slow[mid])) < 0.03  # 1 Hz through, 40 Hz < 3 %
+    # an uneven grid gives the same result (interpolated onto the median step and back)
+    t2 = np.sort(np.concatenate([t, t[:-1] + 0.0004]))
+    y2 = lowpass(t2, np.interp(t2, t, slow + fast), 10.0)
+    assert np.max(np.abs(np.interp(t[mid], t2, y2) - slow[mid])) < 0.06
+    with pytest.raises(InputError, match=r"--lowpass-hz 600: expected a cut-off in \(0, 500\) Hz"):
+        lowpass(t, slow, 600.0)
+    with pytest.raises(InputError, match="at least 10 samples"):
+        lowpass(t[:5], slow[:5], 10.0)
+
+
+def test_cli_metrics_notes_noise_and_filters_it(tmp_path, driveoff_20_at_100hz, capsys):
+    from driveoff_sim.cli import main
+
+    tr, clean = driveoff_20_at_100hz
+    f = tmp_path / "measured.csv"
+    _noisy(tr, 0.05, 0).to_csv(f, index=False)
+    main(["metrics", str(f), "--out", str(tmp_path / "raw.json")])
+    err = " ".join(capsys.readouterr().err.split())
+    assert "sample noise of σ ≈ 0.05" in err and "--lowpass-hz 10" in err
+    main(["metrics", str(f), "--lowpass-hz", "10", "--out", str(tmp_path / "f.json")])
+    assert "sample noise" not in capsys.readouterr().err
+    import json
+
+    m = json.loads((tmp_path / "f.json").read_text())
+    assert m["max_acceleration_mps2"] == pytest.approx(clean["max_acceleration_mps2"], abs=0.07)
+    # the clean trace gets no note
+    g = tmp_path / "clean.csv"
+    tr.to_csv(g, index=False)
+    main(["metrics", str(g)])
+    assert "sample noise" not in capsys.readouterr().err
+    for bad, msg in (("-1", "expected a positive cut-off"), ("60", "below half the sample rate")):
+        with pytest.raises(SystemExit) as exc:
+            main(["metrics", str(f), "--lowpass-hz", bad, "--out", str(tmp_path / "x.json")])
+        assert exc.value.code == 2 and msg in " ".join(capsys.readouterr().err.split())
+        assert not (tmp_path / "x.json").exists()

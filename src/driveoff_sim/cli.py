@@ -392,6 +392,14 @@ def metrics_cmd(
     sync_tolerance_rpm: Annotated[
         float, typer.Option(help="Lock-up speed tolerance in rpm.")
     ] = 10.0,
+    lowpass_hz: Annotated[
+        float | None,
+        typer.Option(
+            "--lowpass-hz",
+            help="Filter a measured acceleration first: zero-phase 2nd-order Butterworth "
+            "low-pass at this cut-off in Hz (e.g. 10).",
+        ),
+    ] = None,
     out: Annotated[
         str | None,
         typer.Option(
@@ -401,11 +409,17 @@ def metrics_cmd(
     ] = None,
 ) -> None:
     """Drive-off metrics of a measured (or simulated) trace, with the simulator's definitions."""
+    import math
+
     from driveoff_sim.metrics import METRIC_NAMES, driveoff_metrics, read_trace_csv
     from psychodrive._io import atomic_write_csv, atomic_write_json, check_out_file
 
     if mass_kg is not None and not (0 < mass_kg < 1e6):
         raise PsychodriveError(f"--mass-kg: expected a vehicle mass in (0, 1e6) kg, got {mass_kg}")
+    if lowpass_hz is not None and not (math.isfinite(lowpass_hz) and lowpass_hz > 0):
+        raise PsychodriveError(
+            f"--lowpass-hz: expected a positive cut-off in Hz, got {lowpass_hz:g}"
+        )
     if not (0 < sync_tolerance_rpm < 10000):
         raise PsychodriveError(
             f"--sync-tolerance-rpm: expected a positive speed difference below 10000 rpm, "
@@ -427,7 +441,11 @@ def metrics_cmd(
         )
     df = read_trace_csv(trace_csv)
     met = driveoff_metrics(
-        df, vehicle_mass_kg=mass_kg, sync_tolerance_rpm=sync_tolerance_rpm, source=trace_csv
+        df,
+        vehicle_mass_kg=mass_kg,
+        sync_tolerance_rpm=sync_tolerance_rpm,
+        lowpass_hz=lowpass_hz,
+        source=trace_csv,
     )
     for k, v in met.items():
         console.print(f"{k:28s} {v:.6g}")
@@ -447,6 +465,12 @@ def metrics_cmd(
             f"note: {trace_csv} has no column(s) {', '.join(absent)}; "
             f"{', '.join(lacking)} are NaN without them (see README: metrics)"
         )
+    if lowpass_hz is None:
+        from driveoff_sim.metrics import noise_note
+
+        note = noise_note(df, met["max_acceleration_mps2"], trace_csv)
+        if note:
+            err_console.print(note, highlight=False)
     no_lockup = met["duration_s"] != met["duration_s"]  # NaN
     if no_lockup and {"engine_speed_rpm", "clutch_speed_rpm"} <= set(df.columns):
         err_console.print(

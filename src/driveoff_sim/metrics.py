@@ -18,8 +18,10 @@ Definitions
 * **Window**: ``[t0, t_end]``; every other metric is evaluated on it.
 * ``max_acceleration_mps2``: first local maximum of the acceleration, smoothed by a
   centred 50 ms moving average, whose prominence is at least 5 % of the acceleration
-  range of the window (so numerical or sensor ripple does not count); if there is
-  none, the largest smoothed acceleration of the window. The value reported is the raw
+  range of the window and :data:`NOISE_PROMINENCE` standard deviations of the noise left
+  in the smoothed signal (so numerical or sensor ripple and noise do not count); if there
+  is none, the largest smoothed acceleration of the window. A measured, noisy signal can
+  be low-pass filtered first (``lowpass_hz``, :func:`lowpass`). The value reported is the raw
   maximum within the 50 ms around that point.
 * ``mean_jerk_mps3``: slope of the least-squares line of acceleration over time through
   the samples between the first crossings of 15 % and 85 % of the maximum (raw signal,
@@ -67,6 +69,11 @@ __all__ = [
     "REQUIRED_COLUMNS",
     "OPTIONAL_COLUMNS",
     "METRIC_NEEDS",
+    "NOISE_PROMINENCE",
+    "NOISE_NOTE_FRACTION",
+    "acceleration_noise",
+    "lowpass",
+    "noise_note",
 ]
 
 METRIC_NAMES = (
@@ -124,6 +131,129 @@ OPTIONAL_COLUMNS = (
     "battery_power_W",
 )
 RPM = math.pi / 30.0
+#: A local maximum of the smoothed acceleration must stand out by this many standard
+#: deviations of its noise (the raw sample noise over the square root of the smoothing
+#: window's samples) besides 5 % of the range: a 100 Hz trace with a 0.05 m/s^2
+#: accelerometer noise made a noise peak before the rise the "first maximum" (20 % APP:
+#: 0.17 instead of 1.10 m/s^2, mean jerk NaN; 4 sigma still 1 run in 4, 6 none of 30).
+NOISE_PROMINENCE = 6.0
+#: ``driveoff-sim metrics`` notes the noise when it exceeds this share of the maximum
+#: acceleration (the raw maximum and the 15 % crossing are biased by it).
+NOISE_NOTE_FRACTION = 0.02
+#: Standard deviation of white noise after :func:`lowpass`, per unit input and per
+#: sqrt(f_c / f_s) (measured: 1.29-1.33 for f_c / f_s from 0.002 to 0.2).
+LOWPASS_NOISE_GAIN = 1.3
+
+
+def acceleration_noise(acc: np.ndarray, n_smooth: int) -> float:
+    """Standard deviation of the sample noise of a signal [its unit].
+
+    Robust estimate from the residual of the centred ``n_smooth``-sample moving average:
+    white noise of standard deviation σ leaves a residual of σ √(1 − 1/n); the median
+    absolute deviation (× 1.4826) ignores the few samples where the signal itself bends
+    within the window (a peak). A smooth signal (a simulated trace at 1 ms) gives ~0, and
+    so does a trace too coarse to tell noise from signal (one sample per window).
+
+    Parameters
+    ----------
+    acc : numpy.ndarray
+        Samples of the signal (e.g. acceleration [m/s²]).
+    n_smooth : int
+        Samples of the moving average.
+
+    Returns
+    -------
+    float
+        σ estimate [unit of ``acc``]; 0 for ``n_smooth`` < 3 or fewer than 3 samples.
+    """
+    a = np.asarray(acc, dtype=float)
+    if n_smooth < 3 or a.size < 3:
+        return 0.0
+    r = a - _moving_average(a, n_smooth)
+    mad = float(np.median(np.abs(r - np.median(r))))
+    return 1.4826 * mad / math.sqrt(1.0 - 1.0 / n_smooth)
+
+
+def noise_note(trace: pd.DataFrame, max_acceleration_mps2: float, source: str) -> str:
+    """A note for a trace whose acceleration noise biases the metrics, or ``""``.
+
+    Parameters
+    ----------
+    trace : DataFrame
+        With ``time_s`` [s] and ``acceleration_mps2`` [m/s²].
+    max_acceleration_mps2 : float
+        The trace's maximum acceleration metric [m/s²].
+    source : str
+        The file, named in the note.
+
+    Returns
+    -------
+    str
+        Empty when the noise is below :data:`NOISE_NOTE_FRACTION` of the maximum.
+    """
+    t = np.asarray(trace["time_s"], dtype=float)
+    a = np.asarray(trace["acceleration_mps2"], dtype=float)
+    if t.size < 3 or not math.isfinite(max_acceleration_mps2) or max_acceleration_mps2 <= 0:
+        return ""
+    n_sm = max(1, int(round(0.05 / float(np.median(np.diff(t))))))
+    sigma = acceleration_noise(a, n_sm)
+    if sigma <= NOISE_NOTE_FRACTION * max_acceleration_mps2:
+        return ""
+    return (
+        f"note: {source}: acceleration_mps2 has a sample noise of σ ≈ {sigma:.3g} m/s² "
+        f"({100.0 * sigma / max_acceleration_mps2:.1f} % of its maximum): the maximum, the "
+        "15 %/85 % crossings and the mean jerk are read from the signal and biased by it; "
+        "--lowpass-hz 10 filters it first (README: metrics)"
+    )
+
+
+def lowpass(t: np.ndarray, y: np.ndarray, cutoff_hz: float, *, source: str = "trace") -> np.ndarray:
+    """Zero-phase low-pass filter of a sampled signal (2nd-order Butterworth, forward and back).
+
+    The filter runs at the median sample rate; a trace with uneven steps is interpolated
+    onto that even grid and back.
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        Sample times [s], increasing.
+    y : numpy.ndarray
+        Samples (e.g. acceleration [m/s²]).
+    cutoff_hz : float
+        Cut-off frequency [Hz], below half the sample rate.
+    source : str
+        Named in error messages.
+
+    Returns
+    -------
+    numpy.ndarray
+        The filtered samples at ``t``.
+
+    Raises
+    ------
+    InputError
+        A cut-off that is not positive or not below half the sample rate, or fewer than
+        10 samples.
+    """
+    from scipy.signal import butter, sosfiltfilt
+
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if t.size < 10:
+        raise InputError(f"{source}: --lowpass-hz needs at least 10 samples, got {t.size}")
+    dt = float(np.median(np.diff(t)))
+    fs = 1.0 / dt
+    if not (math.isfinite(cutoff_hz) and 0.0 < cutoff_hz < 0.5 * fs):
+        raise InputError(
+            f"--lowpass-hz {cutoff_hz:g}: expected a cut-off in (0, {0.5 * fs:.6g}) Hz, below "
+            f"half the sample rate of {source} ({fs:.6g} Hz)"
+        )
+    sos = butter(2, cutoff_hz, fs=fs, output="sos")
+    even = np.allclose(np.diff(t), dt, rtol=1e-3, atol=1e-9)
+    tg = t if even else np.arange(t[0], t[-1] + 0.5 * dt, dt)
+    yg = y if even else np.interp(tg, t, y)
+    yf = sosfiltfilt(sos, yg, padlen=min(3 * (2 * len(sos) + 1), yg.size - 1))
+    return yf if even else np.interp(t, tg, yf)
 
 
 def _trapz(y: np.ndarray, t: np.ndarray) -> float:
@@ -254,6 +384,7 @@ def driveoff_metrics(
     sync_tolerance_rpm: float = 10.0,
     pedal_threshold_pct: float = 1.0,
     smooth_s: float = 0.05,
+    lowpass_hz: float | None = None,
     source: str = "trace",
 ) -> dict[str, float]:
     """Drive-off metrics of a time series (definitions in the module docstring).
@@ -274,8 +405,12 @@ def driveoff_metrics(
     pedal_threshold_pct : float
         Pedal position that marks the pedal step [%].
     smooth_s : float
-        Width of the centred moving average applied to the acceleration before the
-        local maximum and the 15 %/85 % crossings are searched [s].
+        Width of the centred moving average applied to the acceleration before its first
+        local maximum is searched [s] (the value, the 15 %/85 % crossings and the jerk
+        use the signal itself).
+    lowpass_hz : float, optional
+        Filter the acceleration first with :func:`lowpass` at this cut-off [Hz] (for a
+        measured, noisy signal; a simulated trace needs none).
     source : str
         Name used in error messages (file name).
 
@@ -301,6 +436,9 @@ def driveoff_metrics(
         fuel_lhv_J_per_g = v.ice.fuel_lhv_J_per_g if fuel_lhv_J_per_g is None else fuel_lhv_J_per_g
     t = cols["time_s"]
     acc = cols["acceleration_mps2"]
+    acc_raw = acc
+    if lowpass_hz is not None:
+        acc = lowpass(t, acc, float(lowpass_hz), source=source)
     nan = math.nan
     out = dict.fromkeys(METRIC_NAMES, nan)
 
@@ -338,7 +476,16 @@ def driveoff_metrics(
     n_sm = max(1, int(round(smooth_s / float(np.median(np.diff(tw))))))
     asm = _moving_average(aw, n_sm)
     a_range = float(asm.max() - asm.min())
-    ipk = first_peak(asm, max(0.05 * a_range, 1e-3))
+    # the noise left in the smoothed signal: the moving average's 1/sqrt(n), or the
+    # filter's (white noise through the forward-backward 2nd-order Butterworth keeps
+    # 1.29 sqrt(f_c / f_s) of its standard deviation; the filtered noise is too smooth
+    # for the estimate, so it is taken from the signal before the filter)
+    noise = acceleration_noise(aw, n_sm) / math.sqrt(n_sm)
+    if lowpass_hz is not None:
+        dt_med = float(np.median(np.diff(tw)))
+        gain = min(LOWPASS_NOISE_GAIN * math.sqrt(float(lowpass_hz) * dt_med), 1.0)
+        noise = acceleration_noise(acc_raw[sl], n_sm) * min(gain, 1.0 / math.sqrt(n_sm))
+    ipk = first_peak(asm, max(0.05 * a_range, NOISE_PROMINENCE * noise, 1e-3))
     if ipk < 0 or asm[ipk] <= 0.0:  # a local maximum below zero is no acceleration peak
         ipk = int(np.argmax(asm))
     # the value: the raw maximum within the smoothing window around the smoothed peak
