@@ -919,3 +919,29 @@ def test_out_of_memory_while_the_message_prints_is_still_a_message(
     err = capfd.readouterr().err
     assert "error: out of memory (while importing): ask for less" in err
     assert "Traceback" not in err and not out.exists()
+
+
+def test_a_pipe_or_device_is_never_replaced_by_an_output(tmp_path, capsys):
+    """A FIFO (and a device node: `--out /dev/null` run as root) has size 0 and had been
+    replaced by the output as an "empty file" (fuzz review)."""
+    import os
+    import stat
+
+    from psychodrive._io import atomic_write_text
+
+    m = tmp_path / "d.csv"
+    m.write_text("max_acceleration_mps2,mean_jerk_mps3\n3,7\n")
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    assert run_cli(["score", str(m), "--out", str(fifo)]) == 2
+    assert "is not a regular file (a device, pipe or socket)" in capsys.readouterr().err
+    assert run_cli(["fit", str(STUDIES / "study1_acc_jerk"), "--out", str(fifo)]) == 2
+    assert "not a regular file" in capsys.readouterr().err
+    with pytest.raises(OSError, match="not a regular file"):
+        atomic_write_text(fifo, "x")
+    # through a symbolic link too
+    link = tmp_path / "link"
+    link.symlink_to(fifo)
+    with pytest.raises(OSError, match="not a regular file"):
+        atomic_write_text(link, "x")
+    assert stat.S_ISFIFO(fifo.lstat().st_mode)

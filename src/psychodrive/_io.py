@@ -24,6 +24,9 @@ from typing import Any
 
 import pandas as pd
 
+#: What a path that is neither a file nor a folder is called in messages.
+NOT_REGULAR = "not a regular file (a device, pipe or socket)"
+
 __all__ = [
     "atomic_write_bytes",
     "atomic_write_text",
@@ -217,6 +220,8 @@ def check_out_file(
     p = Path(path)
     if p.is_dir():
         raise InputError(f"{option} {p}: is a folder; expected a file name")
+    if p.exists() and not p.is_file():
+        raise InputError(f"{option} {p}: is {NOT_REGULAR}; expected a file name")
     check_out_folder(p.parent, option, shown=str(p))
     check_not_input(p, inputs, option)
     claimed = _claimed_output(p) if p.exists() else None
@@ -384,6 +389,10 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
         # write through the link (a responses.csv linked to a shared store was replaced by
         # a plain file, leaving the store with the old data)
         path = Path(os.path.realpath(path))
+    if path.exists() and not path.is_file() and not path.is_dir():
+        # a device, pipe or socket (run as root, `--out /dev/null` had replaced the system's
+        # /dev/null with a plain file; fuzz review); a folder fails at os.replace
+        raise OSError(errno.EPERM, f"{NOT_REGULAR}; not replaced", str(shown))
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
