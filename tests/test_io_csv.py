@@ -32,6 +32,9 @@ from psychodrive.errors import InputError
         # with a BOM the line and byte count the file's own bytes (code review)
         (b"\xef\xbb\xbfa,b\n\xff,1\n", r"not UTF-8 text at line 2 \(byte 7\)"),
         (b"a;b\n1;2\n3\n", r"row 3: 1 fields"),  # a ;-file is checked like any other
+        # a header cell with a line break (Excel Alt+Enter) and a ragged row: the hint's
+        # re-parse of the header raised csv.Error (fuzz review)
+        (b'time_s,"speed_kmh\n[km/h]",note\n0,0,a\n1,0\n', r"row 4: 2 fields.*names 3 columns"),
         (b"", r"empty"),
         (b'a,b\n"unterminated,1\n' + b"x" * 10, None),  # read or refused, never a traceback
     ],

@@ -349,7 +349,9 @@ def read_csv_table(
         if len(r) != len(names):
             hint = ""
             for d, name in ((";", "semicolon"), ("\t", "tab")):
-                if len(next(csv.reader([",".join(header)], delimiter=d))) > 1:
+                # a cell holding the other delimiter (no re-parse: a header cell with a line
+                # break made csv.reader raise, fuzz review)
+                if any(d in h for h in header):
                     hint = (
                         f"; the header also splits at {name}s: if the file is "
                         f"{name}-separated, put the header names that hold a comma in quotes"
