@@ -302,3 +302,57 @@ def test_an_app_outside_the_drive_off_maps_is_named(tmp_path):
         simulate_driveoff(10.0, False, vehicle=v)
     with pytest.raises(PsychodriveError, match=r"map_app_pct 40\.\.100 %"):
         simulate_driveoff(10.0, False, vehicle=v)
+
+
+def _bound_cases():
+    """Every scalar key of the shipped vehicle at the ends of its accepted range."""
+    import math as _m
+
+    from driveoff_sim import params as P
+
+    out = []
+    for sec, tab in default_vehicle().to_dict().items():
+        for key, val in tab.items():
+            if isinstance(val, bool) or not isinstance(val, int | float) or key in P._INTEGER_KEYS:
+                continue
+            lo, hi, inc = P._RANGES.get(key, (0.0, _m.inf, False))
+            ends = [hi] if _m.isfinite(hi) else []
+            ends.append(
+                lo if inc else (lo + 1e-9 * max(abs(val), 1.0) if lo == 0.0 else lo * 1.0001)
+            )
+            out += [(sec, key, float(e)) for e in ends]
+    return out
+
+
+@pytest.mark.parametrize(("sec", "key", "value"), _bound_cases())
+def test_a_drive_off_runs_or_names_the_key_at_every_accepted_bound(sec, key, value):
+    """A key at either end of its accepted range loads and simulates a drive-off (finite
+    metrics where the drive-off locks up), or an InputError names the key — never a
+    traceback (fuzz review: 1e60 dampings divided by zero, 1e308 losses failed an
+    assertion, 5e-324 axle distances divided by zero)."""
+    from driveoff_sim.experiments import simulate_driveoff
+    from psychodrive.errors import PsychodriveError
+
+    try:
+        veh = with_overrides(default_vehicle(), **{sec: {key: value}})
+    except InputError as exc:
+        assert key in str(exc) or any(w in str(exc) for w in ("drag", "Magic Formula", "Nusselt"))
+        return
+    try:
+        do = simulate_driveoff(30.0, True, vehicle=veh, t_end=6.0)
+    except PsychodriveError:
+        return  # a named refusal (e.g. a car that cannot move off), not a traceback
+    m = do.metrics
+    assert math.isfinite(m["max_acceleration_mps2"]) and math.isfinite(m["fuel_g"])
+
+
+@pytest.mark.parametrize(
+    ("sec", "key"),
+    sorted({(s, k) for s, k, _ in _bound_cases()}),
+)
+def test_every_scalar_key_has_an_upper_bound(sec, key):
+    """1e300 is refused naming the key, for every scalar key (30 keys had none: an
+    exponent-sign typo, drag_c2 3.0e7 for 3.0e-7, ran to exit 0 with 3.4e11 g of fuel per
+    drive-off; fuzz review)."""
+    with pytest.raises(InputError, match=re.escape(f"[{sec}] {key}")):
+        with_overrides(default_vehicle(), **{sec: {key: 1e300}})

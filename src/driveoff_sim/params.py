@@ -106,12 +106,16 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "max_soc_pct": (0.0, 100.0, True),
     "target_soc_pct": (0.0, 100.0, True),
     "road_grade_pct": (-30.0, 30.0, True),
-    "damping_Nm_per_radps": (0.0, math.inf, True),
-    "clutch_shaft_damping_Nm_per_radps": (0.0, math.inf, True),
-    "differential_damping_Nm_per_radps": (0.0, math.inf, True),
-    "drag_c0_Nm": (0.0, math.inf, True),
-    "drag_c1_Nm_per_rpm": (0.0, math.inf, True),
-    "drag_c2_Nm_per_rpm2": (0.0, math.inf, True),
+    # upper bounds of loss and damping coefficients, about 100x the shipped values (fuzz
+    # review: 1e60 divided by zero, 1e308 failed an assertion, and an exponent-sign typo,
+    # drag_c2 3.0e7 for 3.0e-7, ran to exit 0 with 3.4e11 g of fuel per drive-off)
+    "damping_Nm_per_radps": (0.0, 1.0, True),
+    "clutch_shaft_damping_Nm_per_radps": (0.0, 0.2, True),
+    "differential_damping_Nm_per_radps": (0.0, 5.0, True),
+    "drag_c0_Nm": (0.0, 200.0, True),
+    "drag_c1_Nm_per_rpm": (0.0, 0.2, True),
+    "drag_c2_Nm_per_rpm2": (0.0, 3.0e-5, True),
+    "low_speed_scale_rpm": (0.0, 1.0e4, False),
     "low_speed_loss": (0.0, 0.99, True),  # 1.0 divided the fuel map by zero (review)
     "naturally_aspirated_torque_fraction": (0.0, 1.0, True),
     "enrichment_loss": (0.0, 0.99, True),
@@ -121,18 +125,36 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "light_load_scale_Nm": (10.0, 200.0, True),
     "enrichment_start": (0.0, 0.99, False),  # 1.0: a 0/0 load term (traceback, review)
     "indicated_efficiency_max": (0.0, 1.0, False),
-    "copper_loss_W_per_Nm2": (0.0, math.inf, True),
-    "iron_loss_W_per_radps": (0.0, math.inf, True),
-    "windage_loss_W_per_radps2": (0.0, math.inf, True),
-    "viscous_coefficient_N_s": (0.0, math.inf, True),
+    "copper_loss_W_per_Nm2": (0.0, 150.0, True),
+    "iron_loss_W_per_radps": (0.0, 40.0, True),
+    "windage_loss_W_per_radps2": (0.0, 0.05, True),
+    "viscous_coefficient_N_s": (0.0, 5.0, True),
+    "min_controlled_torque_Nm": (0.0, 1.0e4, False),
+    # clutch cooling (Eqs. 4.30-4.32): areas, lengths and oil properties of a wet clutch
+    "convection_area_engaged_m2": (0.0, 10.0, False),
+    "convection_area_open_m2": (0.0, 10.0, False),
+    "groove_flow_area_m2": (0.0, 0.1, False),
+    "characteristic_length_m": (1.0e-4, 1.0, True),
+    "oil_density_kg_m3": (500.0, 1500.0, True),
+    "oil_kinematic_viscosity_m2_s": (1.0e-7, 1.0e-3, True),
+    "oil_thermal_conductivity_W_mK": (0.01, 1.0, True),
     "rolling_a": (0.0, 0.1, True),
     "rolling_c_s_per_m": (0.0, 0.01, True),
     "mu_slip": (0.0, 2.0, False),
     "mu_max": (0.0, 2.0, False),
     "slip_at_mu_max": (1e-3, 1.0, True),  # tire slip at the peak: 0.1 % .. 100 %
-    "asr_safety": (0.0, 10.0, False),
-    "p2_traction": (0.0, math.inf, True),
-    "p4_jerk": (0.0, math.inf, True),
+    "asr_safety": (0.01, 10.0, True),  # 5e-324 divided by zero (fuzz review)
+    "slip_stiffness_origin": (0.1, 1.0e4, True),
+    "asr_time_constant_s": (1.0e-6, 1.0, True),
+    "p2_traction": (0.0, 1.0e6, True),
+    "p3_constraint": (0.0, 1.0e15, False),
+    "p4_jerk": (0.0, 1.0e6, True),
+    "clutch_torque_rate_Nm_per_s": (0.0, 1.0e5, False),
+    "response_time_ms": (0.0, 5000.0, False),
+    "engine_speed_deviation_limit_rpm": (0.0, 5000.0, False),
+    "clutch_kp_Nm_per_radps": (0.0, 1.0e4, False),
+    "governor_kp_Nm_per_radps": (0.0, 1.0e4, False),
+    "ecms_min_reference_speed_mps": (0.0, 50.0, False),
     "p5_em_jerk": (0.0, 10.0, True),
     "hill_hold_s": (0.0, 10.0, True),
     "oil_temperature_C": (-40.0, 200.0, True),
@@ -146,9 +168,9 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "resistance_mohm": (0.0, 1.0e4, False),
     # geometry and aerodynamics of a road vehicle (catches unit slips such as cm for m)
     "dynamic_radius_m": (0.1, 1.0, True),
-    "cog_height_m": (0.0, 2.0, False),
-    "front_axle_to_cog_m": (0.0, 5.0, False),
-    "rear_axle_to_cog_m": (0.0, 5.0, False),
+    "cog_height_m": (0.05, 2.0, True),
+    "front_axle_to_cog_m": (0.1, 5.0, True),  # 5e-324 divided by zero (fuzz review)
+    "rear_axle_to_cog_m": (0.1, 5.0, True),
     "frontal_area_m2": (0.0, 10.0, False),
     "drag_coefficient": (0.0, 2.0, False),
     "air_density_kg_m3": (0.0, 2.0, False),
@@ -436,6 +458,15 @@ def _check_cross_keys(merged: dict[str, dict[str, Any]], src: str) -> None:
             f"vehicle file {src}: key [clutch] min_controlled_torque_Nm = "
             f"{cl['min_controlled_torque_Nm']:g} must lie below [clutch] max_transfer_torque_Nm "
             f"= {cl['max_transfer_torque_Nm']:g}"
+        )
+    n = ice["max_speed_rpm"]
+    drag = ice["drag_c0_Nm"] + ice["drag_c1_Nm_per_rpm"] * n + ice["drag_c2_Nm_per_rpm2"] * n * n
+    if not drag < ice["max_torque_Nm"]:
+        # drag_c0 = 14000 ran, 142 g of fuel for one drive-off (fuzz review)
+        raise InputError(
+            f"vehicle file {src}: key [ice] drag_c0_Nm, drag_c1_Nm_per_rpm, drag_c2_Nm_per_rpm2: "
+            f"the motored drag at [ice] max_speed_rpm = {n:g} is {drag:.4g} N m, not below "
+            f"[ice] max_torque_Nm = {ice['max_torque_Nm']:g}"
         )
     if cl["static_cof"] < cl["cof_dynamic"][0]:
         raise InputError(
