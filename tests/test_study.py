@@ -97,6 +97,13 @@ BASE = (STUDIES / "study1_acc_jerk" / "study.toml").read_text()
         ),
         (lambda t: t.replace('name = "study1_acc_jerk"', 'name = "Study 1"'), "study.name"),
         (lambda t: t.replace("alpha = 0.05", "alpha = 5"), "study.alpha"),
+        # a repeated placeholder made the column regex fail to compile (fuzz review)
+        (
+            lambda t: t.replace(
+                'pattern = "{criterion}_{profile}"', 'pattern = "{criterion}_{criterion}_{profile}"'
+            ),
+            r"'ingest.pattern'.*once each",
+        ),
         (lambda t: t + "\n[bogus]\nx = 1\n", "bogus"),
         (
             lambda t: t.replace(

@@ -281,6 +281,11 @@ def test_bad_spec_names_the_key(mutate, key):
             lambda r: r.update(quota=[{"profile": 12, "criterion": "comfort", "high": 1}]),
             "profile 12",
         ),
+        # a KeyError traceback in generate (fuzz review)
+        (
+            lambda r: r.update(missing=[{"subjects": ["S01"], "profiles": [1, 12]}]),
+            r"missing\[0\].profiles: profile 12 is not a profile of the study",
+        ),
     ],
 )
 def test_spec_inconsistent_with_study(study1, mutate, match):

@@ -722,9 +722,11 @@ def load_study(path: str | Path) -> Study:
     pattern = _get(
         ctx, ing, "pattern", "ingest", str, required=False, default="{criterion}_{profile}"
     )
-    if "{criterion}" not in pattern or "{profile}" not in pattern:
+    if pattern.count("{criterion}") != 1 or pattern.count("{profile}") != 1:
+        # a repeated placeholder made the column regex fail to compile (fuzz review)
         raise ctx.fail(
-            "ingest.pattern", f"must contain {{criterion}} and {{profile}}, got {pattern!r}"
+            "ingest.pattern",
+            f"must contain {{criterion}} and {{profile}} once each, got {pattern!r}",
         )
     subject_column = _get(ctx, ing, "subject_column", "ingest", str, required=False, default=None)
     missing_codes = _get(

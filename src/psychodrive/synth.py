@@ -716,6 +716,13 @@ def check_spec_against_design(
     for q in spec.quotas:
         if q.profile not in d.profile_ids:
             raise PsychodriveError(f"quota: profile {q.profile} is not a profile of the study")
+    for i, m in enumerate(spec.missing):
+        bad = [p for p in m.profiles if p not in d.profile_ids]
+        if bad:  # a KeyError traceback in generate (fuzz review)
+            raise PsychodriveError(
+                f"missing[{i}].profiles: profile {bad[0]} is not a profile of the study "
+                f"(profiles {', '.join(str(int(p)) for p in d.profile_ids)})"
+            )
 
 
 def latent_means(spec: SynthSpec, d: DesignArrays) -> np.ndarray:
