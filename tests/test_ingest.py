@@ -987,3 +987,39 @@ def test_problems_are_listed_in_file_and_row_order(tmp_path):
     assert any(
         "1 missing answer" in m and "answers" not in m for m in ingest_files(d, [one]).messages
     )
+
+
+@pytest.mark.parametrize(
+    ("manifest", "message"),
+    [
+        ('{"files": [null]}', "key 'files[0]': expected an object (one ingested file), got null"),
+        ('{"files": [{"sha256": [1]}]}', "key 'files[0].sha256': expected a string, got [1]"),
+        ('{"files": [{"file": "a.csv"}, 7]}', "key 'files[1]': expected an object"),
+    ],
+)
+def test_a_corrupted_manifest_entry_is_named_not_a_traceback(tmp_path, capsys, manifest, message):
+    """Hand-edited manifest entries gave AttributeError/TypeError tracebacks in ingest and
+    analyze (fuzz review); ingest refuses them by key, analyze's page says the manifest
+    could not be read (it had said "No ingest manifest")."""
+    dst = tmp_path / "s"
+    dst.mkdir()
+    src = STUDIES / "study1_acc_jerk"
+    shutil.copy(src / "responses.csv", dst / "responses.csv")
+    (dst / "study.toml").write_text(
+        "\n".join(
+            ln
+            for ln in (src / "study.toml").read_text().splitlines()
+            if not ln.startswith("validation")
+        )
+        + "\n"
+    )
+    (dst / "manifest.json").write_text(manifest)
+    before = (dst / "responses.csv").read_bytes()
+    with pytest.raises(SystemExit) as exc:
+        main(["ingest", str(dst), str(src / "responses.csv")])
+    assert exc.value.code == 2 and message in capsys.readouterr().err
+    assert (dst / "responses.csv").read_bytes() == before
+    assert (dst / "manifest.json").read_text() == manifest
+    main(["analyze", str(dst), "--out", str(tmp_path / "r")])
+    page = (tmp_path / "r" / "index.html").read_text()
+    assert "The ingest manifest could not be read: manifest.json: key" in page

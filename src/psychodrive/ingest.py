@@ -588,6 +588,20 @@ def read_manifest(study: Study) -> dict:
         raise InputError(f"{study.manifest_path}: is not valid JSON ({exc})") from exc
     if not isinstance(data, dict) or not isinstance(data.get("files"), list):
         raise InputError(f"{study.manifest_path}: key 'files' missing or not a list")
+    # a hand-edited entry ({"files": [null]}, a list as a hash) gave tracebacks in ingest
+    # and analyze (fuzz review)
+    for i, entry in enumerate(data["files"]):
+        if not isinstance(entry, dict):
+            raise InputError(
+                f"{study.manifest_path}: key 'files[{i}]': expected an object (one ingested "
+                f"file), got {json.dumps(entry)[:40]}"
+            )
+        for key in ("file", "sha256", "layout", "encoding", "delimiter", "ingested_at"):
+            if key in entry and not isinstance(entry[key], str):
+                raise InputError(
+                    f"{study.manifest_path}: key 'files[{i}].{key}': expected a string, got "
+                    f"{json.dumps(entry[key])[:40]}"
+                )
     return data
 
 

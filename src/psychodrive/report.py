@@ -516,7 +516,7 @@ def _design_section(study: Any, result: Any) -> Section:
     prov: list[tuple[str, str]] = [("Study folder", study.path.name), ("Study title", study.title)]
     if study.responses_path.exists():
         prov.append(("responses.csv SHA-256", sha256_file(study.responses_path)))
-    files = _manifest_files(study)
+    files, manifest_problem = _manifest_files(study)
     prov.append(("Synthetic (reconstructed) data", "yes" if study.synthetic else "no"))
     prov.append(
         ("psychodrive version", str(md.get("version", md.get("package_version", __version__))))
@@ -560,6 +560,14 @@ def _design_section(study: Any, result: Any) -> Section:
                 ),
             )
         )
+    elif manifest_problem:
+        # a corrupted manifest is not "no manifest" (fuzz review)
+        blocks.append(
+            Block(
+                "html",
+                Markup("<p>The ingest manifest could not be read: {}</p>").format(manifest_problem),
+            )
+        )
     else:
         blocks.append(
             Block(
@@ -573,15 +581,16 @@ def _design_section(study: Any, result: Any) -> Section:
     return Section("design", SECTION_TITLES["design"], intro, blocks)
 
 
-def _manifest_files(study: Any) -> list[dict]:
-    """The files of the study's ingest manifest; none when it is missing or unreadable."""
+def _manifest_files(study: Any) -> tuple[list[dict], str]:
+    """The files of the study's ingest manifest (none when it is missing or unreadable) and
+    why it could not be read (``""`` when it could, or is absent)."""
     from psychodrive.errors import InputError
     from psychodrive.ingest import read_manifest
 
     try:
-        return read_manifest(study)["files"]
-    except (InputError, OSError):
-        return []
+        return read_manifest(study)["files"], ""
+    except (InputError, OSError) as exc:
+        return [], str(exc).replace(str(study.manifest_path), "manifest.json")
 
 
 def _descriptives_section(study: Any, result: Any, figs: FigureSink) -> Section:
