@@ -270,6 +270,28 @@ def test_hand_edited_responses_are_refused(tmp_path, old, new, message):
     assert f"row {k + 2}," in str(err.value)
 
 
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        # a field too many shifted pandas' columns: ~30 wrong messages ("'2.5' is not an
+        # integer", cells "stored more than once"; fuzz review)
+        (lambda ln: ln + ",1", r"row 5: 7 fields, but the header \(row 1\) names 6 columns"),
+        # an emptied subject cell was analysed as a subject '' (exit 0)
+        (lambda ln: ln[ln.index(",") :], r"row 5, column 'subject': empty subject ID"),
+    ],
+)
+def test_a_hand_edited_row_is_named_by_its_file_line(tmp_path, edit, message):
+    import shutil
+
+    d = tmp_path / "s"
+    shutil.copytree(STUDIES / "study1_acc_jerk", d)
+    lines = (d / "responses.csv").read_text().splitlines()
+    lines[4] = edit(lines[4])
+    (d / "responses.csv").write_text("\n".join(lines) + "\n")
+    with pytest.raises(InputError, match=message):
+        load_study(d).load_responses()
+
+
 def test_cli_reports_os_errors_with_exit_2(tmp_path, capsys):
     from psychodrive.cli import main
 

@@ -15,7 +15,6 @@ the file and key at fault.
 from __future__ import annotations
 
 import difflib
-import io
 import itertools
 import math
 import tomllib
@@ -207,27 +206,24 @@ class Study:
         """
         if not self.responses_path.exists():
             return self.empty_responses()
-        try:
-            # read once: the table and (below) the file lines of its rows
-            text = self.responses_path.read_text(encoding="utf-8-sig")
-            raw = pd.read_csv(
-                io.StringIO(text),
-                dtype={"subject": str, "criterion": str},
-                keep_default_na=False,
-                na_values={"rating": [""]},
-            )
-        except Exception as exc:  # pragma: no cover - corrupted by hand
-            raise InputError(f"{self.responses_path}: cannot be read as CSV ({exc})") from exc
+        from psychodrive._read import read_csv_table
+
+        # the checked reader: a hand edit with a field too many had shifted the columns (30
+        # wrong messages, fuzz review); it also gives each row's file line (blank lines
+        # counted) for the messages
+        raw = read_csv_table(
+            self.responses_path,
+            "responses file",
+            number_columns=("profile", "rating"),
+            dtype={"subject": str, "criterion": str},
+            keep_default_na=False,
+            na_values={"rating": [""]},
+        )
         missing = [c for c in RESPONSE_COLUMNS if c not in raw.columns]
         if missing:
             raise InputError(
                 f"{self.responses_path}: missing column(s) {missing}; expected {list(RESPONSE_COLUMNS)}"
             )
-        # the file line of each row for the messages (pandas skips blank lines: a hand edit
-        # with one named line 5 "row 4", review); the canonical file has no multi-line field
-        filled = [n for n, ln in enumerate(text.splitlines(), 1) if ln.strip()][1:]
-        if len(filled) == len(raw):
-            raw.attrs["lines"] = filled
         _check_stored(raw, self)
         out = _finish_canonical(raw[list(RESPONSE_COLUMNS)], self)
         out.attrs["stale_levels"] = _stale_levels(raw, self)
@@ -371,6 +367,9 @@ def _check_stored(raw: pd.DataFrame, study: Study) -> None:
                 f"row {row(i)}, column 'rating': '{cell}' is not an integer in "
                 f"{study.scale.min}..{study.scale.max}"
             )
+    # an emptied subject cell was analysed as a subject '' (fuzz review)
+    for i in np.flatnonzero(raw["subject"].astype(str).str.strip().eq("").to_numpy())[:10]:
+        problems.append(f"row {row(i)}, column 'subject': empty subject ID")
     profile = pd.to_numeric(raw["profile"], errors="coerce")
     for i in np.flatnonzero(~profile.isin(study.profile_ids).to_numpy())[:10]:
         problems.append(
