@@ -144,6 +144,16 @@ def test_pedal_step_detected_from_the_pedal_column():
         (lambda d: d.assign(time_s=d["time_s"] * 1e-6), "are the times in seconds?"),
         (lambda d: d.assign(acceleration_mps2=-1.0), "never becomes positive"),
         (lambda d: d.assign(app_pct=0.0), "no pedal step"),
+        # 1e308 rpm gave heat_J inf with an overflow warning, exit 0 (fuzz review)
+        (
+            lambda d: d.assign(engine_speed_rpm=d["engine_speed_rpm"].where(d.index != 49, 1e308)),
+            "column 'engine_speed_rpm', row 51: 1e+308 rpm is outside the plausible range",
+        ),
+        (
+            lambda d: d.assign(clutch_speed_rpm=d["clutch_speed_rpm"].where(d.index != 3, -1e308)),
+            "column 'clutch_speed_rpm', row 5: -1e+308 rpm",
+        ),
+        (lambda d: d.assign(acceleration_mps2=d["acceleration_mps2"] * 1e3), "plausible range"),
     ],
 )
 def test_unusable_traces_are_clear_errors(mutate, needle):

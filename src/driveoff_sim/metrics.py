@@ -131,6 +131,23 @@ OPTIONAL_COLUMNS = (
     "battery_power_W",
 )
 RPM = math.pi / 30.0
+#: Plausible range and unit of each trace column (a measured drive-off of a road vehicle;
+#: generous, to catch unit slips and corrupted cells, not to judge the car).
+TRACE_BOUNDS: dict[str, tuple[float, float, str]] = {
+    "time_s": (-1.0e6, 1.0e6, "s"),
+    "acceleration_mps2": (-100.0, 100.0, "m/s^2"),
+    "app_pct": (-10.0, 110.0, "%"),
+    "speed_mps": (-150.0, 150.0, "m/s"),
+    "engine_speed_rpm": (-5.0e4, 5.0e4, "rpm"),
+    "clutch_speed_rpm": (-5.0e4, 5.0e4, "rpm"),
+    "em_speed_rpm": (-1.0e5, 1.0e5, "rpm"),
+    "engine_torque_Nm": (-1.0e4, 1.0e4, "N m"),
+    "em_torque_Nm": (-1.0e4, 1.0e4, "N m"),
+    "clutch_torque_Nm": (-1.0e4, 1.0e4, "N m"),
+    "clutch_temperature_C": (-100.0, 2000.0, "degC"),
+    "fuel_flow_gps": (-1.0e3, 1.0e3, "g/s"),
+    "battery_power_W": (-1.0e7, 1.0e7, "W"),
+}
 #: A local maximum of the smoothed acceleration must stand out by this many standard
 #: deviations of its noise (the raw sample noise over the square root of the smoothing
 #: window's samples) besides 5 % of the range: a 100 Hz trace with a 0.05 m/s^2
@@ -349,6 +366,15 @@ def _validate(df: pd.DataFrame, source: str) -> dict[str, np.ndarray]:
             got = "an empty or NaN cell" if pd.isna(raw) else repr(_plain(raw))
             raise InputError(
                 f"{source}: column '{col}', row {row}: expected a finite number, got {got}"
+            )
+        lo, hi, unit = TRACE_BOUNDS[col]
+        out = np.nonzero((vals < lo) | (vals > hi))[0]
+        if out.size:
+            # 1e308 rpm gave heat_J inf and an overflow warning, exit 0 (fuzz review)
+            row = file_row(df, int(out[0]))
+            raise InputError(
+                f"{source}: column '{col}', row {row}: {vals[out[0]]:.6g} {unit} is outside the "
+                f"plausible range {lo:g}..{hi:g} {unit}"
             )
         cols[col] = vals
     t = cols["time_s"]
