@@ -253,6 +253,11 @@ def test_bad_input_errors(tmp_path):
         InputError, match=r"pw\.csv: pairwise table row 2 \(header = row 1\): column 'level_a'"
     ):
         edt_from_csv(bad)
+    # a non-finite level made bounds "> inf and <= 1" with exit 0 (fuzz review)
+    for level in ("inf", "1e400", "-inf"):
+        bad.write_text(f"criterion,factor,level_a,level_b,p_bonf\nc,f,1,{level},0.1\n")
+        with pytest.raises(InputError, match=r"column 'level_b' = .* \(a finite number\)"):
+            edt_from_csv(bad)
     with pytest.raises(InputError, match="no such file"):
         edt_from_csv(tmp_path / "nope.csv")
     with pytest.raises(InputError, match="is a directory"):

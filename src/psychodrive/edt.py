@@ -189,12 +189,14 @@ def edt_table(pairwise: pd.DataFrame, alpha: float = 0.05) -> pd.DataFrame:
 
     df = pairwise[REQUIRED].copy()
     for col in ("level_a", "level_b"):
-        vals = pd.to_numeric(df[col], errors="coerce")
-        if vals.isna().any():
-            i = int(np.flatnonzero(vals.isna().to_numpy())[0])
+        vals = pd.to_numeric(df[col], errors="coerce").astype(float)
+        # inf (or 1e400) made EDT bounds "> inf and <= 1" (fuzz review)
+        bad = ~np.isfinite(vals.to_numpy())
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
             raise InputError(
                 f"pairwise table {row_label(pairwise, i)}: column {col!r} = "
-                f"{shown(df[col].iloc[i])} is not a numeric level"
+                f"{shown(df[col].iloc[i])} is not a numeric level (a finite number)"
             )
         df[col] = vals.astype(float)
     ps = []
