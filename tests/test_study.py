@@ -97,6 +97,13 @@ BASE = (STUDIES / "study1_acc_jerk" / "study.toml").read_text()
         ),
         (lambda t: t.replace('name = "study1_acc_jerk"', 'name = "Study 1"'), "study.name"),
         (lambda t: t.replace("alpha = 0.05", "alpha = 5"), "study.alpha"),
+        # "File name too long" without the key (fuzz review)
+        (
+            lambda t: t.replace(
+                'validation = "study1_validation"', 'validation = "' + "v" * 300 + '"'
+            ),
+            r"'study.validation': 'v+' is not a folder name",
+        ),
         # a repeated placeholder made the column regex fail to compile (fuzz review)
         (
             lambda t: t.replace(

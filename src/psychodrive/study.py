@@ -548,6 +548,7 @@ def load_study(path: str | Path) -> Study:
         or "/" in validation
         or "\\" in validation
         or validation in (".", "..")
+        or len(validation) > 255  # "File name too long" without the key (fuzz review)
     ):
         # a sibling folder's name, not a path ("../../etc" was accepted)
         raise ctx.fail(
