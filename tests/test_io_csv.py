@@ -62,6 +62,9 @@ def test_cr_only_and_bom_files_read_like_plain_ones(tmp_path):
     for name, data in (
         ("cr.csv", b"a,b\r1,2\r3,4\r"),
         ("bom.csv", b"\xef\xbb\xbfa,b\r\n1,2\r\n3,4\r\n"),
+        # a line of spaces is a blank line (it was refused as a row of one field; fuzz
+        # review), and the rows after it keep their file lines
+        ("spaces.csv", b"a,b\n1,2\n   \n3,4\n \t \r\n"),
     ):
         f = tmp_path / name
         f.write_bytes(data)
@@ -358,3 +361,9 @@ def test_an_excel_sep_line_sets_the_delimiter_and_keeps_line_numbers(tmp_path):
     for first in ("SEP=;", '"sep=;";;', "sep=;;"):  # Excel's spellings of the line
         f.write_text(f"{first}\nt;a\n0,5;1\n")
         assert read_csv_table(f)["t"].tolist() == [0.5], first
+
+
+def test_rows_after_a_line_of_spaces_keep_their_file_line(tmp_path):
+    f = tmp_path / "s.csv"
+    f.write_bytes(b"a,b\n1,2\n   \n3,x\n")
+    assert read_csv_table(f).attrs["lines"] == [2, 4]

@@ -251,6 +251,10 @@ def _is_json(text: str) -> bool:
     return True
 
 
+#: A line holding only spaces or tabs (up to its line break).
+_SPACES_LINE = re.compile(r"(?m)^[ \t]+(?=\r?$)")
+
+
 def read_csv_table(
     path: str | os.PathLike[str],
     what: str = "CSV file",
@@ -303,6 +307,9 @@ def read_csv_table(
             "(a header row of column names, then one row per record)"
         )
     text, sep = strip_excel_sep(text)
+    # a line of spaces is a blank line, as ingest reads it (it was refused as a row of one
+    # field in score, edt, metrics and cycle; fuzz review)
+    text = _SPACES_LINE.sub("", text)
     converted = _as_comma_csv(text, f"{p}", sep, number_columns)
     if converted is not None:
         text = converted
