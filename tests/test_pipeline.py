@@ -396,3 +396,44 @@ def test_summary_page_marks_wilks_p_at_each_study_s_alpha(tmp_path):
     assert len(dfs) == 2 * len(w)
     got = [float(v) for k, v in dfs if k == "1"]
     assert got == pytest.approx(w["df1"].to_numpy(dtype=float))
+
+
+def test_scoring_in_the_worker_pool_gives_what_the_serial_run_gives(tmp_path, monkeypatch):
+    """With jobs = 2 the scoring runs in the pool beside the studies (after it, one core sat
+    idle for a third of the run; speed review): the same step records in the same order,
+    the same scoring runs (a failing one included) and the same files as jobs = 1."""
+    import psychodrive.pipeline as pl
+    from psychodrive._io import atomic_write_csv
+    from psychodrive.scoring import score_table
+
+    drive_offs = pd.DataFrame(
+        {"app_pct": [20.0, 50.0], "em": [False, True], "max_acceleration_mps2": [2.6, 3.4],
+         "mean_jerk_mps3": [4.0, 8.0]}
+    )  # fmt: skip
+
+    def fake_score(model, out_dir, links=()):
+        if str(model).endswith("study3_engine_speed/models/objectivation.json"):
+            raise PsychodriveError("needs engine-speed metrics")
+        scores = score_table(drive_offs, model)
+        atomic_write_csv(out_dir / "scores.csv", scores)
+        return scores
+
+    monkeypatch.setattr(pl, "_simulator_scoring", lambda: fake_score)
+    studies = _copy(
+        ["study1_acc_jerk", "study1_validation", "study3_engine_speed"], tmp_path / "studies"
+    )
+    runs = {}
+    for jobs in (1, 2):
+        out = tmp_path / f"j{jobs}"
+        res = run_pipeline(studies, out, progress=False, jobs=jobs)
+        runs[jobs] = (
+            [(r.study, r.step, r.ok, r.message) for r in res.steps],
+            {k: (v["ok"], v.get("error")) for k, v in res.scoring["runs"].items()},
+            {
+                p.relative_to(out).as_posix(): p.read_bytes()
+                for p in sorted((out / "scoring").rglob("scores.csv"))
+            },
+        )
+    assert runs[1] == runs[2]
+    assert runs[2][1]["study3_engine_speed"] == (False, "needs engine-speed metrics")
+    assert runs[2][1]["published"][0] and runs[2][1]["study1_acc_jerk"][0]

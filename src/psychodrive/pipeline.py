@@ -274,8 +274,9 @@ def run_pipeline(
                 if detail:
                     console.print(rich_escape(detail), style="dim", highlight=False)
 
-    def record(study: str, step: str, fn: Callable[[], Any]) -> Any:
-        value, rec, detail = _timed(study, step, fn)
+    def record(study: str, step: str, fn: Callable[[], Any] | tuple[Any, StepRecord, str]) -> Any:
+        # a step run here, or the (value, record, detail) of one run by a worker
+        value, rec, detail = fn if isinstance(fn, tuple) else _timed(study, step, fn)
         res.steps.append(rec)
         report_failures([rec], [detail])
         return value
@@ -284,6 +285,7 @@ def run_pipeline(
     with prog:
         task = prog.add_task("pipeline", total=total)
         done: dict[Path, tuple[StudyOutcome, list[StepRecord], list[str]]] = {}
+        scored: dict[str, tuple[Any, StepRecord, str]] = {}  # scoring done in the pool
         if jobs == 1:
             for d in dirs:
                 prog.update(task, description=f"{d.name}: {' + '.join(steps_of[d])}")
@@ -301,12 +303,29 @@ def run_pipeline(
             ctx = mp.get_context("fork")
             with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
                 # longest first (fewer idle workers at the end); results are kept in name order
-                futures = {
+                futures: dict[Any, Any] = {
                     pool.submit(_run_study, d, out, steps_of[d]): d
                     for d in sorted(dirs, key=_cost, reverse=True)
                 }
-                for fut in as_completed(futures):
-                    d = futures[fut]
+                # the scoring runs in the pool too, each model as soon as it exists (run
+                # after the pool it kept one core idle for ~7 s, a third of the run; speed
+                # review); the records are put back in order by _scoring_step
+                score_ok = scoring and _simulator_scoring() is not None
+                if score_ok:
+                    futures[pool.submit(_score_model, "published", "published", out)] = "published"
+                while futures:
+                    fut = next(as_completed(futures))
+                    d = futures.pop(fut)
+                    if isinstance(d, str):  # a scoring task
+                        try:
+                            scored[d] = fut.result()
+                        except Exception as exc:  # worker crashed
+                            scored[d] = (
+                                exc,
+                                StepRecord(f"scoring:{d}", "score", False, _one_line(exc)),
+                                "",
+                            )
+                        continue
                     try:
                         done[d] = fut.result()
                     except Exception as exc:  # worker crashed: report it like a failed step
@@ -315,13 +334,17 @@ def run_pipeline(
                     report_failures(done[d][1], done[d][2])
                     prog.update(task, description=f"{d.name}: done")
                     prog.advance(task, len(steps_of[d]))
+                    model, _ = _scored_model(done[d][0])
+                    if score_ok and model is not None and done[d][0].name not in scored:
+                        label = done[d][0].name
+                        futures[pool.submit(_score_model, label, model, out)] = label
             for d in dirs:  # deterministic order of the records
                 res.steps.extend(done[d][1])
         res.studies = [done[d][0] for d in dirs]
 
         prog.update(task, description="simulated drive-offs: score")
         if scoring:
-            res.scoring = _scoring_step(res, out, record)
+            res.scoring = _scoring_step(res, out, record, scored)
         else:
             res.scoring = {"status": "skipped", "message": "scoring skipped (--skip-scoring)"}
         prog.advance(task)
@@ -441,10 +464,45 @@ def _analyze_step(study_dir: Path, out: Path, fit: Any = None) -> Any:
     return run_analyze(study_dir, out / study.name, fit=fit, links=[UP_LINK])
 
 
-def _scoring_step(res: PipelineResult, out: Path, record: Callable) -> dict[str, Any]:
-    """Score the simulated drive-offs with the fitted and the published model (issue 9)."""
+def _scored_model(oc: StudyOutcome) -> tuple[Path | None, str]:
+    """The model file of a study to score simulated drive-offs with, or why there is none
+    (``""``: the study has no model, e.g. a failed fit or no objectivation)."""
+    if not (oc.ok and oc.model_path is not None and oc.study is not None):
+        return None, ""
+    if set(oc.study.predictors) <= SIMULATED_PREDICTORS:
+        return oc.model_path, ""
+    # said, not silently left out (README review: a study whose factor was renamed had
+    # only scoring/published and no word why)
+    other = sorted(set(oc.study.predictors) - SIMULATED_PREDICTORS)
+    return None, (
+        f"its model's predictor(s) {', '.join(other)} are not drive-off metrics "
+        f"of the simulator ({', '.join(sorted(SIMULATED_PREDICTORS))})"
+    )
+
+
+def _score_model(label: str, model: Any, out: Path) -> tuple[Any, StepRecord, str]:
+    """Score the simulated drive-offs with one model (a worker task when ``jobs > 1``)."""
     score = _simulator_scoring()
-    if score is None:
+    dest = out / "scoring" / label
+    links = [("../../index.html", "↑ All studies")]
+    if label != "published":
+        links.append((f"../../{label}/index.html", f"Study report ({label})"))
+    return _timed(f"scoring:{label}", "score", lambda: score(model, dest, links=links))
+
+
+def _scoring_step(
+    res: PipelineResult,
+    out: Path,
+    record: Callable,
+    done: dict[str, tuple[Any, StepRecord, str]] | None = None,
+) -> dict[str, Any]:
+    """Score the simulated drive-offs with the fitted and the published model (issue 9).
+
+    ``done``: label → :func:`_score_model` results already computed (by the worker pool,
+    overlapping the studies); the others are computed here. Records are kept in model
+    order either way.
+    """
+    if _simulator_scoring() is None:
         return {
             "status": "unavailable",
             "message": "the simulator's drive-off scoring is not installed",
@@ -453,27 +511,17 @@ def _scoring_step(res: PipelineResult, out: Path, record: Callable) -> dict[str,
     models: list[tuple[str, Any]] = [("published", "published")]
     not_scored: dict[str, str] = {}
     for oc in res.studies:
-        if oc.ok and oc.model_path is not None and oc.study is not None:
-            if set(oc.study.predictors) <= SIMULATED_PREDICTORS:
-                models.append((oc.name, oc.model_path))
-            else:
-                # said, not silently left out (README review: a study whose factor was
-                # renamed had only scoring/published and no word why)
-                other = sorted(set(oc.study.predictors) - SIMULATED_PREDICTORS)
-                not_scored[oc.name] = (
-                    f"its model's predictor(s) {', '.join(other)} are not drive-off metrics "
-                    f"of the simulator ({', '.join(sorted(SIMULATED_PREDICTORS))})"
-                )
+        model, why = _scored_model(oc)
+        if model is not None:
+            models.append((oc.name, model))
+        elif why:
+            not_scored[oc.name] = why
     for label, model in models:
         dest = out / "scoring" / label
-        links = [("../../index.html", "↑ All studies")]
-        if label != "published":
-            links.append((f"../../{label}/index.html", f"Study report ({label})"))
-        value = record(
-            f"scoring:{label}",
-            "score",
-            lambda model=model, dest=dest, links=links: score(model, dest, links=links),
-        )
+        if done is not None and label in done:
+            value = record(f"scoring:{label}", "score", done[label])
+        else:
+            value = record(f"scoring:{label}", "score", _score_model(label, model, out))
         if isinstance(value, Exception):
             runs[label] = {"ok": False, "error": _one_line(value), "dir": dest}
         else:
