@@ -762,10 +762,14 @@ def _label_groups(
     group's first one on the plot; each group is labelled once with all its APPs [%].
     ``draw=False`` when the layout is fixed (no constrained layout): the autoscaled limits
     are then enough for the data-to-display transform."""
+    ax.get_xlim(), ax.get_ylim()  # apply the pending autoscale
     if draw:
-        ax.figure.canvas.draw()  # the axis limits are final: data to display coordinates
-    else:
-        ax.get_xlim(), ax.get_ylim()  # apply the pending autoscale
+        # the layout a draw would solve (the axes' final place: data to display
+        # coordinates), without rasterising the figure (a full draw cost 0.6 s of the
+        # scoring figures; speed review)
+        engine = ax.figure.get_layout_engine()
+        if engine is not None:
+            engine.execute(ax.figure)
     to_px = ax.transData.transform
     scale = ax.figure.dpi / 72.0
     groups: list[tuple[float, float, np.ndarray, list[float]]] = []
