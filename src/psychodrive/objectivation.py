@@ -327,9 +327,9 @@ def objectivation_data(
 
 
 def _logit_fit(y: np.ndarray, X: np.ndarray, groups: np.ndarray):
-    import statsmodels.api as sm
+    from statsmodels.discrete.discrete_model import Logit
 
-    model = sm.Logit(y, X)
+    model = Logit(y, X)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
@@ -406,7 +406,7 @@ def _loso_predictions(
     iterate, whose held-out probabilities depend on the iteration limit (review: one such
     fold gave a held-out P(high) of 2.8e-10, 44 % of the whole cv_log_loss).
     """
-    import statsmodels.api as sm
+    from statsmodels.discrete.discrete_model import Logit
 
     separated = 0
 
@@ -418,7 +418,7 @@ def _loso_predictions(
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             try:
-                res = sm.Logit(y[train], X[train]).fit(method="newton", maxiter=100, disp=0)
+                res = Logit(y[train], X[train]).fit(method="newton", maxiter=100, disp=0)
             except (np.linalg.LinAlgError, ValueError):
                 return None
         params = np.asarray(res.params, dtype=float)

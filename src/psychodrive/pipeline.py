@@ -360,6 +360,11 @@ def run_pipeline(
 
 def _preload() -> None:
     """Import what every study step needs (matplotlib/seaborn, statsmodels, the chain)."""
+    # the two statsmodels modules the fits use (statsmodels.api costs ~0.3 s more; speed
+    # review)
+    import statsmodels.discrete.discrete_model  # noqa: F401
+    import statsmodels.miscmodels.ordinal_model  # noqa: F401
+
     import psychodrive.analysis  # noqa: F401
     import psychodrive.figures  # noqa: F401
     import psychodrive.objectivation  # noqa: F401
@@ -367,10 +372,6 @@ def _preload() -> None:
     import psychodrive.report  # noqa: F401
     import psychodrive.validation  # noqa: F401
 
-    try:
-        import statsmodels.api  # noqa: F401
-    except ImportError:  # pragma: no cover - a dependency
-        pass
     psychodrive.figures.apply_style()
     psychodrive.report.template_env().get_template("report.html.j2")
 
