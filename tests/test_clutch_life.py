@@ -218,3 +218,14 @@ def test_cli_rul_warns_when_the_implied_lifetime_is_far_from_nominal(capsys, ene
     h = cl.remaining_useful_life(0.0, float(energy_kj) * 1e3)
     assert float(cl.cof_slope(h.health)) == pytest.approx(0.0, abs=1e-9)
     assert 0.75 < h.health < 0.85
+
+
+def test_the_stored_degradation_coefficients_are_the_fit_of_the_target_nodes():
+    """P_A, P_B, P_C are stored (fitting at import cost every cycle command 0.4 s of
+    scipy.interpolate); refitting the target nodes gives them back."""
+    import numpy as np
+
+    from driveoff_sim import clutch_life as cl
+
+    for stored, fitted in zip((cl.P_A, cl.P_B, cl.P_C), cl.fit_coefficients(), strict=True):
+        assert np.allclose(stored, fitted, rtol=1e-9, atol=1e-15)

@@ -119,8 +119,39 @@ def fit_coefficients(
     return np.polyfit(xs, a, 5), np.polyfit(xs, b, 5), np.polyfit(xs, c, 5)
 
 
-#: Reconstructed coefficients p_a1..p_a6, p_b1..p_b6, p_c1..p_c6 of Eq. 4.35 (x = E/E_life).
-P_A, P_B, P_C = fit_coefficients()
+#: Reconstructed coefficients p_a1..p_a6, p_b1..p_b6, p_c1..p_c6 of Eq. 4.35 (x = E/E_life):
+#: :func:`fit_coefficients` of :data:`TARGET_NODES`, stored (fitting at import pulled in
+#: scipy.interpolate, 0.4 s of every cycle command; speed review; a test refits them).
+P_A = np.array(
+    [
+        4.658043994925868e-06,
+        -1.219593288017152e-05,
+        1.1338281453898972e-05,
+        -4.339744684081551e-06,
+        3.9987044701370994e-08,
+        -1.490251558531532e-06,
+    ]
+)
+P_B = np.array(
+    [
+        0.006850981512547089,
+        -0.019511194208279663,
+        0.02086257511809282,
+        -0.010591361366004127,
+        0.0019905815712537795,
+        0.0003664977911240209,
+    ]
+)
+P_C = np.array(
+    [
+        0.21248682737548422,
+        -0.6093275119834884,
+        0.6525639594592009,
+        -0.32031858435714067,
+        0.07520596474172976,
+        0.11270945764508153,
+    ]
+)
 
 
 def lifetime_energy_J(
