@@ -367,3 +367,16 @@ def test_rows_after_a_line_of_spaces_keep_their_file_line(tmp_path):
     f = tmp_path / "s.csv"
     f.write_bytes(b"a,b\n1,2\n   \n3,x\n")
     assert read_csv_table(f).attrs["lines"] == [2, 4]
+
+
+def test_an_empty_record_of_a_tab_file_is_a_record_as_in_a_comma_file(tmp_path):
+    """Only lines of spaces are blank: a tab file's row of empty fields stays a row, as
+    ",," does in a comma file (the blank-line rule had dropped it silently; diff review)."""
+    for name, data in (
+        ("c.csv", b"a,b,c\n1,2,3\n,,\n4,5,6\n"),
+        ("t.csv", b"a\tb\tc\n1\t2\t3\n\t\t\n4\t5\t6\n"),
+    ):
+        f = tmp_path / name
+        f.write_bytes(data)
+        df = read_csv_table(f, number_columns=("a", "b", "c"))
+        assert len(df) == 3 and df.attrs["lines"] == [2, 3, 4], name

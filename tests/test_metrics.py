@@ -355,3 +355,12 @@ def test_cli_metrics_notes_noise_and_filters_it(tmp_path, driveoff_20_at_100hz, 
             main(["metrics", str(f), "--lowpass-hz", bad, "--out", str(tmp_path / "x.json")])
         assert exc.value.code == 2 and msg in " ".join(capsys.readouterr().err.split())
         assert not (tmp_path / "x.json").exists()
+
+
+def test_a_logger_clock_in_unix_time_gives_the_same_metrics():
+    """Absolute time stamps are fine (the trace bounds had refused 1.7e9 s; diff review)."""
+    tr = ramp_trace(dt=1e-3)
+    m0 = driveoff_metrics(tr)
+    m1 = driveoff_metrics(tr.assign(time_s=tr["time_s"] + 1.7e9))
+    for k in ("max_acceleration_mps2", "mean_jerk_mps3", "response_time_ms", "duration_s"):
+        assert m1[k] == pytest.approx(m0[k], rel=1e-3, abs=1e-3), k

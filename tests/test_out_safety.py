@@ -945,3 +945,18 @@ def test_a_pipe_or_device_is_never_replaced_by_an_output(tmp_path, capsys):
     with pytest.raises(OSError, match="not a regular file"):
         atomic_write_text(link, "x")
     assert stat.S_ISFIFO(fifo.lstat().st_mode)
+
+
+def test_a_folder_command_never_replaces_a_pipe_among_its_outputs(tmp_path, capsys):
+    """The staged outputs of a folder command replaced a FIFO (or a device behind a link)
+    at one of their names (diff review)."""
+    import os
+    import stat
+
+    out = tmp_path / "o"
+    out.mkdir()
+    os.mkfifo(out / "energy.csv")
+    assert _sim(["driveoff", "--app", "30", "--em", "off", "--out", str(out)]) == 2
+    assert "not a regular file" in capsys.readouterr().err
+    assert stat.S_ISFIFO((out / "energy.csv").lstat().st_mode)
+    assert not (out / "driveoffs.csv").exists()  # nothing moved in

@@ -297,7 +297,15 @@ def test_two_studies_with_one_name_are_refused_before_anything_is_written(tmp_pa
     with pytest.raises(SystemExit) as exc:
         main(["pipeline", "--studies", str(src), "--out", str(tmp_path / "o"), "--quiet"])
     assert exc.value.code == 2
-    assert "is the pipeline's own output folder" in capsys.readouterr().err
+    assert "is used by the pipeline's own outputs" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+    # "published" is the published model's scoring label: with two workers a study of that
+    # name and the published model wrote scoring/published/ at once (diff review)
+    toml.write_text(toml.read_text().replace('name = "summary"', 'name = "published"'))
+    with pytest.raises(SystemExit) as exc:
+        main(["pipeline", "--studies", str(src), "--out", str(tmp_path / "o"), "--quiet"])
+    assert exc.value.code == 2
+    assert "'published'" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
 
 
@@ -437,3 +445,50 @@ def test_scoring_in_the_worker_pool_gives_what_the_serial_run_gives(tmp_path, mo
     assert runs[1] == runs[2]
     assert runs[2][1]["study3_engine_speed"] == (False, "needs engine-speed metrics")
     assert runs[2][1]["published"][0] and runs[2][1]["study1_acc_jerk"][0]
+
+
+def _dies_in_its_worker(d, out, steps):
+    """A study step whose worker process is killed (as by the OOM killer)."""
+    import os
+    import time as _t
+
+    import psychodrive.pipeline as pl
+
+    if d.name == "study3_engine_speed":
+        _t.sleep(0.5)
+        os._exit(137)
+    return pl._ORIGINAL_RUN_STUDY(d, out, steps)
+
+
+def test_a_killed_worker_fails_its_study_and_the_rest_is_still_scored(tmp_path, monkeypatch):
+    """A worker killed mid-run broke the pool; submitting the next scoring task then raised
+    BrokenProcessPool out of run_pipeline (no summary page), or the healthy studies'
+    scoring failed with it (diff review). Now the dead study fails, the scoring the pool
+    could not run runs in the main process, and the summary is written."""
+    import psychodrive.pipeline as pl
+    from psychodrive._io import atomic_write_csv
+    from psychodrive.scoring import score_table
+
+    drive_offs = pd.DataFrame(
+        {"app_pct": [20.0], "em": [False], "max_acceleration_mps2": [2.6], "mean_jerk_mps3": [4.0]}
+    )
+
+    def fake_score(model, out_dir, links=()):
+        scores = score_table(drive_offs, model)
+        atomic_write_csv(out_dir / "scores.csv", scores)
+        return scores
+
+    monkeypatch.setattr(pl, "_simulator_scoring", lambda: fake_score)
+    monkeypatch.setattr(pl, "_ORIGINAL_RUN_STUDY", pl._run_study, raising=False)
+    monkeypatch.setattr(pl, "_run_study", _dies_in_its_worker)
+    studies = _copy(
+        ["study1_acc_jerk", "study1_validation", "study3_engine_speed"], tmp_path / "studies"
+    )
+    out = tmp_path / "reports"
+    res = run_pipeline(studies, out, progress=False, jobs=2)
+    failed = {r.study for r in res.failures}
+    assert "study3_engine_speed" in failed
+    runs = res.scoring["runs"]
+    assert runs["published"]["ok"], runs["published"]
+    assert (out / "scoring" / "published" / "scores.csv").exists()
+    assert (out / "index.html").exists() and (out / "summary.json").exists()

@@ -104,6 +104,13 @@ BASE = (STUDIES / "study1_acc_jerk" / "study.toml").read_text()
             ),
             r"'study.validation': 'v+' is not a folder name",
         ),
+        # the limit is in bytes: 200 x "ü" is 400 (diff review)
+        (
+            lambda t: t.replace(
+                'validation = "study1_validation"', 'validation = "' + "ü" * 200 + '"'
+            ),
+            r"'study.validation': 'ü+' is not a folder name",
+        ),
         # a repeated placeholder made the column regex fail to compile (fuzz review)
         (
             lambda t: t.replace(

@@ -318,10 +318,10 @@ def _jump_hint(name: str, xs: list[float], fs: list[float]) -> str:
         # a mode switch one coarse step earlier or later moves the end SOC by one step of
         # charging (a 40 s drive-off cycle: 0.28 pp at 0.5 s, neutral at 0.2 s)
         advice = (
-            "; a finer coarse step (`--dt-coarse 0.2`: the jump is about one coarse step of "
-            "charging) or a neighbouring anticipation weight (`--anticipation`, e.g. 0.90) "
-            "usually converges, and `driveoff-sim compare` leaves such a weight out of its "
-            "pairing"
+            "; a finer coarse step (`driveoff-sim cycle --dt-coarse 0.2`: the jump is about "
+            "one coarse step of charging) or a neighbouring anticipation weight (`cycle "
+            "--anticipation`, e.g. 0.90) usually converges, and `driveoff-sim compare` leaves "
+            "such a weight out of its pairing"
         )
     else:  # the plain ECMS's lambda0: no calibration neighbourhood to step to
         advice = (

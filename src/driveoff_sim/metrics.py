@@ -134,7 +134,8 @@ RPM = math.pi / 30.0
 #: Plausible range and unit of each trace column (a measured drive-off of a road vehicle;
 #: generous, to catch unit slips and corrupted cells, not to judge the car).
 TRACE_BOUNDS: dict[str, tuple[float, float, str]] = {
-    "time_s": (-1.0e6, 1.0e6, "s"),
+    # absolute clocks are fine (a logger's Unix time, 1.7e9 s; diff review)
+    "time_s": (-1.0e12, 1.0e12, "s"),
     "acceleration_mps2": (-100.0, 100.0, "m/s^2"),
     "app_pct": (-10.0, 110.0, "%"),
     "speed_mps": (-150.0, 150.0, "m/s"),

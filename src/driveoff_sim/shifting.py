@@ -219,8 +219,9 @@ def upshift_study(
     vehicle : Vehicle, optional
         Default: the shipped vehicle.
     soc_start_pct : float, optional
-        Start SOC of both runs [%] (default the vehicle's; above the A-ECMS target the
-        motor drives, below it charges).
+        Start SOC of the run with the motor [%] (default the vehicle's; above the A-ECMS
+        target the motor drives, below it charges); the run without it starts at the
+        vehicle's.
     options : CycleOptions, optional
         Base options of both runs (the mode is set per run).
 

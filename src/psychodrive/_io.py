@@ -891,6 +891,11 @@ class StagedOutputs:
                 current = dest = self.out_dir / n
                 if dest.is_symlink():  # as atomic_write_bytes: write through the link
                     dest = Path(os.path.realpath(dest))
+                if dest.exists() and not dest.is_file() and not dest.is_dir():
+                    # a FIFO or device (behind a link) had been replaced (diff review)
+                    raise PsychodriveError(
+                        f"cannot write {current}: {NOT_REGULAR} (nothing was changed)"
+                    )
                 q = dest.parent
                 new_dirs = []
                 while not q.exists() and q.parent != q:

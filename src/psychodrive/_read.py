@@ -251,8 +251,8 @@ def _is_json(text: str) -> bool:
     return True
 
 
-#: A line holding only spaces or tabs (up to its line break).
-_SPACES_LINE = re.compile(r"(?m)^[ \t]+(?=\r?$)")
+#: A line holding only spaces (up to its line break).
+_SPACES_LINE = re.compile(r"(?m)^ +(?=\r?$)")  # not tabs: a tab file's empty record
 
 
 def read_csv_table(

@@ -24,6 +24,7 @@ in tables, JSON or HTML); wall times are only printed.
 
 from __future__ import annotations
 
+import contextlib
 import time
 import traceback
 from collections.abc import Callable
@@ -140,7 +141,9 @@ def plan_steps(study_dirs: list[Path]) -> list[tuple[Path, str]]:
 
 
 #: Folders of ``--out`` the pipeline writes itself (a study of that name would share them).
-_RESERVED_NAMES = frozenset({"summary", "scoring"})
+#: Study names the pipeline's own outputs use: its folders, and the published model's
+#: scoring label (a study named "published" shared scoring/published with it).
+_RESERVED_NAMES = frozenset({"summary", "scoring", "published"})
 
 
 def _refuse_duplicate_names(study_dirs: list[Path]) -> None:
@@ -156,8 +159,9 @@ def _refuse_duplicate_names(study_dirs: list[Path]) -> None:
             continue  # reported by its analyze step
         if name in _RESERVED_NAMES:
             raise PsychodriveError(
-                f"{d / 'study.toml'}: the study name {name!r} ([study] name) is the pipeline's "
-                f"own output folder ({', '.join(sorted(_RESERVED_NAMES))}); rename the study"
+                f"{d / 'study.toml'}: the study name {name!r} ([study] name) is used by the "
+                f"pipeline's own outputs ({', '.join(sorted(_RESERVED_NAMES))}: its folders and "
+                "the published model's scoring); rename the study"
             )
         if name in seen:
             raise PsychodriveError(
@@ -311,20 +315,24 @@ def run_pipeline(
                 # after the pool it kept one core idle for ~7 s, a third of the run; speed
                 # review); the records are put back in order by _scoring_step
                 score_ok = scoring and _simulator_scoring() is not None
+
+                def submit_scoring(label: str, model: Any) -> None:
+                    # a pool broken by a dead worker refuses new tasks: that scoring then
+                    # runs in this process after the pool, as a crashed one does (a raise
+                    # here had aborted the run; diff review)
+                    with contextlib.suppress(Exception):
+                        futures[pool.submit(_score_model, label, model, out)] = label
+
                 if score_ok:
-                    futures[pool.submit(_score_model, "published", "published", out)] = "published"
+                    submit_scoring("published", "published")
                 while futures:
                     fut = next(as_completed(futures))
                     d = futures.pop(fut)
                     if isinstance(d, str):  # a scoring task
-                        try:
+                        # its worker died (the step's own errors come back as records):
+                        # left to run in this process after the pool
+                        with contextlib.suppress(Exception):
                             scored[d] = fut.result()
-                        except Exception as exc:  # worker crashed
-                            scored[d] = (
-                                exc,
-                                StepRecord(f"scoring:{d}", "score", False, _one_line(exc)),
-                                "",
-                            )
                         continue
                     try:
                         done[d] = fut.result()
@@ -335,9 +343,8 @@ def run_pipeline(
                     prog.update(task, description=f"{d.name}: done")
                     prog.advance(task, len(steps_of[d]))
                     model, _ = _scored_model(done[d][0])
-                    if score_ok and model is not None and done[d][0].name not in scored:
-                        label = done[d][0].name
-                        futures[pool.submit(_score_model, label, model, out)] = label
+                    if score_ok and model is not None:
+                        submit_scoring(done[d][0].name, model)
             for d in dirs:  # deterministic order of the records
                 res.steps.extend(done[d][1])
         res.studies = [done[d][0] for d in dirs]

@@ -548,7 +548,8 @@ def load_study(path: str | Path) -> Study:
         or "/" in validation
         or "\\" in validation
         or validation in (".", "..")
-        or len(validation) > 255  # "File name too long" without the key (fuzz review)
+        # "File name too long" without the key (fuzz review); the limit is in bytes
+        or len(validation.encode("utf-8")) > 255
     ):
         # a sibling folder's name, not a path ("../../etc" was accepted)
         raise ctx.fail(
