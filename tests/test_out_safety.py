@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import shutil
+from pathlib import Path
 
 import pytest
 
@@ -960,3 +961,23 @@ def test_a_folder_command_never_replaces_a_pipe_among_its_outputs(tmp_path, caps
     assert "not a regular file" in capsys.readouterr().err
     assert stat.S_ISFIFO((out / "energy.csv").lstat().st_mode)
     assert not (out / "driveoffs.csv").exists()  # nothing moved in
+
+
+@pytest.mark.parametrize(
+    ("args", "inside"),
+    [
+        (["driveoff", "--app", "20"], "traces/app20_with_em.csv"),
+        (["score", "--quiet", "--app", "20"], "figures/driveoffs_on_regions.png"),
+    ],
+)
+def test_an_input_inside_a_folder_the_command_fills_is_refused(tmp_path, capsys, args, inside):
+    """A vehicle file saved under a name the command writes in traces/ or figures/ was
+    replaced by the output (driveoff exit 0; score exit 2 after writing; options review)."""
+    out = tmp_path / "o"
+    veh = out / inside
+    veh.parent.mkdir(parents=True)
+    veh.write_text("[vehicle]\nmass_kg = 1700.0\n")
+    assert _sim([*args, "--vehicle", str(veh), "--out", str(out)]) == 2
+    assert "is the input file" in capsys.readouterr().err
+    assert veh.read_text() == "[vehicle]\nmass_kg = 1700.0\n"
+    assert sorted(p.name for p in out.rglob("*")) == sorted(Path(inside).parts)

@@ -253,9 +253,12 @@ def driveoff_cmd(
 
     apps = _numbers(app_pct, ctx.args, "--app", (10.0, 20.0, 30.0, 40.0, 50.0))
     check_run_options(apps, dt, names=_RUN_OPTION_NAMES)
+    # the traces it will write are inputs' names too (a vehicle file saved as
+    # traces/app20_with_em.csv was replaced by that trace, exit 0; options review)
+    traces = tuple(f"traces/app{a:g}_{EM_LABELS[m]}.csv" for a in apps for m in _em_modes(em))
     _check_out_dir(
         out,
-        DRIVEOFF_TABLES,
+        (*DRIVEOFF_TABLES, *traces),
         inputs=(vehicle,),
         command="driveoff-sim driveoff",
         sure=DRIVEOFF_TABLES,
@@ -1562,9 +1565,17 @@ def score_cmd(
     # not reports/scoring/: that is the pipeline's, whose index links it (a standalone run
     # there replaced the pipeline's page with one for other APPs or another vehicle)
     out_dir = Path(out) if out is not None else Path("reports") / "driveoff-score" / m.name
+    from driveoff_sim.score import SCORE_FIGURES
+
     _check_out_dir(
         out_dir,
-        ("scores.csv", "index.html"),
+        # its figures too (a vehicle file saved as figures/driveoffs_on_regions.png was
+        # replaced, then re-read: exit 2 after writing; options review)
+        (
+            "scores.csv",
+            "index.html",
+            *(f"figures/{n}.{e}" for n in SCORE_FIGURES for e in ("svg", "png")),
+        ),
         inputs=(vehicle, model if Path(model).is_file() else None),
         command="driveoff-sim score",
         sure=("scores.csv", "index.html"),
