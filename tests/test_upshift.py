@@ -204,7 +204,10 @@ def test_load_point_upshifting_at_least_threefold(upshift_case):
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["--lpu-acc", "-1"], "--lpu-acc: expected an acceleration in (0, 5] m/s^2, got -1"),
+        (["--lpu-acc", "-1"], "--lpu-acc: expected an acceleration in [0.05, 5] m/s^2, got -1.0"),
+        # 1e-6 ran out of memory (127 GiB; options review); 5.0000001 was shown as 5
+        (["--acc", "1e-6"], "--acc: expected an acceleration in [0.05, 5] m/s^2, got 1e-06"),
+        (["--acc", "5.0000001"], "got 5.0000001"),
         (["--acc", "0"], "--acc: expected an acceleration"),
         (["--soc-start", "90"], "--soc-start: expected a SOC in the vehicle's window 30..70 %"),
         (["--lpu-soc-start", "20"], "--lpu-soc-start: expected a SOC in the vehicle's window"),

@@ -259,8 +259,8 @@ def constant_acceleration(
     dt_s : float
         Sample spacing [s].
     """
-    if not (0.0 < acc_mps2 <= 5.0) or not math.isfinite(acc_mps2):
-        raise InputError(f"--acc: expected an acceleration in (0, 5] m/s^2, got {acc_mps2}")
+    if not (0.05 <= acc_mps2 <= 5.0) or not math.isfinite(acc_mps2):
+        raise InputError(f"--acc: expected an acceleration in [0.05, 5] m/s^2, got {acc_mps2!r}")
     if not (0.0 < v_end_mps <= 70.0):
         raise InputError(f"end speed: expected (0, 70] m/s, got {v_end_mps}")
     t_ramp = v_end_mps / acc_mps2
