@@ -528,6 +528,8 @@ def test_adapt_spec_interpolates_effects_between_tested_levels(study1):
         (["max_acceleration=2.5,nan,3.5"], "finite"),  # wrote nan effects, exit 0 (audit)
         (["max_acceleration=2.5,inf"], "finite"),
         (["mean_jerk=5,9", "mean_jerk=6,8"], "given twice"),  # last-wins (re-check)
+        # two rows "7, 7" in power.csv (options review)
+        (["mean_jerk=5,7,7.00000000001,9"], r"both written as 7 in the tables"),
     ],
 )
 def test_parse_levels_rejects(study1, items, match):

@@ -397,6 +397,16 @@ def parse_levels(items: Sequence[str], study: Any) -> dict[str, tuple[float, ...
             raise PsychodriveError(
                 f"--levels {item!r}: expected at least two strictly ascending levels"
             )
+        # the tables keep 10 significant digits: 7 and 7.00000000001 made two rows "7, 7"
+        # and pairs "5, 7" twice with different powers (options review)
+        shown = [f"{v:.10g}" for v in levels]
+        same = next((k for k in range(1, len(shown)) if shown[k] == shown[k - 1]), None)
+        if same is not None:
+            raise PsychodriveError(
+                f"--levels {item!r}: {levels[same - 1]!r} and {levels[same]!r} are both written "
+                f"as {shown[same]} in the tables (10 significant digits); give levels that "
+                "differ there"
+            )
         out[name] = levels
     return out
 
