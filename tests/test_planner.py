@@ -622,3 +622,31 @@ def test_plan_warns_of_a_constant_criterion(tmp_path, capsys):
     assert code == 0
     assert "warning: criterion 'sportiness' of" in err and "every rating is 3" in err
     assert "'jerkiness'" not in err
+
+
+def test_plan_refuses_a_folder_of_another_study(tmp_path, capsys):
+    """Study 2's plan was written beside study 1's report, or over study 1's plan, exit 0
+    (options review); analyze refuses the same mix."""
+    import hashlib
+
+    plan1 = tmp_path / "plan1"
+    assert _run(["plan", str(STUDIES / "study1_acc_jerk"), "--sims", "5", "--subjects", "10",
+                 "--out", str(plan1)]) == 0  # fmt: skip
+    report = tmp_path / "report1"
+    assert _run(["analyze", str(STUDIES / "study1_acc_jerk"), "--out", str(report)]) == 0
+    capsys.readouterr()
+    for folder, what in ((plan1, "plan"), (report, "report")):
+        before = {
+            p: hashlib.sha256(p.read_bytes()).hexdigest() for p in folder.rglob("*") if p.is_file()
+        }
+        code = _run(["plan", str(STUDIES / "study2_response_time"), "--sims", "5", "--subjects",
+                     "10", "--out", str(folder)])  # fmt: skip
+        assert code == 2
+        assert f"holds the {what} of study 'study1_acc_jerk'" in capsys.readouterr().err
+        after = {
+            p: hashlib.sha256(p.read_bytes()).hexdigest() for p in folder.rglob("*") if p.is_file()
+        }
+        assert after == before
+    # the same study re-plans its own folder
+    assert _run(["plan", str(STUDIES / "study1_acc_jerk"), "--sims", "5", "--subjects", "10",
+                 "--out", str(plan1)]) == 0  # fmt: skip

@@ -428,6 +428,29 @@ def synth(
         console.print(line, markup=False, highlight=False, emoji=False, soft_wrap=True)
 
 
+def _check_plan_folder(folder: Path, name: str) -> None:
+    """Refuse a folder holding another study's report (``results.json``) or plan
+    (``plan.json``): study 2's plan had been written beside study 1's report, or over study
+    1's plan, exit 0 (options review); ``analyze`` refuses the same."""
+    import json
+
+    for doc_name, what in (("results.json", "report"), ("plan.json", "plan")):
+        f = folder / doc_name
+        if not f.is_file():
+            continue
+        try:
+            doc = json.loads(f.read_text(encoding="utf-8"))
+            other = doc["metadata"]["study"] if doc_name == "results.json" else doc["study"]
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+        if isinstance(other, str) and other != name:
+            raise PsychodriveError(
+                f"--out {folder}: holds the {what} of study {other!r} ({f}); planning {name!r} "
+                f"there would mix the two studies' files: choose another folder (default "
+                f"reports/{name}/plan)"
+            )
+
+
 @app.command(short_help="Monte-Carlo power of a study design vs. number of subjects.")
 def plan(
     study_dir: Annotated[
@@ -480,6 +503,7 @@ def plan(
     plan_dir = out if out is not None else Path("reports") / study.name / "plan"
     check_out_folder(plan_dir, "--out" if out is not None else "output folder")
     check_not_in_a_study(plan_dir, "--out" if out is not None else "output folder")
+    _check_plan_folder(plan_dir, study.name)
     if effects not in (None, "fitted"):
         # --effects out/effects.toml was rewritten by the run (comments, or the user's
         # spec replaced by its --levels interpolation)
