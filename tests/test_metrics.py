@@ -350,7 +350,11 @@ def test_cli_metrics_notes_noise_and_filters_it(tmp_path, driveoff_20_at_100hz, 
     tr.to_csv(g, index=False)
     main(["metrics", str(g)])
     assert "sample noise" not in capsys.readouterr().err
-    for bad, msg in (("-1", "expected a positive cut-off"), ("60", "below half the sample rate")):
+    for bad, msg in (
+        ("-1", "expected a cut-off of at least 1 Hz"),
+        ("0.01", "at least 1 Hz"),
+        ("60", "below half the sample rate"),
+    ):
         with pytest.raises(SystemExit) as exc:
             main(["metrics", str(f), "--lowpass-hz", bad, "--out", str(tmp_path / "x.json")])
         assert exc.value.code == 2 and msg in " ".join(capsys.readouterr().err.split())
@@ -364,3 +368,16 @@ def test_a_logger_clock_in_unix_time_gives_the_same_metrics():
     m1 = driveoff_metrics(tr.assign(time_s=tr["time_s"] + 1.7e9))
     for k in ("max_acceleration_mps2", "mean_jerk_mps3", "response_time_ms", "duration_s"):
         assert m1[k] == pytest.approx(m0[k], rel=1e-3, abs=1e-3), k
+
+
+@pytest.mark.parametrize("mass", ["999999", "1e-300", "99"])
+def test_cli_metrics_mass_is_a_road_vehicle_s(tmp_path, capsys, mass):
+    """999999 kg gave an overall efficiency of 13151 % (options review)."""
+    from driveoff_sim.cli import main
+
+    f = tmp_path / "t.csv"
+    ramp_trace().to_csv(f, index=False)
+    with pytest.raises(SystemExit) as exc:
+        main(["metrics", str(f), "--mass-kg", mass])
+    assert exc.value.code == 2
+    assert "--mass-kg: expected a vehicle mass in [100, 1e5] kg" in capsys.readouterr().err

@@ -455,3 +455,35 @@ def test_terminal_tables_show_apps_flows_and_tiny_distances_as_given(tmp_path, c
     assert "0.0 years" not in out and "0.00667 years" in out
     main(["clutch-life", "--lifetime-km", "30000000", "--out", str(tmp_path / "l2")])
     assert "lifetime                 2000.0 years" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["clutch-life", "--km-per-year", "1000001"],
+        ["upshift", "--acc", "5.0000001"],
+        ["cycle", "urban", "--lambda0", "12.0000001"],
+        ["cycle", "urban", "--anticipation", "2.0000001"],
+        ["cooling", "--flow", "1000.0001"],
+        ["fuel-improvement", "--app", "100.0000001"],
+    ],
+)
+def test_a_refused_value_is_shown_as_given(tmp_path, capsys, args):
+    """Refused values just beyond a bound were rounded onto it ("expected (0, 5], got 5";
+    options review)."""
+    from driveoff_sim.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main([*args, "--out", str(tmp_path / "o")])
+    assert exc.value.code == 2
+    assert args[-1].rstrip("0") in capsys.readouterr().err.replace("1000001.0", "1000001")
+    assert not (tmp_path / "o").exists()
+
+
+def test_number_text_is_exact_and_short():
+    from psychodrive.errors import number_text
+
+    assert number_text(5.0000001) == "5.0000001" and number_text(5.0) == "5"
+    assert number_text(1e9) == "1e+09" and number_text(0.1) == "0.1"
+    for v in (1 / 3, 12.0000001, 1000001.0, 2.5e-300):
+        assert float(number_text(v)) == v

@@ -13,7 +13,7 @@ from driveoff_sim.params import MAPS_LABEL
 from psychodrive._cli import make_app, run_app
 from psychodrive._io import written_summary
 from psychodrive._read import is_number
-from psychodrive.errors import PsychodriveError
+from psychodrive.errors import PsychodriveError, number_text
 
 app = make_app(
     "driveoff-sim",
@@ -417,11 +417,18 @@ def metrics_cmd(
     from driveoff_sim.metrics import METRIC_NAMES, driveoff_metrics, read_trace_csv
     from psychodrive._io import atomic_write_csv, atomic_write_json, check_out_file
 
-    if mass_kg is not None and not (0 < mass_kg < 1e6):
-        raise PsychodriveError(f"--mass-kg: expected a vehicle mass in (0, 1e6) kg, got {mass_kg}")
-    if lowpass_hz is not None and not (math.isfinite(lowpass_hz) and lowpass_hz > 0):
+    # a road vehicle, as the vehicle file's [vehicle] mass_kg (999999 kg gave an overall
+    # efficiency of 13151 %; options review)
+    if mass_kg is not None and not (100.0 <= mass_kg <= 1e5):
         raise PsychodriveError(
-            f"--lowpass-hz: expected a positive cut-off in Hz, got {lowpass_hz:g}"
+            f"--mass-kg: expected a vehicle mass in [100, 1e5] kg, got {number_text(mass_kg)}"
+        )
+    # at least 1 Hz: a drive-off's rise takes a fraction of a second to a few seconds (0.01
+    # Hz flattened it and the trace was blamed: "never becomes positive"; options review)
+    if lowpass_hz is not None and not (math.isfinite(lowpass_hz) and lowpass_hz >= 1.0):
+        raise PsychodriveError(
+            f"--lowpass-hz: expected a cut-off of at least 1 Hz (below half the sample rate), "
+            f"got {number_text(lowpass_hz)}"
         )
     if not (0 < sync_tolerance_rpm < 10000):
         raise PsychodriveError(
@@ -625,7 +632,7 @@ def clutch_life_cmd(
             )
             if opt_name == "--slope":
                 rng = "a CoF slope in [-0.01, 0.01] 1/(rad/s) (the model's lie within ±4e-4)"
-            raise PsychodriveError(f"{opt_name}: expected {rng}, got {val:g}")
+            raise PsychodriveError(f"{opt_name}: expected {rng}, got {number_text(val)}")
     if out is not None:
         _check_out_dir(out, sure=CLUTCH_LIFE_OUTPUTS)
 
@@ -1322,7 +1329,9 @@ def fuel_improvement_cmd(
     apps = _score_apps(app_pct, list(ctx.args))
     for a in apps:
         if not (1.0 <= a <= 100.0):
-            raise PsychodriveError(f"--app {a:g}: expected a pedal position in [1, 100] %")
+            raise PsychodriveError(
+                f"--app {number_text(a)}: expected a pedal position in [1, 100] %"
+            )
     out_dir = Path(out)
     _check_out_dir(out_dir, sure=FUEL_OUTPUTS)
     veh = _cycle_vehicle(vehicle)
@@ -1413,7 +1422,7 @@ def upshift_cmd(
         if not (math.isfinite(val) and s_lo <= val <= s_hi):
             raise PsychodriveError(
                 f"{opt_name}: expected a SOC in the vehicle's window {s_lo:g}..{s_hi:g} % "
-                f"([battery] min_soc_pct..max_soc_pct), got {val:g}"
+                f"([battery] min_soc_pct..max_soc_pct), got {number_text(val)}"
             )
     with console.status("simulating upshift runs"):
         tab, res = upshift_study(acc, vehicle=veh, soc_start_pct=soc_start)

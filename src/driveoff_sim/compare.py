@@ -28,7 +28,7 @@ import pandas as pd
 
 from driveoff_sim.cycle_sim import CycleOptions
 from driveoff_sim.cycles import Cycle
-from psychodrive.errors import InputError, PsychodriveError
+from psychodrive.errors import InputError, PsychodriveError, number_text
 
 __all__ = [
     "COMPARISON_COLUMNS",
@@ -426,7 +426,7 @@ def compare_variants(
         raise InputError("--weights: expected at least one anticipation weight")
     for w in ws:
         if not (0.0 <= w <= 2.0):
-            raise InputError(f"--weights {w:g}: expected an anticipation weight in 0..2")
+            raise InputError(f"--weights {number_text(w)}: expected an anticipation weight in 0..2")
     if len(set(ws)) != len(ws):
         raise InputError("--weights: a weight is given twice")
     vehicles = load_vehicles(variants, vehicles)

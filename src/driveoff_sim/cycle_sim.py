@@ -179,7 +179,7 @@ from driveoff_sim.shifting import (
     map_gear,
     shift_command,
 )
-from psychodrive.errors import PsychodriveError
+from psychodrive.errors import PsychodriveError, number_text
 
 __all__ = [
     "CycleOptions",
@@ -2240,7 +2240,9 @@ class CycleOptions:
                 f"{name('soc_start_pct')}: expected a SOC in (0, 100) %, got {self.soc_start_pct}"
             )
         if not (0.2 <= self.lambda0 <= 12.0):  # the shooting's bracket of lambda0
-            raise PsychodriveError(f"{name('lambda0')}: expected 0.2..12, got {self.lambda0:g}")
+            raise PsychodriveError(
+                f"{name('lambda0')}: expected 0.2..12, got {number_text(self.lambda0)}"
+            )
         if not (0.0 <= self.recuperation_cap_pct <= 50.0):
             raise PsychodriveError(
                 f"{name('recuperation_cap_pct')}: expected 0..50 percentage points, got "
@@ -2249,7 +2251,7 @@ class CycleOptions:
         if not (0.0 <= self.recuperation_anticipation <= 2.0):
             raise PsychodriveError(
                 f"{name('recuperation_anticipation')}: expected a weight 0..2, got "
-                f"{self.recuperation_anticipation:g}"
+                f"{number_text(self.recuperation_anticipation)}"
             )
         if self.electric_launch and not self.start_stop:
             raise PsychodriveError(

@@ -27,7 +27,7 @@ from driveoff_sim.params import (
     pack_params,
     with_overrides,
 )
-from psychodrive.errors import InputError, PsychodriveError
+from psychodrive.errors import InputError, PsychodriveError, number_text
 
 __all__ = [
     "DriveoffResult",
@@ -468,7 +468,7 @@ def cooling_study(
             variants.append((f, with_overrides(v0, clutch={"oil_flow_l_per_min": f})))
         except OverrideError as exc:
             raise PsychodriveError(
-                f"{flow_name} {f:g} l/min: outside what the clutch cooling model covers "
+                f"{flow_name} {number_text(f)} l/min: outside what the clutch cooling model covers "
                 f"({exc.detail})"
             ) from exc
     for f, v in variants:

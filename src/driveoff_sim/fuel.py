@@ -54,7 +54,7 @@ import pandas as pd
 from driveoff_sim.cycle_sim import CycleOptions, CycleResult, simulate
 from driveoff_sim.cycles import URBAN_SLICE_S, Cycle, urban
 from driveoff_sim.params import Vehicle, default_vehicle
-from psychodrive.errors import PsychodriveError
+from psychodrive.errors import PsychodriveError, number_text
 
 __all__ = [
     "SOC_TOL_PP",
@@ -551,7 +551,7 @@ def fuel_improvement(
     scen = []
     for app in apps:
         if not (0.0 < float(app) <= 100.0):
-            raise PsychodriveError(f"--app: expected 0 < APP <= 100 %, got {float(app):g}")
+            raise PsychodriveError(f"--app: expected 0 < APP <= 100 %, got {number_text(app)}")
     # every drive-off first (milliseconds each): one that does not lock up is no drive-off
     # to compare, refused before the shootings (--app 1 ran and printed a saving, review)
     dos = {}

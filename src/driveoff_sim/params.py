@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from psychodrive.errors import InputError
+from psychodrive.errors import InputError, number_text
 
 __all__ = [
     "MAPS_NOTICE",
@@ -331,7 +331,7 @@ def _check_value(src: str, section: str, key: str, value: Any, default: Any) -> 
     if not ok:
         lb = "[" if inc else "("
         raise InputError(
-            f"{where}: value {v:g} is not physical; expected a value in {lb}{lo}, {hi}]"
+            f"{where}: value {number_text(v)} is not physical; expected a value in {lb}{lo}, {hi}]"
         )
     if key in _ODD_INTEGER and (v != int(v) or int(v) % 2 == 0):
         raise InputError(f"{where}: expected an odd integer, got {v:g}")

@@ -8,7 +8,7 @@ exit with status 2; nothing is written.
 
 from __future__ import annotations
 
-__all__ = ["PsychodriveError", "InputError", "StudyDefinitionError", "shown"]
+__all__ = ["PsychodriveError", "InputError", "StudyDefinitionError", "number_text", "shown"]
 
 
 class PsychodriveError(Exception):
@@ -38,3 +38,11 @@ def shown(value: object, n: int = 40) -> str:
         return f"{value[:n]!r}… ({len(value)} characters)"
     text = repr(value)
     return text if len(text) <= n else f"{text[:n]}… ({len(text)} characters)"
+
+
+def number_text(value: float) -> str:
+    """A number for a message: ``:g`` where that is exact, else the shortest exact
+    spelling (a refused 5.0000001 was shown as "got 5", inside its own range; options review)."""
+    v = float(value)
+    g = f"{v:g}"
+    return g if float(g) == v or v != v else repr(v)  # repr: the shortest exact spelling
