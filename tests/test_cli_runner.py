@@ -133,3 +133,26 @@ def typer_commands(app):
         name = c.name or c.callback.__name__.replace("_", "-")
         out.append(types.SimpleNamespace(name=name))
     return out
+
+
+@pytest.mark.parametrize(
+    ("argv", "named"),
+    [
+        (["driveoff", "--out", ""], "--out ''"),
+        (["cycle", ""], "argument 2 ''"),
+        (["cycle", "urban", "--vehicle="], "--vehicle="),
+    ],
+)
+def test_an_empty_argument_is_named_not_taken_for_the_current_folder(
+    tmp_path, capsys, monkeypatch, argv, named
+):
+    """``--out ''`` had written into the current folder (exit 0); ``cycle ''`` said only
+    "No such file or directory" (options review)."""
+    from driveoff_sim.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    assert f"{named}: expected a value, got an empty string" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []

@@ -140,8 +140,23 @@ def _on_sigterm():
     return True
 
 
+def _empty_argument(args: list[str]) -> str | None:
+    """What names an empty argument (``--out ''`` had meant the current folder, ``cycle ''``
+    said "No such file or directory" without the argument; options review), or ``None``."""
+    for i, a in enumerate(args):
+        if a == "":
+            prev = args[i - 1] if i else ""
+            return f"{prev} ''" if prev.startswith("-") else f"argument {i + 1} ''"
+        if a.startswith("--") and a.endswith("="):
+            return a
+    return None
+
+
 def _run(app: typer.Typer, argv: list[str] | None) -> None:
     try:
+        empty = _empty_argument(list(sys.argv[1:] if argv is None else argv))
+        if empty is not None:
+            raise PsychodriveError(f"{empty}: expected a value, got an empty string")
         code = app(args=argv, standalone_mode=False)
         if isinstance(code, int) and code != 0:  # typer.Exit(n) is returned, not raised
             sys.exit(code)
