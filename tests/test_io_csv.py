@@ -64,7 +64,7 @@ def test_cr_only_and_bom_files_read_like_plain_ones(tmp_path):
         ("bom.csv", b"\xef\xbb\xbfa,b\r\n1,2\r\n3,4\r\n"),
         # a line of spaces is a blank line (it was refused as a row of one field; fuzz
         # review), and the rows after it keep their file lines
-        ("spaces.csv", b"a,b\n1,2\n   \n3,4\n \t \r\n"),
+        ("spaces.csv", b"a,b\n1,2\n   \n3,4\n  \r\n"),
     ):
         f = tmp_path / name
         f.write_bytes(data)

@@ -98,7 +98,7 @@ def test_metrics_command_on_a_written_trace(tmp_path, capsys):
             "--app: 30.0 and 30.000001 are both written as 30",
         ),
         # an empty list wrote header-only CSVs / crashed in a regression (bad-input audit)
-        (["driveoff", "--app", ""], "--app: expected at least one number"),
+        (["driveoff", "--app", ""], "--app '': expected a value, got an empty string"),
         (["fuel-improvement", "--app", ","], "--app: expected at least one number"),
         (["cooling", "--flow", " "], "--flow: expected at least one number"),
         (
