@@ -27,6 +27,14 @@ import pandas as pd
 #: What a path that is neither a file nor a folder is called in messages.
 NOT_REGULAR = "not a regular file (a device, pipe or socket)"
 
+
+def _is_special(path: Path) -> bool:
+    """``path`` (through links) exists and is neither a file nor a folder: a device, pipe
+    or socket, which no output may replace (run as root, ``--out /dev/null`` had replaced
+    the system's /dev/null with a plain file; fuzz review)."""
+    return path.exists() and not path.is_file() and not path.is_dir()
+
+
 __all__ = [
     "atomic_write_bytes",
     "atomic_write_text",
@@ -220,7 +228,7 @@ def check_out_file(
     p = Path(path)
     if p.is_dir():
         raise InputError(f"{option} {p}: is a folder; expected a file name")
-    if p.exists() and not p.is_file():
+    if _is_special(p):
         raise InputError(f"{option} {p}: is {NOT_REGULAR}; expected a file name")
     check_out_folder(p.parent, option, shown=str(p))
     check_not_input(p, inputs, option)
@@ -389,9 +397,7 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
         # write through the link (a responses.csv linked to a shared store was replaced by
         # a plain file, leaving the store with the old data)
         path = Path(os.path.realpath(path))
-    if path.exists() and not path.is_file() and not path.is_dir():
-        # a device, pipe or socket (run as root, `--out /dev/null` had replaced the system's
-        # /dev/null with a plain file; fuzz review); a folder fails at os.replace
+    if _is_special(path):  # a folder fails at os.replace
         raise OSError(errno.EPERM, f"{NOT_REGULAR}; not replaced", str(shown))
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -891,8 +897,7 @@ class StagedOutputs:
                 current = dest = self.out_dir / n
                 if dest.is_symlink():  # as atomic_write_bytes: write through the link
                     dest = Path(os.path.realpath(dest))
-                if dest.exists() and not dest.is_file() and not dest.is_dir():
-                    # a FIFO or device (behind a link) had been replaced (diff review)
+                if _is_special(dest):  # a FIFO behind a link had been replaced (diff review)
                     raise PsychodriveError(
                         f"cannot write {current}: {NOT_REGULAR} (nothing was changed)"
                     )
