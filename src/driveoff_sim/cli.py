@@ -13,7 +13,7 @@ from driveoff_sim.params import MAPS_LABEL
 from psychodrive._cli import make_app, run_app
 from psychodrive._io import written_summary
 from psychodrive._read import is_number
-from psychodrive.errors import PsychodriveError, number_text
+from psychodrive.errors import PsychodriveError, number_text, written_alike
 
 app = make_app(
     "driveoff-sim",
@@ -98,13 +98,13 @@ def _numbers(
         raise PsychodriveError(f"{option} {shown}: each value once (given more than once)")
     # values are named by 6 significant digits (traces/app30_without_em.csv, the tables):
     # 30 and 30.000001 wrote one trace over the other (vehicle-file review)
-    names = [f"{v:g}" for v in vals]
-    same = sorted({n for n in names if names.count(n) > 1})
-    if same:
-        both = " and ".join(repr(v) for v in vals if f"{v:g}" == same[0])
+    alike = written_alike(vals, "g")
+    if alike:
+        text = min(alike)
+        which = alike[text]
         raise PsychodriveError(
-            f"{option}: {both} are both written as {same[0]} (file and table names keep 6 "
-            "significant digits); give values that differ there"
+            f"{option}: {' and '.join(map(repr, which))} are both written as {text} (file and "
+            "table names keep 6 significant digits); give values that differ there"
         )
     return vals
 

@@ -8,7 +8,14 @@ exit with status 2; nothing is written.
 
 from __future__ import annotations
 
-__all__ = ["PsychodriveError", "InputError", "StudyDefinitionError", "number_text", "shown"]
+__all__ = [
+    "PsychodriveError",
+    "InputError",
+    "StudyDefinitionError",
+    "number_text",
+    "shown",
+    "written_alike",
+]
 
 
 class PsychodriveError(Exception):
@@ -46,3 +53,14 @@ def number_text(value: float) -> str:
     v = float(value)
     g = f"{v:g}"
     return g if float(g) == v or v != v else repr(v)  # repr: the shortest exact spelling
+
+
+def written_alike(values: list[float], spec: str) -> dict[str, list[float]]:
+    """The texts that two or more ``values`` share when written with the format ``spec``
+    (file and table names, CSV cells), each with those values, in order of appearance;
+    empty if every value is written apart (30 and 30.000001 at ``g`` had written one trace
+    over the other)."""
+    groups: dict[str, list[float]] = {}
+    for v in values:
+        groups.setdefault(format(v, spec), []).append(v)
+    return {text: vs for text, vs in groups.items() if len(vs) > 1}

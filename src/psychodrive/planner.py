@@ -47,7 +47,7 @@ import pandas as pd
 from scipy.special import ndtr
 
 from psychodrive.edt import edt_table, same_bound
-from psychodrive.errors import InputError, PsychodriveError
+from psychodrive.errors import InputError, PsychodriveError, written_alike
 from psychodrive.stats.core import rm_batch
 from psychodrive.synth import (
     CriterionModel,
@@ -399,13 +399,12 @@ def parse_levels(items: Sequence[str], study: Any) -> dict[str, tuple[float, ...
             )
         # the tables keep 10 significant digits: 7 and 7.00000000001 made two rows "7, 7"
         # and pairs "5, 7" twice with different powers (options review)
-        shown = [f"{v:.10g}" for v in levels]
-        same = next((k for k in range(1, len(shown)) if shown[k] == shown[k - 1]), None)
-        if same is not None:
+        alike = written_alike(list(levels), ".10g")
+        if alike:
+            text, which = next(iter(alike.items()))  # levels ascend: the first pair
             raise PsychodriveError(
-                f"--levels {item!r}: {levels[same - 1]!r} and {levels[same]!r} are both written "
-                f"as {shown[same]} in the tables (10 significant digits); give levels that "
-                "differ there"
+                f"--levels {item!r}: {' and '.join(map(repr, which))} are both written as "
+                f"{text} in the tables (10 significant digits); give levels that differ there"
             )
         out[name] = levels
     return out
