@@ -1402,12 +1402,10 @@ def upshift_cmd(
 
     out_dir = Path(out)
     _check_out_dir(out_dir, sure=UPSHIFT_OUTPUTS)
+    from driveoff_sim.cycles import check_acceleration
+
     for opt_name, val in (("--acc", acc), ("--lpu-acc", lpu_acc)):
-        # at least 0.05: 30 m/s in 600 s (1e-6 ran out of memory, 127 GiB; options review)
-        if not (math.isfinite(val) and 0.05 <= val <= 5.0):
-            raise PsychodriveError(
-                f"{opt_name}: expected an acceleration in [0.05, 5] m/s^2, got {val!r}"
-            )
+        check_acceleration(val, opt_name)
     veh = _cycle_vehicle(vehicle)
     # the SOC window of the vehicle (it was a fixed 30..70 %, whatever the vehicle file said)
     s_lo, s_hi = veh.battery.min_soc_pct, veh.battery.max_soc_pct

@@ -24,6 +24,8 @@ from psychodrive.errors import InputError
 from psychodrive.errors import shown as shown_value
 
 __all__ = [
+    "ACC_RANGE_MPS2",
+    "check_acceleration",
     "Cycle",
     "URBAN_SLICE_S",
     "MAX_GAP_S",
@@ -237,6 +239,26 @@ def urban() -> Cycle:
     )
 
 
+#: Accelerations of a constant-acceleration run [m/s^2]: at least 0.05 (30 m/s in 600 s;
+#: 1e-6 ran out of memory asking 127 GiB; options review).
+ACC_RANGE_MPS2 = (0.05, 5.0)
+
+
+def check_acceleration(acc_mps2: float, option: str = "--acc") -> None:
+    """Refuse an acceleration outside :data:`ACC_RANGE_MPS2`, naming ``option``.
+
+    Raises
+    ------
+    InputError
+        The value is not finite or outside the range.
+    """
+    lo, hi = ACC_RANGE_MPS2
+    if not (math.isfinite(acc_mps2) and lo <= acc_mps2 <= hi):
+        raise InputError(
+            f"{option}: expected an acceleration in [{lo:g}, {hi:g}] m/s^2, got {acc_mps2!r}"
+        )
+
+
 def constant_acceleration(
     acc_mps2: float = 0.4,
     v_end_mps: float = 30.0,
@@ -259,8 +281,7 @@ def constant_acceleration(
     dt_s : float
         Sample spacing [s].
     """
-    if not (0.05 <= acc_mps2 <= 5.0) or not math.isfinite(acc_mps2):
-        raise InputError(f"--acc: expected an acceleration in [0.05, 5] m/s^2, got {acc_mps2!r}")
+    check_acceleration(acc_mps2)
     if not (0.0 < v_end_mps <= 70.0):
         raise InputError(f"end speed: expected (0, 70] m/s, got {v_end_mps}")
     t_ramp = v_end_mps / acc_mps2
