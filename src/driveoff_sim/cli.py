@@ -246,7 +246,7 @@ def driveoff_cmd(
     """Simulate drive-offs (thesis 5.1): driveoffs.csv, energy.csv, traces/*.csv, Figs. 5.2-5.3."""
     from pathlib import Path
 
-    from driveoff_sim.experiments import EM_LABELS, check_run_options, energy_table, sweep
+    from driveoff_sim.experiments import check_run_options, energy_table, sweep
     from driveoff_sim.params import load_vehicle
     from driveoff_sim.plots import driveoff_figure
     from psychodrive._io import atomic_write_bytes, atomic_write_csv
@@ -255,7 +255,7 @@ def driveoff_cmd(
     check_run_options(apps, dt, names=_RUN_OPTION_NAMES)
     # the traces it will write are inputs' names too (a vehicle file saved as
     # traces/app20_with_em.csv was replaced by that trace, exit 0; options review)
-    traces = tuple(f"traces/app{a:g}_{EM_LABELS[m]}.csv" for a in apps for m in _em_modes(em))
+    traces = tuple(_trace_name(a, m) for a in apps for m in _em_modes(em))
     _check_out_dir(
         out,
         (*DRIVEOFF_TABLES, *traces),
@@ -267,7 +267,7 @@ def driveoff_cmd(
     table, results = sweep(apps, _em_modes(em), veh, dt, progress=True, keep_traces=True)
     files: dict[str, object] = {"driveoffs.csv": table, "energy.csv": energy_table(results)}
     for r in results:
-        files[f"traces/app{r.app_pct:g}_{EM_LABELS[r.em]}.csv"] = _trace_table(r.trace, dt)
+        files[_trace_name(r.app_pct, r.em)] = _trace_table(r.trace, dt)
     low = [r for r in results if r.app_pct <= 20.0]
     high = [r for r in results if r.app_pct > 20.0]
     figs = {}
@@ -313,6 +313,13 @@ def driveoff_cmd(
     for note in _unfinished_driveoffs(results, veh):
         err_console.print(f"warning: {note}", highlight=False, soft_wrap=True)
     console.print(written_summary(root, staged.written), highlight=False)
+
+
+def _trace_name(app_pct: float, em: bool) -> str:
+    """The file ``driveoff`` writes a drive-off's trace to, inside ``--out``."""
+    from driveoff_sim.experiments import EM_LABELS
+
+    return f"traces/app{app_pct:g}_{EM_LABELS[em]}.csv"
 
 
 def _years(y: float) -> str:
@@ -1573,17 +1580,13 @@ def score_cmd(
     # not reports/scoring/: that is the pipeline's, whose index links it (a standalone run
     # there replaced the pipeline's page with one for other APPs or another vehicle)
     out_dir = Path(out) if out is not None else Path("reports") / "driveoff-score" / m.name
-    from driveoff_sim.score import SCORE_FIGURES
+    from driveoff_sim.score import SCORE_OUTPUTS
 
     _check_out_dir(
         out_dir,
         # its figures too (a vehicle file saved as figures/driveoffs_on_regions.png was
         # replaced, then re-read: exit 2 after writing; options review)
-        (
-            "scores.csv",
-            "index.html",
-            *(f"figures/{n}.{e}" for n in SCORE_FIGURES for e in ("svg", "png")),
-        ),
+        SCORE_OUTPUTS,
         inputs=(vehicle, model if Path(model).is_file() else None),
         command="driveoff-sim score",
         sure=("scores.csv", "index.html"),

@@ -96,6 +96,13 @@ EM_MODES: dict[str, tuple[bool, ...]] = {"off": (False,), "on": (True,), "both":
 _EM_LABELS = {False: "without_em", True: "with_em"}
 #: Stems of the figures a scores page may draw (``figures/<stem>.svg`` / ``.png``).
 SCORE_FIGURES = ("driveoffs_on_regions", "probability_vs_heat_fuel")
+#: Every file a scores folder may hold (the figures of an earlier run that this one does not
+#: draw are removed; the command checks them all against its inputs).
+SCORE_OUTPUTS = (
+    "scores.csv",
+    "index.html",
+    *(f"figures/{n}.{ext}" for n in SCORE_FIGURES for ext in ("svg", "png")),
+)
 _UNITS = {
     "app_pct": "%",
     "max_acceleration_mps2": "m/s^2",
@@ -1581,12 +1588,7 @@ def score_driveoffs(
     )
     # all-or-nothing, index.html last; the figures of an earlier run that this one does not
     # draw (a one-predictor model has no region map) are removed, a user's files are kept
-    owned = (
-        "scores.csv",
-        "index.html",
-        *(f"figures/{n}.{ext}" for n in SCORE_FIGURES for ext in ("svg", "png")),
-    )
-    with StagedOutputs(out, owned, last=("index.html",)) as stage:
+    with StagedOutputs(out, SCORE_OUTPUTS, last=("index.html",)) as stage:
         for f in page.figures:
             atomic_write_bytes(stage / "figures" / f"{f.name}.svg", f.svg)
             atomic_write_bytes(stage / "figures" / f"{f.name}.png", f.png)
