@@ -161,6 +161,13 @@ NOISE_NOTE_FRACTION = 0.02
 #: Standard deviation of white noise after :func:`lowpass`, per unit input and per
 #: sqrt(f_c / f_s) (measured: 1.29-1.33 for f_c / f_s from 0.002 to 0.2).
 LOWPASS_NOISE_GAIN = 1.3
+#: Width of the moving average before the first-maximum search [s].
+SMOOTH_S = 0.05
+
+
+def _smoothing_samples(step_s: float, smooth_s: float = SMOOTH_S) -> int:
+    """Samples of the ``smooth_s`` moving average at the median sample step ``step_s``."""
+    return max(1, int(round(smooth_s / step_s)))
 
 
 def acceleration_noise(acc: np.ndarray, n_smooth: int) -> float:
@@ -213,8 +220,7 @@ def noise_note(trace: pd.DataFrame, max_acceleration_mps2: float, source: str) -
     a = np.asarray(trace["acceleration_mps2"], dtype=float)
     if t.size < 3 or not math.isfinite(max_acceleration_mps2) or max_acceleration_mps2 <= 0:
         return ""
-    n_sm = max(1, int(round(0.05 / float(np.median(np.diff(t))))))
-    sigma = acceleration_noise(a, n_sm)
+    sigma = acceleration_noise(a, _smoothing_samples(float(np.median(np.diff(t)))))
     if sigma <= NOISE_NOTE_FRACTION * max_acceleration_mps2:
         return ""
     return (
@@ -410,7 +416,7 @@ def driveoff_metrics(
     fuel_lhv_J_per_g: float | None = None,
     sync_tolerance_rpm: float = 10.0,
     pedal_threshold_pct: float = 1.0,
-    smooth_s: float = 0.05,
+    smooth_s: float = SMOOTH_S,
     lowpass_hz: float | None = None,
     source: str = "trace",
 ) -> dict[str, float]:
@@ -500,17 +506,18 @@ def driveoff_metrics(
         )
     # centred moving average over smooth_s: ripple (numerical or sensor) must not count
     # as a local maximum (the smoothed signal only selects the peak)
-    n_sm = max(1, int(round(smooth_s / float(np.median(np.diff(tw))))))
+    step = float(np.median(np.diff(tw)))
+    n_sm = _smoothing_samples(step, smooth_s)
     asm = _moving_average(aw, n_sm)
     a_range = float(asm.max() - asm.min())
     # the noise left in the smoothed signal: the moving average's 1/sqrt(n), or the
     # filter's (white noise through the forward-backward 2nd-order Butterworth keeps
     # 1.29 sqrt(f_c / f_s) of its standard deviation; the filtered noise is too smooth
     # for the estimate, so it is taken from the signal before the filter)
-    noise = acceleration_noise(aw, n_sm) / math.sqrt(n_sm)
-    if lowpass_hz is not None:
-        dt_med = float(np.median(np.diff(tw)))
-        gain = min(LOWPASS_NOISE_GAIN * math.sqrt(float(lowpass_hz) * dt_med), 1.0)
+    if lowpass_hz is None:
+        noise = acceleration_noise(aw, n_sm) / math.sqrt(n_sm)
+    else:
+        gain = LOWPASS_NOISE_GAIN * math.sqrt(float(lowpass_hz) * step)
         noise = acceleration_noise(acc_raw[sl], n_sm) * min(gain, 1.0 / math.sqrt(n_sm))
     ipk = first_peak(asm, max(0.05 * a_range, NOISE_PROMINENCE * noise, 1e-3))
     if ipk < 0 or asm[ipk] <= 0.0:  # a local maximum below zero is no acceleration peak
