@@ -278,12 +278,15 @@ def run_pipeline(
                 if detail:
                     console.print(rich_escape(detail), style="dim", highlight=False)
 
-    def record(study: str, step: str, fn: Callable[[], Any] | tuple[Any, StepRecord, str]) -> Any:
-        # a step run here, or the (value, record, detail) of one run by a worker
-        value, rec, detail = fn if isinstance(fn, tuple) else _timed(study, step, fn)
+    def keep(result: tuple[Any, StepRecord, str]) -> Any:
+        # the (value, record, detail) of a step, run here or by a worker
+        value, rec, detail = result
         res.steps.append(rec)
         report_failures([rec], [detail])
         return value
+
+    def record(study: str, step: str, fn: Callable[[], Any]) -> Any:
+        return keep(_timed(study, step, fn))
 
     jobs = _jobs(jobs, len(dirs))
     with prog:
@@ -351,7 +354,7 @@ def run_pipeline(
 
         prog.update(task, description="simulated drive-offs: score")
         if scoring:
-            res.scoring = _scoring_step(res, out, record, scored)
+            res.scoring = _scoring_step(res, out, keep, scored)
         else:
             res.scoring = {"status": "skipped", "message": "scoring skipped (--skip-scoring)"}
         prog.advance(task)
@@ -501,14 +504,14 @@ def _score_model(label: str, model: Any, out: Path) -> tuple[Any, StepRecord, st
 def _scoring_step(
     res: PipelineResult,
     out: Path,
-    record: Callable,
+    keep: Callable[[tuple[Any, StepRecord, str]], Any],
     done: dict[str, tuple[Any, StepRecord, str]] | None = None,
 ) -> dict[str, Any]:
     """Score the simulated drive-offs with the fitted and the published model (issue 9).
 
-    ``done``: label → :func:`_score_model` results already computed (by the worker pool,
-    overlapping the studies); the others are computed here. Records are kept in model
-    order either way.
+    ``keep`` records a :func:`_score_model` result and returns its value. ``done``: label →
+    results already computed (by the worker pool, overlapping the studies); the others are
+    computed here. Records are kept in model order either way.
     """
     if _simulator_scoring() is None:
         return {
@@ -526,10 +529,8 @@ def _scoring_step(
             not_scored[oc.name] = why
     for label, model in models:
         dest = out / "scoring" / label
-        if done is not None and label in done:
-            value = record(f"scoring:{label}", "score", done[label])
-        else:
-            value = record(f"scoring:{label}", "score", _score_model(label, model, out))
+        result = (done or {}).get(label)
+        value = keep(result if result is not None else _score_model(label, model, out))
         if isinstance(value, Exception):
             runs[label] = {"ok": False, "error": _one_line(value), "dir": dest}
         else:
