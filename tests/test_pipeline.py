@@ -25,6 +25,35 @@ def _copy(names, dst):
     return dst
 
 
+#: Simulated drive-offs for the fake scoring of the tests (one or two APPs).
+_ONE_DRIVEOFF = {"app_pct": [20.0], "em": [False], "max_acceleration_mps2": [2.6],
+                 "mean_jerk_mps3": [4.0]}  # fmt: skip
+_TWO_DRIVEOFFS = {"app_pct": [20.0, 50.0], "em": [False, True],
+                  "max_acceleration_mps2": [2.6, 3.4], "mean_jerk_mps3": [4.0, 8.0]}  # fmt: skip
+#: The model whose fake scoring fails (its predictors are engine-speed metrics).
+_STUDY3_MODEL = "study3_engine_speed/models/objectivation.json"
+
+
+def _fake_scoring(drive_offs: dict, fail_on: str | None = None, calls: list | None = None):
+    """A stand-in for the simulator's scoring: scores ``drive_offs`` with the model, writes
+    ``scores.csv``; raises for a model whose path ends with ``fail_on``; logs ``calls``."""
+    from psychodrive._io import atomic_write_csv
+    from psychodrive.scoring import score_table
+
+    table = pd.DataFrame(drive_offs)
+
+    def fake_score(model, out_dir, links=()):
+        if calls is not None:
+            calls.append((model, out_dir))
+        if fail_on is not None and str(model).endswith(fail_on):
+            raise PsychodriveError("needs engine-speed metrics")
+        scores = score_table(table, model)
+        atomic_write_csv(out_dir / "scores.csv", scores)
+        return scores
+
+    return fake_score
+
+
 def _files(root):
     return {
         p.relative_to(root).as_posix(): p.read_bytes()
@@ -167,17 +196,8 @@ def test_a_fitted_model_the_simulator_cannot_score_is_named(tmp_path, monkeypatc
     jerk_level) had only scoring/published and no word why; it is named with its
     predictors in summary.json, on the summary page and by the CLI."""
     import psychodrive.pipeline as pl
-    from psychodrive._io import atomic_write_csv
-    from psychodrive.scoring import score_table
 
-    table = pd.DataFrame({"app_pct": [20.0], "em": [False], "max_acceleration_mps2": [2.6],
-                          "mean_jerk_mps3": [4.0]})  # fmt: skip
-
-    def fake_score(model, out_dir, links=()):
-        scores = score_table(table, model)
-        atomic_write_csv(out_dir / "scores.csv", scores)
-        return scores
-
+    fake_score = _fake_scoring(_ONE_DRIVEOFF)
     monkeypatch.setattr(pl, "_simulator_scoring", lambda: fake_score)
     monkeypatch.setattr(pl, "SIMULATED_PREDICTORS", frozenset({"max_acceleration"}))
     studies = _copy(["study1_acc_jerk", "study1_validation"], tmp_path / "studies")
@@ -205,27 +225,10 @@ def test_a_fitted_model_the_simulator_cannot_score_is_named(tmp_path, monkeypatc
 def test_scoring_step_uses_the_fitted_and_the_published_model(tmp_path, monkeypatch):
     """The pipeline hands the simulator scoring the model file it fitted, and the published model."""
     import psychodrive.pipeline as pl
-    from psychodrive._io import atomic_write_csv
-    from psychodrive.scoring import score_table
 
-    drive_offs = pd.DataFrame(
-        {
-            "app_pct": [20.0, 50.0],
-            "em": [False, True],
-            "max_acceleration_mps2": [2.6, 3.4],
-            "mean_jerk_mps3": [4.0, 8.0],
-        }
-    )
+    drive_offs = pd.DataFrame(_TWO_DRIVEOFFS)
     calls = []
-
-    def fake_score(model, out_dir, links=()):
-        calls.append((model, out_dir))
-        if str(model).endswith("study3_engine_speed/models/objectivation.json"):
-            raise PsychodriveError("needs engine-speed metrics")
-        scores = score_table(drive_offs, model)
-        atomic_write_csv(out_dir / "scores.csv", scores)
-        return scores
-
+    fake_score = _fake_scoring(_TWO_DRIVEOFFS, fail_on=_STUDY3_MODEL, calls=calls)
     monkeypatch.setattr(pl, "_simulator_scoring", lambda: fake_score)
     studies = _copy(
         ["study1_acc_jerk", "study1_validation", "study3_engine_speed"], tmp_path / "studies"
@@ -411,21 +414,8 @@ def test_scoring_in_the_worker_pool_gives_what_the_serial_run_gives(tmp_path, mo
     idle for a third of the run; speed review): the same step records in the same order,
     the same scoring runs (a failing one included) and the same files as jobs = 1."""
     import psychodrive.pipeline as pl
-    from psychodrive._io import atomic_write_csv
-    from psychodrive.scoring import score_table
 
-    drive_offs = pd.DataFrame(
-        {"app_pct": [20.0, 50.0], "em": [False, True], "max_acceleration_mps2": [2.6, 3.4],
-         "mean_jerk_mps3": [4.0, 8.0]}
-    )  # fmt: skip
-
-    def fake_score(model, out_dir, links=()):
-        if str(model).endswith("study3_engine_speed/models/objectivation.json"):
-            raise PsychodriveError("needs engine-speed metrics")
-        scores = score_table(drive_offs, model)
-        atomic_write_csv(out_dir / "scores.csv", scores)
-        return scores
-
+    fake_score = _fake_scoring(_TWO_DRIVEOFFS, fail_on=_STUDY3_MODEL)
     monkeypatch.setattr(pl, "_simulator_scoring", lambda: fake_score)
     studies = _copy(
         ["study1_acc_jerk", "study1_validation", "study3_engine_speed"], tmp_path / "studies"
@@ -466,18 +456,8 @@ def test_a_killed_worker_fails_its_study_and_the_rest_is_still_scored(tmp_path, 
     scoring failed with it (diff review). Now the dead study fails, the scoring the pool
     could not run runs in the main process, and the summary is written."""
     import psychodrive.pipeline as pl
-    from psychodrive._io import atomic_write_csv
-    from psychodrive.scoring import score_table
 
-    drive_offs = pd.DataFrame(
-        {"app_pct": [20.0], "em": [False], "max_acceleration_mps2": [2.6], "mean_jerk_mps3": [4.0]}
-    )
-
-    def fake_score(model, out_dir, links=()):
-        scores = score_table(drive_offs, model)
-        atomic_write_csv(out_dir / "scores.csv", scores)
-        return scores
-
+    fake_score = _fake_scoring(_ONE_DRIVEOFF)
     monkeypatch.setattr(pl, "_simulator_scoring", lambda: fake_score)
     monkeypatch.setattr(pl, "_ORIGINAL_RUN_STUDY", pl._run_study, raising=False)
     monkeypatch.setattr(pl, "_run_study", _dies_in_its_worker)
