@@ -30,7 +30,7 @@ import numba as nb
 import numpy as np
 
 import driveoff_sim._jitcache  # noqa: F401  (drops stale numba caches first)
-from driveoff_sim.params import RPM, Vehicle
+from driveoff_sim.params import RPM, Vehicle, motored_drag_Nm
 
 __all__ = [
     "MapSet",
@@ -199,9 +199,9 @@ def interp2_at(maps: np.ndarray, off: int, i: int, wx: float, y: float) -> float
 # ------------------------------------------------------------------ parametric forms
 def ice_drag_torque(v: Vehicle, speed_rpm: np.ndarray) -> np.ndarray:
     """Motored (fuel cut) engine torque T_drag(n) = -(c0 + c1 n + c2 n^2) [N m]."""
-    n = np.asarray(speed_rpm, dtype=float)
     ice = v.ice
-    return -(ice.drag_c0_Nm + ice.drag_c1_Nm_per_rpm * n + ice.drag_c2_Nm_per_rpm2 * n * n)
+    n = np.asarray(speed_rpm, dtype=float)
+    return -motored_drag_Nm(ice.drag_c0_Nm, ice.drag_c1_Nm_per_rpm, ice.drag_c2_Nm_per_rpm2, n)
 
 
 def _full_load(v: Vehicle, speed_rpm: np.ndarray) -> np.ndarray:

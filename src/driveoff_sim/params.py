@@ -426,6 +426,12 @@ def magic_formula_factors(
     return b, c, d, e
 
 
+def motored_drag_Nm(c0: float, c1: float, c2: float, speed_rpm: Any) -> Any:
+    """Drag torque of the motored engine, c0 + c1 n + c2 n^2 [N m] at ``speed_rpm`` [rpm]
+    (``[ice] drag_c0_Nm``, ``drag_c1_Nm_per_rpm``, ``drag_c2_Nm_per_rpm2``; a magnitude)."""
+    return c0 + c1 * speed_rpm + c2 * speed_rpm * speed_rpm
+
+
 def _check_cross_keys(merged: dict[str, dict[str, Any]], src: str) -> None:
     """Keys that bound one another (vehicle-file review: each ran to exit 0 with nonsense)."""
     ice, bat, cl = merged["ice"], merged["battery"], merged["clutch"]
@@ -460,7 +466,9 @@ def _check_cross_keys(merged: dict[str, dict[str, Any]], src: str) -> None:
             f"= {cl['max_transfer_torque_Nm']:g}"
         )
     n = ice["max_speed_rpm"]
-    drag = ice["drag_c0_Nm"] + ice["drag_c1_Nm_per_rpm"] * n + ice["drag_c2_Nm_per_rpm2"] * n * n
+    drag = motored_drag_Nm(
+        ice["drag_c0_Nm"], ice["drag_c1_Nm_per_rpm"], ice["drag_c2_Nm_per_rpm2"], n
+    )
     if not drag < ice["max_torque_Nm"]:
         # drag_c0 = 14000 ran, 142 g of fuel for one drive-off (fuzz review)
         raise InputError(
